@@ -1,0 +1,1 @@
+"""sdsef — globally stable motion policies from demonstrations (Euclideanizing Flows)."""

@@ -1,0 +1,12 @@
+"""Demonstration data: the container, its normalisation, and the loaders.
+
+``load_demos(spec)`` is the one entry point: ``"lasa:NAME"`` for a LASA
+handwriting shape, or a ``.npy`` / ``.npz`` / ``.csv`` file or a folder of CSV
+files (formats in :mod:`sdsef.data.files`).
+"""
+
+from sdsef.data.demos import Demonstrations, Normalizer
+from sdsef.data.files import load_demos
+from sdsef.data.lasa import LASA_SHAPES, load_lasa
+
+__all__ = ["Demonstrations", "Normalizer", "LASA_SHAPES", "load_lasa", "load_demos"]

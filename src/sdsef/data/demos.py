@@ -1,0 +1,144 @@
+"""The demonstration set and the affine normalisation that SDS-EF learns in.
+
+A :class:`Demonstrations` holds trajectories in the data's own units (LASA units,
+centimetres, radians, ...), sampled at one uniform time step. Learning happens in
+a normalised space where every axis spans [-0.5, 0.5] (Rana et al. 2020, Sec. 5):
+that is what lets one set of hyper-parameters (length scale 0.45, learning rate)
+serve 2-D handwriting and 7-D joint data alike. :class:`Normalizer` is that map
+together with its inverse, so every number reported to a user is in data units.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from sdsef.errors import DataError
+
+__all__ = ["Demonstrations", "Normalizer"]
+
+
+@dataclass(frozen=True)
+class Normalizer:
+    """Per-axis affine map ``x_n = x * scale + offset`` onto [-0.5, 0.5].
+
+    Velocities transform with the linear part only: ``v_n = v * scale``.
+    """
+
+    scale: np.ndarray
+    offset: np.ndarray
+
+    @classmethod
+    def fit(cls, points: np.ndarray) -> "Normalizer":
+        """The map that sends the bounding box of ``points`` ``[N, n]`` to [-0.5, 0.5]^n."""
+        points = np.asarray(points, dtype=np.float64)
+        lo, hi = points.min(axis=0), points.max(axis=0)
+        span = hi - lo
+        # A constant axis (a planar motion recorded in 3-D, say) has no range to
+        # scale; leave its scale at 1 rather than divide by zero.
+        span = np.where(span > 0.0, span, 1.0)
+        scale = 1.0 / span
+        offset = -lo * scale - 0.5
+        return cls(scale=scale, offset=offset)
+
+    @classmethod
+    def identity(cls, n_dim: int) -> "Normalizer":
+        return cls(scale=np.ones(n_dim), offset=np.zeros(n_dim))
+
+    def normalize(self, x: np.ndarray) -> np.ndarray:
+        return np.asarray(x) * self.scale + self.offset
+
+    def denormalize(self, x_n: np.ndarray) -> np.ndarray:
+        return (np.asarray(x_n) - self.offset) / self.scale
+
+    def normalize_velocity(self, v: np.ndarray) -> np.ndarray:
+        return np.asarray(v) * self.scale
+
+    def denormalize_velocity(self, v_n: np.ndarray) -> np.ndarray:
+        return np.asarray(v_n) / self.scale
+
+
+def _finite_difference(trajectory: np.ndarray, dt: float) -> np.ndarray:
+    # Forward differences with a zero velocity on the last sample: an explicit
+    # Euler step at dt from sample t then lands exactly on sample t+1, and the
+    # final (goal) sample has the zero velocity every stable policy has there.
+    v = np.zeros_like(trajectory)
+    v[:-1] = np.diff(trajectory, axis=0) / dt
+    return v
+
+
+@dataclass(frozen=True)
+class Demonstrations:
+    """A set of demonstrated trajectories sampled at a uniform time step.
+
+    Attributes:
+        trajectories: one array ``[T_i, n]`` per demonstration, in data units;
+            lengths may differ, the dimension may not.
+        dt: the time step between samples, in seconds.
+        name: a label for reports (``"lasa:Angle"``, a file name, ...).
+        units: the positions' unit, for reports (``"LASA units"``, ``"cm"``).
+    """
+
+    trajectories: tuple[np.ndarray, ...]
+    dt: float
+    name: str = ""
+    units: str = "data units"
+
+    def __post_init__(self) -> None:
+        trajs = tuple(np.asarray(t, dtype=np.float64) for t in self.trajectories)
+        object.__setattr__(self, "trajectories", trajs)
+        where = f"{self.name}: " if self.name else ""
+        if len(trajs) == 0:
+            raise DataError(f"{where}no demonstrations given")
+        if not (np.isfinite(self.dt) and self.dt > 0):
+            raise DataError(f"{where}time step dt must be a positive number, got {self.dt}")
+        n_dim = None
+        for i, t in enumerate(trajs):
+            if t.ndim != 2:
+                raise DataError(f"{where}demo {i}: expected an array [T, n], got shape {t.shape}")
+            if t.shape[0] < 3:
+                raise DataError(f"{where}demo {i}: has {t.shape[0]} point(s); at least 3 are needed")
+            if t.shape[1] < 2:
+                raise DataError(f"{where}demo {i}: dimension {t.shape[1]}; sdsef needs n >= 2")
+            if n_dim is None:
+                n_dim = t.shape[1]
+            elif t.shape[1] != n_dim:
+                raise DataError(
+                    f"{where}demo {i}: has dimension {t.shape[1]} but demo 0 has {n_dim}"
+                )
+            bad = ~np.isfinite(t)
+            if bad.any():
+                row = int(np.argwhere(bad)[0][0])
+                raise DataError(f"{where}demo {i}: non-finite value (NaN or inf) at sample {row}")
+
+    @property
+    def n_demos(self) -> int:
+        return len(self.trajectories)
+
+    @property
+    def n_dim(self) -> int:
+        return self.trajectories[0].shape[1]
+
+    @property
+    def lengths(self) -> tuple[int, ...]:
+        return tuple(t.shape[0] for t in self.trajectories)
+
+    @property
+    def goal(self) -> np.ndarray:
+        """The common attractor: the mean of the demonstrations' final points."""
+        return np.mean([t[-1] for t in self.trajectories], axis=0)
+
+    @property
+    def velocities(self) -> tuple[np.ndarray, ...]:
+        """Finite-difference velocities, one ``[T_i, n]`` array per demonstration."""
+        return tuple(_finite_difference(t, self.dt) for t in self.trajectories)
+
+    def stacked(self) -> tuple[np.ndarray, np.ndarray]:
+        """All samples as ``(positions [N, n], velocities [N, n])``."""
+        return np.concatenate(self.trajectories), np.concatenate(self.velocities)
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per-axis minimum and maximum over all samples."""
+        x = np.concatenate(self.trajectories)
+        return x.min(axis=0), x.max(axis=0)

@@ -1,0 +1,26 @@
+"""Exceptions that carry a message meant for the user.
+
+Everything that can go wrong because of *input* (a data file, a model file, a
+configuration value) raises a subclass of :class:`SdsefError` whose message is a
+single line naming the problem, so that the CLI can print it as it is.
+"""
+
+
+class SdsefError(Exception):
+    """Base class of every error sdsef reports to the user."""
+
+
+class DataError(SdsefError, ValueError):
+    """Demonstration data is missing, malformed or inconsistent."""
+
+
+class ModelFileError(SdsefError, ValueError):
+    """A model file cannot be read: truncated, corrupted, or of an unknown format."""
+
+
+class ConfigError(SdsefError, ValueError):
+    """A configuration value is out of its valid range."""
+
+
+class TrainingError(SdsefError, RuntimeError):
+    """Training could not produce a usable model."""
