@@ -90,8 +90,8 @@ class TrainingResult:
 
     Attributes:
         policy: the policy with the lowest training loss seen.
-        history: the training loss after every ``chunk`` steps (mean over the chunk).
-        best_loss: the loss of ``policy``.
+        history: the training loss (mean over each ``chunk`` steps' batches).
+        best_loss: the loss of ``policy`` on all samples (weight penalty included).
         n_steps: optimiser steps taken.
         seconds: wall time of the optimisation, compilation included.
         stop_reason: ``"steps"``, ``"plateau"`` or ``"non-finite"``.
@@ -118,7 +118,7 @@ def trainable_mask(policy: Policy) -> Policy:
         policy,
         is_leaf=lambda node: isinstance(node, FourierFeatures),
     )
-    return replace(mask, goal=False, scale=False, offset=False)
+    return replace(mask, goal=False, goal_normalized=False, scale=False)
 
 
 def _sample_loss(kind: str, residual):
@@ -171,7 +171,7 @@ def _init_state(trained, optimizer, key) -> _State:
 
 
 def _make_step(config: FitConfig, optimizer):
-    """``step(state, fixed, x, v, w) -> (state, data loss)``: one optimiser step."""
+    """``step(state, fixed, x, v, w) -> (state, loss)``: one optimiser step."""
 
     def step(state: _State, fixed, x, v, w):
         key, k_batch = jax.random.split(state.key)
@@ -180,7 +180,7 @@ def _make_step(config: FitConfig, optimizer):
             xb, vb, wb = x[idx], v[idx], jnp.ones(config.batch_size, x.dtype)
         else:
             xb, vb, wb = x, v, w
-        (total, data), grads = jax.value_and_grad(_loss, has_aux=True)(
+        (total, _), grads = jax.value_and_grad(_loss, has_aux=True)(
             state.trained, fixed, xb, vb, wb, config
         )
         ok = jnp.isfinite(total) & jnp.all(
@@ -191,22 +191,38 @@ def _make_step(config: FitConfig, optimizer):
         # After a non-finite step nothing moves any more: the last good
         # parameters stay, and the loop sees ``failed`` and stops.
         live = ok & ~state.failed
-        # The loss was measured at the parameters *before* this update.
-        improved = live & (total < state.best_loss)
-        pick = lambda cond, new, old: jax.tree.map(lambda a, b: jnp.where(cond, a, b), new, old)
-        new_state = _State(
-            trained=pick(live, trained, state.trained),
-            opt_state=pick(live, opt_state, state.opt_state),
-            best=pick(improved, state.trained, state.best),
-            best_loss=jnp.where(improved, total, state.best_loss),
-            last_improvement=jnp.where(improved, state.step, state.last_improvement),
+        return state._replace(
+            trained=_select(live, trained, state.trained),
+            opt_state=_select(live, opt_state, state.opt_state),
             step=state.step + live.astype(state.step.dtype),
             key=key,
             failed=state.failed | ~ok,
-        )
-        return new_state, data
+        ), total
 
     return step
+
+
+def _make_tracker(config: FitConfig):
+    """``track(state, fixed, x, v, w) -> state``: keep the parameters of lowest full-data loss.
+
+    The loss is measured on all samples, not on a mini-batch, so that the
+    parameters returned are the best ones and not the luckiest batch's.
+    """
+
+    def track(state: _State, fixed, x, v, w):
+        total, _ = _loss(state.trained, fixed, x, v, w, config)
+        improved = jnp.isfinite(total) & (total < state.best_loss)
+        return state._replace(
+            best=_select(improved, state.trained, state.best),
+            best_loss=jnp.where(improved, total, state.best_loss),
+            last_improvement=jnp.where(improved, state.step, state.last_improvement),
+        )
+
+    return track
+
+
+def _select(cond, new, old):
+    return jax.tree.map(lambda a, b: jnp.where(cond, a, b), new, old)
 
 
 # -- data -------------------------------------------------------------------
@@ -265,8 +281,9 @@ def train(demos: Demonstrations, config: FitConfig | None = None) -> TrainingRes
     optimizer = _optimizer(config)
     # One jitted step driven from Python: XLA's CPU backend runs a lax.scan
     # body several times slower than the same step as its own program.
-    step = jax.jit(_make_step(config, optimizer), donate_argnums=0)
-    state = _init_state(trained, optimizer, jax.random.PRNGKey(config.seed + 1))
+    step = jax.jit(_make_step(config, optimizer))
+    track = jax.jit(_make_tracker(config))
+    state = track(_init_state(trained, optimizer, jax.random.PRNGKey(config.seed + 1)), fixed, x, v, w)
 
     start = time.perf_counter()
     history: list[float] = []
@@ -282,6 +299,7 @@ def train(demos: Demonstrations, config: FitConfig | None = None) -> TrainingRes
                 state, loss = step(state, fixed, x, v, w)
                 losses.append(loss)
             done += n
+            state = track(state, fixed, x, v, w)
             loss = float(jnp.mean(jnp.stack(losses)))
             history.append(loss)
             bar.update(n, loss)

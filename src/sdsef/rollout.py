@@ -53,7 +53,7 @@ class Rollout:
 
 @partial(jax.jit, static_argnames=("steps", "method"))
 def _integrate(policy: Policy, x0, dt, steps: int, method: str, radius):
-    goal = policy.goal_position()
+    goal = policy.goal
 
     def body(x, _):
         arrived = jnp.linalg.norm(x - goal, axis=-1, keepdims=True) <= radius
@@ -91,6 +91,6 @@ def rollout(
         raise ConfigError(f"starts have dimension {x0.shape[-1]} but the policy has {policy.n_dim}")
     radius = -1.0 if goal_radius is None else float(goal_radius)
     positions = np.asarray(_integrate(policy, x0, float(dt), int(steps), method, radius))
-    final_distance = np.linalg.norm(positions[:, -1] - np.asarray(policy.goal_position()), axis=-1)
+    final_distance = np.linalg.norm(positions[:, -1] - np.asarray(policy.goal), axis=-1)
     reached = final_distance <= radius if goal_radius is not None else np.zeros(len(x0), bool)
     return Rollout(positions=positions, reached=reached, final_distance=final_distance)

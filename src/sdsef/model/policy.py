@@ -71,16 +71,18 @@ class Policy:
     Attributes:
         flow: the diffeomorphism ψ (normalised space → latent space).
         speed: the positive speed factor α, or None for α ≡ 1.
-        goal: x* in normalised units.
-        scale, offset: the data normalisation ``x_n = x * scale + offset``.
+        goal: x* in data units.
+        goal_normalized: x* in normalised units, where ψ was trained.
+        scale: per-axis scale of the normalisation
+            ``x_n = goal_normalized + (x − goal) * scale``.
         potential, epsilon: the latent potential Φ.
     """
 
     flow: Flow
     speed: SpeedScaling | None
     goal: jax.Array
+    goal_normalized: jax.Array
     scale: jax.Array
-    offset: jax.Array
     potential: str = field(metadata=dict(static=True), default="l2")
     epsilon: float = field(metadata=dict(static=True), default=0.02)
 
@@ -104,9 +106,9 @@ class Policy:
         return cls(
             flow=flow,
             speed=speed,
-            goal=jnp.asarray(normalizer.normalize(goal), dtype=jnp.float32),
+            goal=jnp.asarray(goal, dtype=jnp.float32),
+            goal_normalized=jnp.asarray(normalizer.normalize(goal), dtype=jnp.float32),
             scale=jnp.asarray(normalizer.scale, dtype=jnp.float32),
-            offset=jnp.asarray(normalizer.offset, dtype=jnp.float32),
             potential=config.potential,
             epsilon=config.epsilon,
         )
@@ -118,15 +120,13 @@ class Policy:
 
     @property
     def normalizer(self) -> Normalizer:
-        return Normalizer(scale=np.asarray(self.scale, np.float64), offset=np.asarray(self.offset, np.float64))
-
-    def goal_position(self):
-        """x* in data units."""
-        return (self.goal - self.offset) / self.scale
+        scale = np.asarray(self.scale, np.float64)
+        offset = np.asarray(self.goal_normalized, np.float64) - np.asarray(self.goal, np.float64) * scale
+        return Normalizer(scale=scale, offset=offset)
 
     # -- the field in normalised units -------------------------------------
     def latent_goal(self):
-        return self.flow(self.goal)
+        return self.flow(self.goal_normalized)
 
     def velocity_normalized(self, x_n):
         """f(x_n) for ``x_n`` ``[..., n]`` in normalised units."""
@@ -143,13 +143,23 @@ class Policy:
         return potential_value(self.potential, self.flow(x_n) - self.latent_goal(), self.epsilon)
 
     # -- the field in data units -------------------------------------------
+    def normalize(self, x):
+        """x_n = x * scale + offset, written relative to the goal.
+
+        Mathematically the same; numerically it sends ``goal`` to
+        ``goal_normalized`` *exactly*, so f(x*) = 0 holds to the bit in data
+        units too. (With the ‖·‖ potential the field does not vanish near the
+        goal, only at it: 1 ulp off would give a unit latent speed.)
+        """
+        return self.goal_normalized + (x - self.goal) * self.scale
+
     def __call__(self, x):
         """ẋ = f(x) for ``x`` ``[..., n]`` in data units (velocity in data units / s)."""
-        return self.velocity_normalized(x * self.scale + self.offset) / self.scale
+        return self.velocity_normalized(self.normalize(x)) / self.scale
 
     def potential_value(self, x):
         """V(x) for ``x`` in data units (V itself lives in latent units)."""
-        return self.potential_normalized(x * self.scale + self.offset)
+        return self.potential_normalized(self.normalize(x))
 
     def with_goal(self, goal) -> "Policy":
         """The same field translated so that its attractor sits at ``goal`` (data units).
@@ -157,6 +167,7 @@ class Policy:
         f_g(x) = f(x − g + x*): every learned path is moved rigidly with the goal,
         so shape and speed along it are preserved and the guarantee carries over.
         """
-        shift = (jnp.asarray(goal) - self.goal_position()) * self.scale
-        # Only the normalisation moves: x* in normalised units stays where ψ was trained.
-        return replace(self, offset=self.offset - shift)
+        goal = jnp.asarray(goal, dtype=self.goal.dtype)
+        if goal.shape != self.goal.shape:
+            raise ConfigError(f"goal has shape {goal.shape}; the policy needs {self.goal.shape}")
+        return replace(self, goal=goal)

@@ -1,0 +1,280 @@
+"""The ``sdsef`` command line: fit, evaluate, plot and the built-in demo.
+
+Every error caused by input (a bad data file, a missing model, a wrong option
+value) is printed as one line, ``sdsef: error: ...``, with exit status 2; no
+output file is left behind.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from sdsef.errors import SdsefError
+
+DESCRIPTION = """\
+Learn globally stable motion policies from a few demonstrations
+(Euclideanizing Flows, Rana et al., L4DC 2020).
+
+  sdsef demo                                  fit a LASA shape, print metrics, draw it
+  sdsef fit lasa:Angle --out angle.sdsef      fit a policy to data
+  sdsef evaluate angle.sdsef                  RMSE / DTW / Frechet on its data
+  sdsef plot angle.sdsef --out angle.png      streamlines over the potential
+  sdsef shapes                                list the LASA shapes
+
+DATA is lasa:NAME or a file: .npy [demos, T, n] (needs --dt), .npz with
+`positions` (and optional `time`), a .csv file or a folder of .csv files.
+"""
+
+
+# -- shared options -----------------------------------------------------------
+
+
+def _add_data_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--dt", type=float, help="time step in seconds (needed for .npy files)")
+    p.add_argument("--columns", help="position columns to use, e.g. 0:3 or 0,1,2")
+
+
+def _load_data(spec: str, dt: float | None, columns: str | None):
+    from sdsef.data import load_demos
+
+    return load_demos(spec, dt=dt, columns=columns)
+
+
+def _model_data(model_path: str, data: str | None, dt: float | None, columns: str | None):
+    """The data named on the command line, else the data the model was fitted on."""
+    from sdsef.io import read_info
+
+    if data is not None:
+        return _load_data(data, dt, columns)
+    source = read_info(model_path).get("source") or {}
+    if not source.get("spec"):
+        raise SdsefError(f"{model_path}: the model does not record its data; pass DATA")
+    return _load_data(source["spec"], source.get("dt"), source.get("columns"))
+
+
+def _check_output_path(path: str) -> None:
+    parent = Path(path).resolve().parent
+    if not parent.is_dir():
+        raise SdsefError(f"output folder {parent} does not exist")
+
+
+# -- commands -------------------------------------------------------------------
+
+
+def _fit_config(args):
+    from sdsef.fit import FitConfig
+    from sdsef.model.policy import ModelConfig
+
+    model = ModelConfig(
+        n_layers=args.layers,
+        n_features=args.features,
+        length_scale=args.length_scale,
+        potential=args.potential,
+        learn_speed=not args.no_speed,
+    )
+    return FitConfig(
+        model=model,
+        steps=args.steps,
+        learning_rate=args.lr,
+        batch_size=None if args.batch_size == 0 else args.batch_size,
+        loss=args.loss,
+        seed=args.seed,
+        progress=not args.quiet,
+    )
+
+
+def _fit_and_save(demos, config, out: str, source: dict):
+    from sdsef.fit import train
+    from sdsef.io import save
+
+    result = train(demos, config)
+    save(
+        result.policy,
+        out,
+        config=config,
+        source=source,
+        extra={
+            "fit_seconds": result.seconds,
+            "n_steps": result.n_steps,
+            "best_loss": result.best_loss,
+            "stop_reason": result.stop_reason,
+        },
+    )
+    return result
+
+
+def cmd_fit(args) -> int:
+    _check_output_path(args.out)
+    config = _fit_config(args)
+    demos = _load_data(args.data, args.dt, args.columns)
+    source = {"spec": _spec_for_record(args.data), "dt": args.dt, "columns": args.columns}
+    result = _fit_and_save(demos, config, args.out, source)
+    print(
+        f"fitted {demos.name}: {demos.n_demos} demos, n={demos.n_dim}, "
+        f"{result.n_steps} steps in {result.seconds:.1f} s ({result.stop_reason}), "
+        f"loss {result.best_loss:.4g} -> {args.out}"
+    )
+    return 0
+
+
+def _spec_for_record(spec: str) -> str:
+    # A relative path would break once the model is used from another folder.
+    return spec if spec.startswith("lasa:") else str(Path(spec).resolve())
+
+
+def _print_metrics(evaluation, name: str) -> None:
+    units = evaluation.units
+    print(f"{name}  (units: {units})")
+    print(f"  {'demo':>4}  {'RMSE':>9}  {'avg DTWD':>9}  {'Frechet':>9}")
+    for i, d in enumerate(evaluation.per_demo):
+        print(f"  {i:>4}  {d['rmse']:9.3f}  {d['dtwd']:9.3f}  {d['frechet']:9.3f}")
+    print(f"  {'mean':>4}  {evaluation.rmse:9.3f}  {evaluation.dtwd:9.3f}  {evaluation.frechet:9.3f}")
+
+
+def cmd_evaluate(args) -> int:
+    from sdsef.evaluate import evaluate
+    from sdsef.io import load
+    from sdsef.modelfile import atomic_write_bytes
+
+    policy = load(args.model)
+    demos = _model_data(args.model, args.data, args.dt, args.columns)
+    evaluation = evaluate(policy, demos)
+    _print_metrics(evaluation, demos.name)
+    if args.json:
+        _check_output_path(args.json)
+        doc = {"model": str(args.model), "data": demos.name, **evaluation.to_json()}
+        atomic_write_bytes(args.json, (json.dumps(doc, indent=2) + "\n").encode())
+    return 0
+
+
+def cmd_plot(args) -> int:
+    from sdsef.io import load
+    from sdsef.plot import plot_policy
+
+    _check_output_path(args.out)
+    policy = load(args.model)
+    demos = _model_data(args.model, args.data, args.dt, args.columns)
+    plot_policy(policy, demos, args.out)
+    print(f"wrote {args.out}")
+    return 0
+
+
+def cmd_demo(args) -> int:
+    from sdsef.evaluate import evaluate
+    from sdsef.fit import FitConfig
+    from sdsef.plot import plot_policy
+
+    out = Path(args.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    spec = f"lasa:{args.shape}"
+    demos = _load_data(spec, None, None)
+    model_path = out / f"{args.shape}.sdsef"
+    start = time.perf_counter()
+    result = _fit_and_save(
+        demos, FitConfig(progress=not args.quiet), str(model_path), {"spec": spec, "dt": None, "columns": None}
+    )
+    print(f"fitted {spec} in {result.seconds:.1f} s ({result.n_steps} steps) -> {model_path}")
+    evaluation = evaluate(result.policy, demos)
+    _print_metrics(evaluation, spec)
+    figure = out / f"{args.shape}.png"
+    plot_policy(result.policy, demos, figure, reproductions=evaluation.reproductions)
+    print(f"wrote {figure}  (total {time.perf_counter() - start:.1f} s)")
+    return 0
+
+
+def cmd_shapes(args) -> int:
+    from sdsef.data import LASA_SHAPES
+
+    print("\n".join(f"lasa:{name}" for name in LASA_SHAPES))
+    return 0
+
+
+# -- parser -----------------------------------------------------------------
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from sdsef.model.potentials import POTENTIALS
+
+    parser = argparse.ArgumentParser(
+        prog="sdsef", description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    p = sub.add_parser("fit", help="fit a stable policy to demonstrations")
+    p.add_argument("data", metavar="DATA", help="lasa:NAME or a data file / folder")
+    p.add_argument("--out", required=True, metavar="MODEL", help="model file to write (.sdsef)")
+    _add_data_options(p)
+    g = p.add_argument_group("training (defaults are the library's)")
+    g.add_argument("--steps", type=int, default=_default("steps"), help="maximum optimiser steps")
+    g.add_argument("--lr", type=float, default=_default("learning_rate"), help="peak learning rate")
+    g.add_argument("--batch-size", type=int, default=_default("batch_size"), help="0 = full batch")
+    g.add_argument("--loss", choices=("mse", "smooth-l1"), default=_default("loss"))
+    g.add_argument("--seed", type=int, default=_default("seed"))
+    g = p.add_argument_group("model")
+    g.add_argument("--layers", type=int, default=_default_model("n_layers"), help="coupling layers K")
+    g.add_argument("--features", type=int, default=_default_model("n_features"), help="Fourier features m")
+    g.add_argument("--length-scale", type=float, default=_default_model("length_scale"))
+    g.add_argument("--potential", choices=POTENTIALS, default=_default_model("potential"))
+    g.add_argument("--no-speed", action="store_true", help="do not learn the speed factor")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_fit)
+
+    p = sub.add_parser("evaluate", help="RMSE, average DTW and Frechet distance of a model")
+    p.add_argument("model", metavar="MODEL")
+    p.add_argument("data", metavar="DATA", nargs="?", help="default: the data the model was fitted on")
+    p.add_argument("--json", metavar="FILE", help="also write the metrics as JSON")
+    _add_data_options(p)
+    p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser("plot", help="draw the policy: streamlines, potential, demos, rollouts")
+    p.add_argument("model", metavar="MODEL")
+    p.add_argument("data", metavar="DATA", nargs="?", help="default: the data the model was fitted on")
+    p.add_argument("--out", required=True, metavar="FIG.png")
+    _add_data_options(p)
+    p.set_defaults(func=cmd_plot)
+
+    p = sub.add_parser("demo", help="fit one LASA shape, print its metrics, write its figure")
+    p.add_argument("--shape", default="Angle", help="LASA shape (see `sdsef shapes`)")
+    p.add_argument("--out-dir", default="sdsef-demo", help="where the model and figure go")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_demo)
+
+    p = sub.add_parser("shapes", help="list the LASA shapes")
+    p.set_defaults(func=cmd_shapes)
+    return parser
+
+
+def _default(name: str):
+    from sdsef.fit import FitConfig
+
+    return getattr(FitConfig(), name) if getattr(FitConfig(), name) is not None else 0
+
+
+def _default_model(name: str):
+    from sdsef.model.policy import ModelConfig
+
+    return getattr(ModelConfig(), name)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 2
+    try:
+        return args.func(args)
+    except SdsefError as e:
+        print(f"sdsef: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("sdsef: interrupted; no file was written", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

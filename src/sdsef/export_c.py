@@ -1,0 +1,442 @@
+"""Export a policy as self-contained C99: ``<name>_model.h`` and ``<name>_model.c``.
+
+    >>> from sdsef.export_c import export_c
+    >>> export_c("angle.sdsef", "firmware/", name="angle")
+    [PosixPath('firmware/angle_model.h'), PosixPath('firmware/angle_model.c')]
+
+The generated code needs only ``<math.h>`` and a C99 compiler; the weights are
+embedded as ``static const double`` arrays printed with ``%.17g`` (exact round
+trip), nothing is allocated on the heap and no global is written, so the
+functions are reentrant. It computes the same field as :mod:`sdsef.runtime`
+(to ~1e-15 relative), with the runtime policy's goal, speed factor and speed
+limit baked in: export ``policy.with_goal(g).with_speed(k)`` to get those.
+
+Each layer is a loop over its features: the angles θ = A z_a + b, then sin θ
+and cos θ together from one range reduction and two polynomials (the algorithm
+and constants of ``sdsef.runtime._sincos``; the loop has no branches, so
+compilers vectorise it at ``-O2``), then the s, t accumulation. The sines are
+kept on the stack for the backward sweep J⁻¹v, which is one more pass over the
+features per layer and needs no transcendental function at all.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+from pathlib import Path
+
+import numpy as np
+
+from sdsef import __version__
+from sdsef.modelfile import atomic_write_bytes
+from sdsef.runtime import (
+    COS_COEFFS,
+    INV_PI,
+    PI_HI,
+    PI_LO,
+    SIN_COEFFS,
+    SINCOS_LIMIT,
+    RuntimePolicy,
+    load,
+)
+
+__all__ = ["export_c"]
+
+_IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
+_RINT_MAGIC = "6755399441055744.0"  # 1.5·2^52: (x + M) − M is x rounded to an integer
+
+
+def _num(v: float) -> str:
+    if not math.isfinite(float(v)):
+        raise ValueError(f"cannot export the non-finite value {v}")
+    s = "%.17g" % float(v)
+    if "e" not in s and "." not in s and "n" not in s:
+        s += ".0"
+    return s
+
+
+def _array(cname: str, values, per_line: int = 4) -> str:
+    flat = np.asarray(values, dtype=np.float64).ravel()
+    items = [_num(v) for v in flat]
+    lines = [", ".join(items[i : i + per_line]) for i in range(0, len(items), per_line)]
+    body = ",\n    ".join(lines)
+    return f"static const double {cname}[{len(flat)}] = {{\n    {body}\n}};\n"
+
+
+def _horner(var: str, coeffs, u: str, indent: str = "        ") -> str:
+    lines = [f"{indent}double {var} = {_num(coeffs[0])};"]
+    lines += [f"{indent}{var} = {var} * {u} + {_num(c)};" for c in coeffs[1:]]
+    return "\n".join(lines)
+
+
+def _split_poly(var: str, coeffs) -> str:
+    # p(u) = E(u²) + u·O(u²): two independent Horner chains of half the length
+    # (the loop is latency-bound otherwise). ``coeffs`` is highest degree first.
+    low_first = list(reversed(coeffs))
+    even, odd = low_first[0::2], low_first[1::2]
+    return "\n".join([
+        _horner(f"{var}_e", list(reversed(even)), "r4"),
+        _horner(f"{var}_o", list(reversed(odd)), "r4"),
+        f"        const double {var} = {var}_e + r2 * {var}_o;",
+    ])
+
+
+def _sincos_function(p: str, m: int) -> str:
+    return f"""\
+/* sin x[j] and cos x[j], j < {m}: x = q*pi + r with |r| <= pi/2, then the Taylor
+   series of sin r and cos r to degree 23 and 22 (error < 5e-16). Branch-free, so
+   the loop vectorises; |x| > {SINCOS_LIMIT:g} and non-finite x go to libm afterwards. */
+static void {p}_sincos_{m}(const double *restrict x, double *restrict s, double *restrict c)
+{{
+    int j;
+    for (j = 0; j < {m}; ++j) {{
+        const double q = (double)(x[j] * {_num(INV_PI)} + {_RINT_MAGIC}) - {_RINT_MAGIC};
+        const double r = (x[j] - q * {_num(PI_HI)}) - q * {_num(PI_LO)};
+        const double h = (double)(q * 0.5 + {_RINT_MAGIC}) - {_RINT_MAGIC};
+        const double sg = 1.0 - 2.0 * fabs(q - 2.0 * h); /* (-1)^q */
+        const double r2 = r * r;
+        const double r4 = r2 * r2;
+{_split_poly("ps", SIN_COEFFS)}
+{_split_poly("pc", COS_COEFFS)}
+        s[j] = sg * (ps * r);
+        c[j] = sg * pc;
+    }}
+    for (j = 0; j < {m}; ++j) {{
+        if (!(fabs(x[j]) <= {_num(SINCOS_LIMIT)})) {{
+            s[j] = sin(x[j]);
+            c[j] = cos(x[j]);
+        }}
+    }}
+}}
+"""
+
+
+def _layer_functions(p: str, kind: tuple[int, int, int, int, int]) -> str:
+    a0, da, b0, db, m = kind
+    tag = f"{a0}_{da}_{b0}_{db}_{m}"
+    return f"""\
+/* Coupling layer, conditioning z[{a0}..{a0 + da - 1}], updating z[{b0}..{b0 + db - 1}], {m} features.
+   A [{m}][{da}], b [{m}], W [{m}][{2 * db}] = sqrt(2/m)·(scale weights, shift weights). */
+static void {p}_forward_{tag}(const double *restrict A, const double *restrict b,
+                              const double *restrict W, double *restrict z,
+                              double *restrict sn, double *restrict zb, double *restrict e)
+{{
+    double th[{m}], cs[{m}], acc[{2 * db}];
+    int i, j, k;
+    for (j = 0; j < {m}; ++j) {{
+        double a = b[j];
+        for (i = 0; i < {da}; ++i) a += A[j * {da} + i] * z[{a0} + i];
+        th[j] = a;
+    }}
+    {p}_sincos_{m}(th, sn, cs);
+    for (k = 0; k < {2 * db}; ++k) acc[k] = 0.0;
+    for (j = 0; j < {m}; ++j)
+        for (k = 0; k < {2 * db}; ++k) acc[k] += W[j * {2 * db} + k] * cs[j];
+    for (k = 0; k < {db}; ++k) {{
+        zb[k] = z[{b0} + k];
+        e[k] = exp(acc[k]);
+        z[{b0} + k] = zb[k] * e[k] + acc[{db} + k];
+    }}
+}}
+
+/* v <- J(z)^-1 v for the same layer, from what the forward pass kept. */
+static void {p}_backward_{tag}(const double *restrict A, const double *restrict W,
+                               const double *restrict sn, const double *restrict zb,
+                               const double *restrict e, double *restrict v)
+{{
+    double va[{da}], q[{2 * db}];
+    int i, j, k;
+    for (i = 0; i < {da}; ++i) va[i] = v[{a0} + i];
+    for (k = 0; k < {2 * db}; ++k) q[k] = 0.0;
+    for (j = 0; j < {m}; ++j) {{
+        double a = 0.0;
+        for (i = 0; i < {da}; ++i) a += A[j * {da} + i] * va[i];
+        a *= sn[j];
+        for (k = 0; k < {2 * db}; ++k) q[k] += W[j * {2 * db} + k] * a;
+    }}
+    for (k = 0; k < {db}; ++k) v[{b0} + k] = (v[{b0} + k] + q[{db} + k]) / e[k] + zb[k] * q[k];
+}}
+"""
+
+
+def _generate(policy: RuntimePolicy, name: str, source: str) -> tuple[str, str]:
+    p = name
+    P = name.upper()
+    n = policy.n_dim
+    layers = policy._layers
+    K = len(layers)
+    M = max(L.n_features for L in layers)
+    speed = policy._speed
+    pot = policy._potential
+    kinds = []
+    for L in layers:
+        kind = (L.a0, L.n_cond, L.b0, L.n_upd, L.n_features)
+        if kind not in kinds:
+            kinds.append(kind)
+    sincos_sizes = sorted({L.n_features for L in layers} | ({speed.phases.shape[0]} if speed else set()))
+    stack_bytes = 8 * (K * M + 2 * K * n + 6 * n + 3 * M + 8)
+
+    goal = policy._goal
+    k = policy._k
+    vmax = policy._max_speed
+    goal_txt = ", ".join("%.10g" % g for g in goal)
+    header = f"""\
+/* {p}_model.h: a globally stable motion policy (SDS-EF, "Euclideanizing Flows",
+ * Rana et al., L4DC 2020), exported by sdsef {__version__}{f" from {source}" if source else ""}.
+ * Generated code: do not edit; export again instead.
+ *
+ *   f(x) = -k * alpha(x_n) * J_psi(x_n)^-1 grad Phi(psi(x_n) - psi(x*_n)) / scale,
+ *   x_n = (x - goal) * scale + x*_n,   potential '{pot}', {K} layers, {M} features.
+ *
+ * Baked in: goal = ({goal_txt}), speed factor k = {k:g},
+ * {"no speed limit" if vmax is None else f"speed limit |xdot| <= {vmax:g}"} (data units / s). Change them on the
+ * sdsef.runtime policy (with_goal / with_speed / with_max_speed) and export again.
+ *
+ * Build: self-contained C99, needs only <math.h>:
+ *     cc -O2 -std=c99 -c {p}_model.c            # link the program with -lm
+ *   Add -march=native (or your target's SIMD flags) for a few times more speed.
+ *   Do NOT use -ffast-math / -Ofast: the sin/cos code relies on IEEE rounding.
+ *
+ * Use, e.g. in a 1 kHz control loop:
+ *     #include "{p}_model.h"
+ *     double x[{P}_DIM], xdot[{P}_DIM];
+ *     for (;;) {{                         // every 1 ms
+ *         read_position(x);              // data units (those of the demonstrations)
+ *         {p}_velocity(x, xdot);         // desired velocity, data units / s
+ *         command_velocity(xdot);
+ *         wait_for_next_tick();
+ *     }}
+ *   or integrate open loop:  {p}_step(x, 0.001);   // x <- x + 0.001 * f(x)
+ *
+ * Thread safety: no global or static variable is written; every function is
+ * reentrant and may run concurrently in several threads. No heap allocation;
+ * one call uses about {stack_bytes} bytes of stack ({P}_STACK_BYTES).
+ */
+#ifndef {P}_MODEL_H
+#define {P}_MODEL_H
+
+#define {P}_DIM {n}
+#define {P}_N_LAYERS {K}
+#define {P}_N_FEATURES {M}
+#define {P}_STACK_BYTES {stack_bytes}
+
+#ifdef __cplusplus
+extern "C" {{
+#endif
+
+/* The attractor, data units. */
+extern const double {p}_goal[{P}_DIM];
+
+/* xdot = f(x): x and xdot are arrays of {P}_DIM doubles (they may not overlap). */
+void {p}_velocity(const double *x, double *xdot);
+
+/* The Lyapunov function V(x) >= 0; it decreases along every path of f. */
+double {p}_potential(const double *x);
+
+/* One explicit Euler step, in place: x <- x + dt * f(x). */
+void {p}_step(double *x, double dt);
+
+/* One classic Runge-Kutta (RK4) step, in place. */
+void {p}_step_rk4(double *x, double dt);
+
+#ifdef __cplusplus
+}}
+#endif
+
+#endif /* {P}_MODEL_H */
+"""
+
+    out = []
+    out.append(f"""\
+/* {p}_model.c: generated by sdsef {__version__}; see {p}_model.h. Do not edit. */
+#include <math.h>
+
+#include "{p}_model.h"
+
+#define {P}_MAXM_ {M}
+
+const double {p}_goal[{P}_DIM] = {{{", ".join(_num(g) for g in goal)}}};
+""")
+    out.append(_array(f"{p}_goal_n_", policy._goal_n))
+    out.append(_array(f"{p}_scale_", policy._scale))
+    out.append(_array(f"{p}_latent_goal_", policy._latent_goal))
+    for i, L in enumerate(layers):
+        W = np.concatenate([L.scale_weights, L.shift_weights]).T  # [m, 2nb]
+        out.append(_array(f"{p}_l{i}_A_", L.frequencies))
+        out.append(_array(f"{p}_l{i}_b_", L.phases))
+        out.append(_array(f"{p}_l{i}_W_", W))
+    if speed is not None:
+        out.append(_array(f"{p}_speed_A_", speed.frequencies))
+        out.append(_array(f"{p}_speed_b_", speed.phases))
+        out.append(_array(f"{p}_speed_w_", speed.weights))
+    out.append("\n")
+    for m in sincos_sizes:
+        out.append(_sincos_function(p, m))
+        out.append("\n")
+    for kind in kinds:
+        out.append(_layer_functions(p, kind))
+        out.append("\n")
+
+    def tag(L):
+        return f"{L.a0}_{L.n_cond}_{L.b0}_{L.n_upd}_{L.n_features}"
+
+    fwd_calls = "\n".join(
+        f"    {p}_forward_{tag(L)}({p}_l{i}_A_, {p}_l{i}_b_, {p}_l{i}_W_, y, sn[{i}], zb[{i}], e[{i}]);"
+        for i, L in enumerate(layers)
+    )
+    bwd_calls = "\n".join(
+        f"    {p}_backward_{tag(L)}({p}_l{i}_A_, {p}_l{i}_W_, sn[{i}], zb[{i}], e[{i}], u);"
+        for i, L in reversed(list(enumerate(layers)))
+    )
+    fwd_only = fwd_calls
+
+    if pot == "quadratic":
+        grad = f"    for (i = 0; i < {P}_DIM; ++i) u[i] = y[i] - {p}_latent_goal_[i];\n"
+        value = "0.5 * sq"
+    else:
+        eps2 = policy._eps2 if pot == "soft-l2" else 0.0
+        grad = f"""\
+    sq = {_num(eps2)};
+    for (i = 0; i < {P}_DIM; ++i) {{
+        u[i] = y[i] - {p}_latent_goal_[i];
+        sq += u[i] * u[i];
+    }}
+    if (!(sq > 0.0)) {{
+        for (i = 0; i < {P}_DIM; ++i) xdot[i] = 0.0;
+        return;
+    }}
+    norm = sqrt(sq);
+    for (i = 0; i < {P}_DIM; ++i) u[i] /= norm;
+"""
+        value = "sqrt(sq)" if pot == "l2" else f"sqrt(sq + {_num(eps2)})"
+    at_goal = _num(math.sqrt(policy._eps2)) if pot == "soft-l2" else "0.0"
+
+    if speed is not None:
+        ms = speed.phases.shape[0]
+        alpha = f"""\
+    {{
+        double th[{ms}], sns[{ms}], cs[{ms}], acc = 0.0;
+        int j;
+        for (j = 0; j < {ms}; ++j) {{
+            double a = {p}_speed_b_[j];
+            for (i = 0; i < {P}_DIM; ++i) a += {p}_speed_A_[j * {P}_DIM + i] * xn[i];
+            th[j] = a;
+        }}
+        {p}_sincos_{ms}(th, sns, cs);
+        for (j = 0; j < {ms}; ++j) acc += {p}_speed_w_[j] * cs[j];
+        alpha = exp(acc + {_num(speed.bias)});
+    }}
+"""
+    else:
+        alpha = ""
+
+    clamp = ""
+    if vmax is not None:
+        clamp = f"""\
+    sq = 0.0;
+    for (i = 0; i < {P}_DIM; ++i) sq += xdot[i] * xdot[i];
+    norm = sqrt(sq);
+    if (norm > {_num(vmax)}) {{
+        const double f = {_num(vmax)} / norm;
+        for (i = 0; i < {P}_DIM; ++i) xdot[i] *= f;
+    }}
+"""
+
+    out.append(f"""\
+static int {p}_normalize_(const double *x, double *xn)
+{{
+    int i, at_goal = 1;
+    for (i = 0; i < {P}_DIM; ++i) {{
+        const double d = x[i] - {p}_goal[i];
+        if (d != 0.0) at_goal = 0;
+        xn[i] = d * {p}_scale_[i] + {p}_goal_n_[i];
+    }}
+    return at_goal;
+}}
+
+void {p}_velocity(const double *x, double *xdot)
+{{
+    double xn[{P}_DIM], y[{P}_DIM], u[{P}_DIM];
+    double sn[{P}_N_LAYERS][{P}_MAXM_], zb[{P}_N_LAYERS][{P}_DIM], e[{P}_N_LAYERS][{P}_DIM];
+    double sq = 0.0, norm = 1.0, alpha = 1.0, coef;
+    int i;
+    (void)norm;
+    if ({p}_normalize_(x, xn)) {{
+        for (i = 0; i < {P}_DIM; ++i) xdot[i] = 0.0;
+        return;
+    }}
+    for (i = 0; i < {P}_DIM; ++i) y[i] = xn[i];
+{fwd_calls}
+{grad}{bwd_calls}
+{alpha}    coef = -{_num(k)} * alpha;
+    for (i = 0; i < {P}_DIM; ++i) xdot[i] = coef * u[i] / {p}_scale_[i];
+{clamp}    (void)sq;
+}}
+
+double {p}_potential(const double *x)
+{{
+    double xn[{P}_DIM], y[{P}_DIM], r;
+    double sn[{P}_N_LAYERS][{P}_MAXM_], zb[{P}_N_LAYERS][{P}_DIM], e[{P}_N_LAYERS][{P}_DIM];
+    double sq = 0.0;
+    int i;
+    if ({p}_normalize_(x, xn)) return {at_goal};
+    for (i = 0; i < {P}_DIM; ++i) y[i] = xn[i];
+{fwd_only}
+    for (i = 0; i < {P}_DIM; ++i) {{
+        r = y[i] - {p}_latent_goal_[i];
+        sq += r * r;
+    }}
+    return {value};
+}}
+
+void {p}_step(double *x, double dt)
+{{
+    double f[{P}_DIM];
+    int i;
+    {p}_velocity(x, f);
+    for (i = 0; i < {P}_DIM; ++i) x[i] += dt * f[i];
+}}
+
+void {p}_step_rk4(double *x, double dt)
+{{
+    double k1[{P}_DIM], k2[{P}_DIM], k3[{P}_DIM], k4[{P}_DIM], t[{P}_DIM];
+    int i;
+    {p}_velocity(x, k1);
+    for (i = 0; i < {P}_DIM; ++i) t[i] = x[i] + 0.5 * dt * k1[i];
+    {p}_velocity(t, k2);
+    for (i = 0; i < {P}_DIM; ++i) t[i] = x[i] + 0.5 * dt * k2[i];
+    {p}_velocity(t, k3);
+    for (i = 0; i < {P}_DIM; ++i) t[i] = x[i] + dt * k3[i];
+    {p}_velocity(t, k4);
+    for (i = 0; i < {P}_DIM; ++i) x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+}}
+""")
+    return header, "".join(out)
+
+
+def export_c(model: str | os.PathLike | RuntimePolicy, outdir: str | os.PathLike,
+             name: str = "sdsef") -> list[Path]:
+    """Write ``outdir/<name>_model.h`` and ``outdir/<name>_model.c``; returns their paths.
+
+    Args:
+        model: a ``.sdsef`` file or a :class:`~sdsef.runtime.RuntimePolicy`
+            (whose goal, speed factor and speed limit are exported).
+        outdir: the folder to write to (created if missing). Each file is
+            written atomically: it is either the old one or the whole new one.
+        name: the C prefix of every exported symbol and of the file names
+            (``<name>_velocity``, ``<NAME>_DIM``); a C identifier.
+    """
+    if not isinstance(name, str) or not _IDENT.match(name):
+        raise ValueError(f"name must be a C identifier (letters, digits, _), got {name!r}")
+    if isinstance(model, RuntimePolicy):
+        policy, source = model, ""
+    else:
+        policy, source = load(model), Path(model).name
+    header, source_c = _generate(policy, name, source)
+    outdir = Path(outdir)
+    h_path = outdir / f"{name}_model.h"
+    c_path = outdir / f"{name}_model.c"
+    atomic_write_bytes(h_path, header.encode("utf-8"))
+    atomic_write_bytes(c_path, source_c.encode("utf-8"))
+    return [h_path, c_path]

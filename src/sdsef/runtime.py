@@ -1,0 +1,706 @@
+"""Numpy-only inference: run a saved policy on a robot without JAX.
+
+    >>> import sdsef.runtime
+    >>> policy = sdsef.runtime.load("angle.sdsef")
+    >>> xdot = policy.velocity([x, y])               # data units per second
+    >>> path = policy.rollout([x, y], dt=0.01, until_goal=0.5)
+    >>> fast = policy.with_goal(new_goal).with_speed(2.0).with_max_speed(40.0)
+
+The field is the one :class:`sdsef.model.policy.Policy` computes,
+
+    ẋ = f(x) = −k · α(x_n) · J_ψ(x_n)⁻¹ ∇Φ(ψ(x_n) − ψ(x*_n)) / scale,
+
+evaluated in float64 with everything that does not depend on x computed once at
+load time: the latent goal ψ(x*_n), the feature amplitude √(2/m) folded into the
+weights, and per layer the matrices arranged for the two code paths below.
+Importing this module imports numpy, :mod:`sdsef.modelfile` and
+:mod:`sdsef.errors` only.
+
+Two code paths give the same numbers (to rounding, ~1e-15 relative):
+
+- A single state ``[n]`` is dominated by interpreter and ufunc-call overhead, so
+  it does the n-sized arithmetic on Python floats and calls numpy only on the
+  m-sized feature vectors: per layer one product for the 2m angles (θ + π/2 for
+  the cosines, θ for the sines, so that one ``np.sin`` call yields both), one
+  ``np.sin``, and one product by a block matrix that gives s, t *and* the
+  contraction of the backward pass ``[W_s; W_t] diag(sin θ) A`` at once; the
+  backward sweep J⁻¹v is then a few scalar operations per layer.
+- A batch ``[B, n]`` is processed in chunks of rows that stay in cache, with
+  sin θ and cos θ computed together by :func:`_sincos` (one shared range
+  reduction, two polynomials, all as whole-array operations), which is several
+  times faster than ``np.sin`` plus ``np.cos`` in float64.
+
+At a goal position exactly, the velocity is exactly zero (and V = 0) whatever
+the potential: positions are normalised *relative to the current goal*,
+x_n = (x − g)·scale + x*_n, so x = g maps onto x*_n bit for bit.
+
+A :class:`RuntimePolicy` is immutable: :meth:`~RuntimePolicy.with_goal`,
+:meth:`~RuntimePolicy.with_speed` and :meth:`~RuntimePolicy.with_max_speed`
+return new objects, and the evaluation keeps no state between calls, so one
+policy may be used from several threads at once.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from decimal import Decimal, localcontext
+from operator import mul
+from typing import NamedTuple
+
+import numpy as np
+
+from sdsef.errors import ConfigError, ModelFileError
+from sdsef.modelfile import read_model_file
+
+__all__ = ["RuntimePolicy", "load", "POTENTIALS", "METHODS"]
+
+POTENTIALS = ("l2", "soft-l2", "quadratic")
+METHODS = ("euler", "rk4")
+
+# -- sin and cos together, for whole arrays -----------------------------------
+#
+# θ = q·π + r with q = rint(θ/π) and |r| ≤ π/2; then sin θ = (−1)^q sin r and
+# cos θ = (−1)^q cos r, with sin r, cos r from their Taylor series to degree 23
+# and 22 (remainder < 2e-18 on |r| ≤ π/2). π is split into PI_HI, which has 33
+# significant bits so that q·PI_HI is exact for |q| < 2^20, and PI_LO, the
+# double nearest π − PI_HI: r is then exact to rounding for |θ| ≤ SINCOS_LIMIT.
+# Outside that range (or for non-finite θ) np.sin and np.cos are used instead.
+# The C export (sdsef.export_c) emits the same algorithm with the same constants.
+
+_PI_DIGITS = "3.14159265358979323846264338327950288419716939937510582097494459230781640628620899"
+
+
+def _pi_split() -> tuple[float, float]:
+    with localcontext() as ctx:
+        ctx.prec = 80
+        pi = Decimal(_PI_DIGITS)
+        hi_bits = np.float64(float(pi)).view(np.uint64) & np.uint64(~((1 << 20) - 1) & ((1 << 64) - 1))
+        hi = float(hi_bits.view(np.float64))
+        lo = float(pi - Decimal(hi))
+    return hi, lo
+
+
+PI_HI, PI_LO = _pi_split()
+INV_PI = 1.0 / math.pi
+SINCOS_LIMIT = 1e5
+# Horner coefficients, innermost first: sin r = r·Σ_k S_k r^{2k}, cos r = Σ_k C_k r^{2k}.
+SIN_COEFFS = tuple((-1.0) ** k / math.factorial(2 * k + 1) for k in range(11, -1, -1))
+COS_COEFFS = tuple((-1.0) ** k / math.factorial(2 * k) for k in range(11, -1, -1))
+_RINT_MAGIC = 6755399441055744.0  # 1.5·2^52: (x + M) − M rounds x to an integer, ties to even
+
+
+def _sincos(theta: np.ndarray, want_sin: bool = True) -> tuple[np.ndarray | None, np.ndarray]:
+    """``(sin θ, cos θ)`` of a float64 array, both from one range reduction.
+
+    Accurate to ~3e-16 absolute (the same as ``np.sin``/``np.cos`` to within a
+    couple of ulps). With ``want_sin=False`` the sine is skipped (returns None).
+    """
+    lo, hi = theta.min(initial=0.0), theta.max(initial=0.0)
+    if not (-SINCOS_LIMIT <= lo and hi <= SINCOS_LIMIT):  # also catches NaN
+        return (np.sin(theta) if want_sin else None), np.cos(theta)
+    q = theta * INV_PI
+    np.rint(q, out=q)
+    r = q * PI_HI
+    np.subtract(theta, r, out=r)
+    tmp = q * PI_LO
+    r -= tmp
+    r2 = np.multiply(r, r)
+    # The sign (−1)^q = 1 − 2·|q − 2·rint(q/2)|.
+    np.multiply(q, 0.5, out=tmp)
+    np.rint(tmp, out=tmp)
+    tmp *= -2.0
+    tmp += q
+    np.abs(tmp, out=tmp)
+    tmp *= -2.0
+    tmp += 1.0
+    c = np.full_like(r2, COS_COEFFS[0])
+    for coef in COS_COEFFS[1:]:
+        c *= r2
+        c += coef
+    c *= tmp
+    if not want_sin:
+        return None, c
+    s = np.full_like(r2, SIN_COEFFS[0])
+    for coef in SIN_COEFFS[1:]:
+        s *= r2
+        s += coef
+    s *= r
+    s *= tmp
+    return s, c
+
+
+# -- the model, arranged for evaluation ---------------------------------------
+
+
+class _Layer(NamedTuple):
+    """One coupling layer: z_b ← z_b ⊙ exp(s(z_a)) + t(z_a), z_a = z[a0:a1], z_b = z[b0:b1]."""
+
+    a0: int
+    a1: int
+    b0: int
+    b1: int
+    frequencies: np.ndarray  # A [m, d]
+    phases: np.ndarray  # b [m]
+    scale_weights: np.ndarray  # √(2/m)·W_s [n_b, m]
+    shift_weights: np.ndarray  # √(2/m)·W_t [n_b, m]
+    # single-state path
+    angle_matrix: np.ndarray  # [2m] (d = 1) or [2m, d + 1] (bias column last)
+    angle_bias: np.ndarray | None  # [2m] (d = 1), else None
+    block: np.ndarray  # [2 n_b + 2 n_b d, 2m]
+    # batch path
+    frequencies_t: np.ndarray  # Aᵀ [d, m]
+    weights_t: np.ndarray  # [W_s; W_t]ᵀ [m, 2 n_b]
+    contracted_t: np.ndarray  # ([W_s; W_t] ⊗ A)ᵀ [m, 2 n_b d]
+
+    @property
+    def n_cond(self) -> int:
+        return self.a1 - self.a0
+
+    @property
+    def n_upd(self) -> int:
+        return self.b1 - self.b0
+
+    @property
+    def n_features(self) -> int:
+        return self.phases.shape[0]
+
+
+def _frozen(a) -> np.ndarray:
+    a = np.ascontiguousarray(a, dtype=np.float64)
+    a.setflags(write=False)
+    return a
+
+
+def _make_layer(n_dim: int, split: int, flip: bool, A, b, Ws, Wt) -> _Layer:
+    if flip:
+        a0, a1, b0, b1 = split, n_dim, 0, split
+    else:
+        a0, a1, b0, b1 = 0, split, split, n_dim
+    d, nb = a1 - a0, b1 - b0
+    m = b.shape[0]
+    amp = math.sqrt(2.0 / m)
+    Ws, Wt = amp * Ws, amp * Wt
+    W = np.concatenate([Ws, Wt])  # [2nb, m]
+    # contracted[k, i, j] = W[k, j]·A[j, i]: the backward pass's [W_s; W_t] diag(sin θ) A.
+    contracted = (W[:, None, :] * A.T[None, :, :]).reshape(2 * nb * d, m)
+    block = np.zeros((2 * nb + 2 * nb * d, 2 * m))
+    block[: 2 * nb, :m] = W
+    block[2 * nb :, m:] = contracted
+    angle_phases = np.concatenate([b + 0.5 * math.pi, b])  # sin(θ + π/2) = cos θ
+    if d == 1:
+        angle_matrix, angle_bias = np.concatenate([A[:, 0], A[:, 0]]), angle_phases
+    else:
+        angle_matrix = np.concatenate([np.concatenate([A, A]), angle_phases[:, None]], axis=1)
+        angle_bias = None
+    return _Layer(
+        a0, a1, b0, b1,
+        frequencies=_frozen(A),
+        phases=_frozen(b),
+        scale_weights=_frozen(Ws),
+        shift_weights=_frozen(Wt),
+        angle_matrix=_frozen(angle_matrix),
+        angle_bias=None if angle_bias is None else _frozen(angle_bias),
+        block=_frozen(block),
+        frequencies_t=_frozen(A.T),
+        weights_t=_frozen(W.T),
+        contracted_t=_frozen(contracted.T),
+    )
+
+
+class _Speed(NamedTuple):
+    """α(x_n) = exp(w·φ(x_n) + c), with √(2/m) folded into ``weights``."""
+
+    frequencies: np.ndarray  # [m, n]
+    phases: np.ndarray  # [m]
+    weights: np.ndarray  # [m]
+    bias: float
+    angle_matrix: np.ndarray  # [m, n + 1] (bias column last)
+    frequencies_t: np.ndarray  # [n, m]
+
+
+_CHUNK = 64  # rows of a batch evaluated together (their [chunk, m] temporaries stay in cache)
+
+
+def _require(arrays: dict, name: str, shape: tuple, where: str) -> np.ndarray:
+    if name not in arrays:
+        raise ModelFileError(f"{where}model lacks array {name!r}")
+    a = np.asarray(arrays[name], dtype=np.float64)
+    if a.shape != shape:
+        raise ModelFileError(f"{where}array {name!r} has shape {a.shape}, expected {shape}")
+    if not np.all(np.isfinite(a)):
+        raise ModelFileError(f"{where}array {name!r} holds non-finite values")
+    return a
+
+
+def _positive_finite(value, what: str) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{what} must be a number, got {value!r}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise ConfigError(f"{what} must be a finite number > 0, got {value!r}")
+    return v
+
+
+class RuntimePolicy:
+    """A saved SDS-EF policy evaluated with numpy in float64.
+
+    Build it with :func:`load` or ``RuntimePolicy(header, arrays)`` (the output
+    of :func:`sdsef.modelfile.read_model_file`). All positions and velocities
+    are in data units; see the module docstring for the field.
+    """
+
+    __slots__ = (
+        "_header", "_arrays", "_n", "_potential", "_eps2", "_layers", "_speed",
+        "_scale", "_goal_n", "_goal", "_latent_goal", "_k", "_max_speed",
+        "_fast", "_goal_list", "_goal_n_list", "_scale_list", "_latent_list",
+        "_sp_angle", "_sp_w", "_sp_b",
+    )
+
+    def __init__(self, header: dict, arrays: dict, *, goal=None, speed_factor: float = 1.0,
+                 max_speed: float | None = None, _where: str = ""):
+        where = _where
+        try:
+            model = header["model"]
+            n = int(model["n_dim"])
+            potential = str(model["potential"])
+            epsilon = float(model["epsilon"])
+            layer_meta = [(int(l["split"]), bool(l["flip"])) for l in model["layers"]]
+            has_speed = bool(model["speed"])
+        except (KeyError, TypeError, ValueError) as e:
+            raise ModelFileError(f"{where}model header lacks or garbles the model structure ({e})") from None
+        if n < 1:
+            raise ModelFileError(f"{where}model dimension must be >= 1, got {n}")
+        if potential not in POTENTIALS:
+            raise ModelFileError(f"{where}unknown potential {potential!r}; this sdsef knows {', '.join(POTENTIALS)}")
+        if not layer_meta:
+            raise ModelFileError(f"{where}model has no coupling layers")
+        set_ = object.__setattr__
+        set_(self, "_header", header)
+        set_(self, "_arrays", arrays)
+        set_(self, "_n", n)
+        set_(self, "_potential", potential)
+        set_(self, "_eps2", epsilon * epsilon)
+
+        scale = _require(arrays, "scale", (n,), where)
+        if "goal_normalized" in arrays or "offset" not in arrays:
+            file_goal = _require(arrays, "goal", (n,), where)
+            goal_n = _require(arrays, "goal_normalized", (n,), where)
+        else:
+            # Early files stored the normalised goal as "goal" and an offset
+            # (x_n = x * scale + offset) instead of "goal_normalized".
+            goal_n = _require(arrays, "goal", (n,), where)
+            offset = _require(arrays, "offset", (n,), where)
+            file_goal = (goal_n - offset) / scale
+        if not np.all(scale != 0):
+            raise ModelFileError(f"{where}array 'scale' has a zero entry")
+
+        layers = []
+        for k, (split, flip) in enumerate(layer_meta):
+            if not 0 < split < n:
+                raise ModelFileError(f"{where}layer {k}: split {split} is outside 1..{n - 1}")
+            d = (n - split) if flip else split
+            if f"layer{k}.phases" not in arrays:
+                raise ModelFileError(f"{where}model lacks array 'layer{k}.phases'")
+            m = int(np.shape(arrays[f"layer{k}.phases"])[0])
+            A = _require(arrays, f"layer{k}.frequencies", (m, d), where)
+            b = _require(arrays, f"layer{k}.phases", (m,), where)
+            Ws = _require(arrays, f"layer{k}.scale_weights", (n - d, m), where)
+            Wt = _require(arrays, f"layer{k}.shift_weights", (n - d, m), where)
+            layers.append(_make_layer(n, split, flip, A, b, Ws, Wt))
+        set_(self, "_layers", tuple(layers))
+        set_(self, "_fast", tuple(
+            (L.a0, L.a1, L.b0, L.b1, L.n_upd, L.n_cond, L.angle_matrix, L.angle_bias, L.block)
+            for L in layers
+        ))
+
+        speed = None
+        if has_speed:
+            if "speed.phases" not in arrays:
+                raise ModelFileError(f"{where}model lacks array 'speed.phases'")
+            m = int(np.shape(arrays["speed.phases"])[0])
+            A = _require(arrays, "speed.frequencies", (m, n), where)
+            b = _require(arrays, "speed.phases", (m,), where)
+            w = _require(arrays, "speed.weights", (m,), where) * math.sqrt(2.0 / m)
+            c = float(_require(arrays, "speed.bias", (), where))
+            speed = _Speed(_frozen(A), _frozen(b), _frozen(w), c,
+                           _frozen(np.concatenate([A, b[:, None]], axis=1)), _frozen(A.T))
+        set_(self, "_speed", speed)
+        set_(self, "_sp_angle", None if speed is None else speed.angle_matrix)
+        set_(self, "_sp_w", None if speed is None else speed.weights)
+        set_(self, "_sp_b", 0.0 if speed is None else speed.bias)
+
+        if goal is None:
+            goal = file_goal
+        else:
+            goal = self._check_point(goal, "goal")
+        set_(self, "_scale", _frozen(scale))
+        set_(self, "_goal_n", _frozen(goal_n))
+        set_(self, "_goal", _frozen(goal))
+        set_(self, "_goal_list", goal.tolist())
+        set_(self, "_goal_n_list", goal_n.tolist())
+        set_(self, "_scale_list", scale.tolist())
+        set_(self, "_k", _positive_finite(speed_factor, "speed factor"))
+        set_(self, "_max_speed", None if max_speed is None else _positive_finite(max_speed, "max_speed"))
+        latent = self._forward1(goal_n.tolist())[0]
+        set_(self, "_latent_list", latent)
+        set_(self, "_latent_goal", _frozen(latent))
+
+    # -- construction -------------------------------------------------------
+    @classmethod
+    def from_file(cls, path: str | os.PathLike) -> "RuntimePolicy":
+        header, arrays = read_model_file(path)
+        return cls(header, arrays, _where=f"{path}: ")
+
+    def _replace(self, **changes) -> "RuntimePolicy":
+        kwargs = dict(goal=self._goal, speed_factor=self._k, max_speed=self._max_speed)
+        kwargs.update(changes)
+        return RuntimePolicy(self._header, self._arrays, **kwargs)
+
+    def with_goal(self, goal) -> "RuntimePolicy":
+        """The field translated rigidly so that its attractor is ``goal`` (data units).
+
+        f_g(x) = f(x − g + x*): the shape of every path and the speed along it
+        are preserved, and so is global stability.
+        """
+        return self._replace(goal=self._check_point(goal, "goal"))
+
+    def with_speed(self, factor: float) -> "RuntimePolicy":
+        """The field times ``factor`` > 0 (on top of any factor already set).
+
+        The paths are the same, traversed ``factor`` times faster.
+        """
+        return self._replace(speed_factor=self._k * _positive_finite(factor, "speed factor"))
+
+    def with_max_speed(self, max_speed: float | None) -> "RuntimePolicy":
+        """Clamp ‖ẋ‖ (data units / s) to ``max_speed`` (None: no clamp).
+
+        Velocities above the limit are scaled down by a positive factor, which
+        keeps V decreasing along every path: the policy stays globally stable.
+        """
+        return self._replace(max_speed=None if max_speed is None else _positive_finite(max_speed, "max_speed"))
+
+    def __setattr__(self, name, value):
+        raise AttributeError(f"RuntimePolicy is immutable; use with_goal / with_speed / with_max_speed")
+
+    def __repr__(self) -> str:
+        extra = f", speed_factor={self._k:g}" if self._k != 1.0 else ""
+        if self._max_speed is not None:
+            extra += f", max_speed={self._max_speed:g}"
+        return (f"RuntimePolicy(n_dim={self._n}, layers={len(self._layers)}, "
+                f"potential={self._potential!r}, goal={self._goal.tolist()}{extra})")
+
+    # -- properties ---------------------------------------------------------
+    @property
+    def n_dim(self) -> int:
+        return self._n
+
+    @property
+    def goal(self) -> np.ndarray:
+        """The attractor, data units."""
+        return self._goal.copy()
+
+    @property
+    def speed_factor(self) -> float:
+        return self._k
+
+    @property
+    def max_speed(self) -> float | None:
+        return self._max_speed
+
+    @property
+    def potential_name(self) -> str:
+        return self._potential
+
+    @property
+    def epsilon(self) -> float:
+        return math.sqrt(self._eps2)
+
+    @property
+    def header(self) -> dict:
+        return dict(self._header)
+
+    @property
+    def n_layers(self) -> int:
+        return len(self._layers)
+
+    # -- input checking -----------------------------------------------------
+    def _check_point(self, value, what: str) -> np.ndarray:
+        try:
+            a = np.array(value, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"{what} must be a vector of {self._n} numbers, got {value!r}") from None
+        if a.shape != (self._n,):
+            raise ValueError(f"{what} must have shape ({self._n},), got shape {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"{what} must be finite, got {a.tolist()}")
+        return a
+
+    def _as_states(self, x) -> np.ndarray:
+        x = np.asarray(x, dtype=np.float64)
+        n = self._n
+        if x.ndim == 1 and x.shape[0] == n:
+            return x
+        if x.ndim == 2 and x.shape[1] == n:
+            return x
+        raise ValueError(
+            f"expected a state of shape ({n},) or a batch of shape (B, {n}) for this "
+            f"{n}-D policy, got shape {x.shape}"
+        )
+
+    # -- single state, Python floats around the m-sized numpy work ----------
+    def _forward1(self, z: list) -> tuple[list, list]:
+        """ψ(z) for one normalised state (a list), and what the backward sweep needs."""
+        exp, dot, sin = math.exp, np.dot, np.sin
+        tape = []
+        for a0, a1, b0, b1, nb, d, angle, angle_bias, block in self._fast:
+            if d == 1:
+                th = angle * z[a0]
+                th += angle_bias
+            else:
+                th = dot(angle, np.array(z[a0:a1] + [1.0]))
+            sin(th, out=th)
+            r = dot(block, th).tolist()
+            zb = z[b0:b1]
+            e = [exp(s) for s in r[:nb]]
+            new = [zj * ej + tj for zj, ej, tj in zip(zb, e, r[nb : 2 * nb])]
+            tape.append((zb, e, r[2 * nb :]))
+            z = z[:b0] + new + z[b1:]
+        return z, tape
+
+    def _backward1(self, v: list, tape: list) -> list:
+        """J_ψ⁻¹ v, layer by layer backwards."""
+        for (a0, a1, b0, b1, nb, d, *_), (zb, e, M) in zip(reversed(self._fast), reversed(tape)):
+            if d == 1:
+                va = v[a0]
+                q = [mk * va for mk in M]
+            else:
+                va = v[a0:a1]
+                q = [sum(map(mul, M[k * d : (k + 1) * d], va)) for k in range(2 * nb)]
+            new = [
+                (vj + qt) / ej + zj * qs
+                for vj, qt, ej, zj, qs in zip(v[b0:b1], q[nb:], e, zb, q[:nb])
+            ]
+            v = v[:b0] + new + v[b1:]
+        return v
+
+    def _normalize1(self, x: np.ndarray) -> list:
+        return [(xi - gi) * si + ni for xi, gi, si, ni in
+                zip(x.tolist(), self._goal_list, self._scale_list, self._goal_n_list)]
+
+    def _velocity1(self, x: np.ndarray) -> np.ndarray:
+        xn = self._normalize1(x)
+        if xn == self._goal_n_list:
+            return np.zeros(self._n)
+        y, tape = self._forward1(xn)
+        r = [yi - gi for yi, gi in zip(y, self._latent_list)]
+        pot = self._potential
+        if pot == "quadratic":
+            g = r
+        else:
+            norm = math.sqrt(sum(ri * ri for ri in r) + (self._eps2 if pot == "soft-l2" else 0.0))
+            if norm == 0.0:
+                return np.zeros(self._n)
+            g = [ri / norm for ri in r]
+        u = self._backward1(g, tape)
+        alpha = 1.0
+        if self._sp_angle is not None:
+            th = np.dot(self._sp_angle, np.array(xn + [1.0]))
+            np.cos(th, out=th)
+            alpha = math.exp(float(np.dot(self._sp_w, th)) + self._sp_b)
+        coef = -self._k * alpha
+        v = [coef * ui / si for ui, si in zip(u, self._scale_list)]
+        if self._max_speed is not None:
+            norm = math.sqrt(sum(vi * vi for vi in v))
+            if norm > self._max_speed:
+                f = self._max_speed / norm
+                v = [vi * f for vi in v]
+        return np.array(v)
+
+    # -- batches --------------------------------------------------------------
+    def _forward_batch(self, Z: np.ndarray) -> tuple[np.ndarray, list]:
+        tape = []
+        for L in self._layers:
+            Za = Z[:, L.a0 : L.a1]
+            if L.n_cond == 1:
+                th = Za * L.frequencies_t[0]
+            else:
+                th = Za @ L.frequencies_t
+            th += L.phases
+            sn, cs = _sincos(th)
+            st = cs @ L.weights_t
+            M = sn @ L.contracted_t
+            nb = L.n_upd
+            e = np.exp(st[:, :nb])
+            zb = Z[:, L.b0 : L.b1]
+            tape.append((zb, e, M))
+            Z = Z.copy()
+            Z[:, L.b0 : L.b1] = zb * e + st[:, nb:]
+        return Z, tape
+
+    def _backward_batch(self, V: np.ndarray, tape: list) -> np.ndarray:
+        for L, (zb, e, M) in zip(reversed(self._layers), reversed(tape)):
+            nb, d = L.n_upd, L.n_cond
+            va = V[:, L.a0 : L.a1]
+            if d == 1:
+                q = M * va
+            else:
+                q = np.einsum("bki,bi->bk", M.reshape(-1, 2 * nb, d), va)
+            V = V.copy()
+            V[:, L.b0 : L.b1] = (V[:, L.b0 : L.b1] + q[:, nb:]) / e + zb * q[:, :nb]
+        return V
+
+    def _alpha_batch(self, Z: np.ndarray) -> np.ndarray:
+        if self._speed is None:
+            return np.ones(Z.shape[0])
+        th = Z @ self._speed.frequencies_t
+        th += self._speed.phases
+        _, cs = _sincos(th, want_sin=False)
+        return np.exp(cs @ self._speed.weights + self._speed.bias)
+
+    def _velocity_chunk(self, X: np.ndarray) -> np.ndarray:
+        dX = X - self._goal
+        Z = dX * self._scale + self._goal_n
+        Y, tape = self._forward_batch(Z)
+        R = Y - self._latent_goal
+        if self._potential == "quadratic":
+            G = R
+        else:
+            sq = np.einsum("bi,bi->b", R, R)
+            if self._potential == "soft-l2":
+                sq += self._eps2
+            norm = np.sqrt(sq)[:, None]
+            G = np.divide(R, norm, out=np.zeros_like(R), where=norm > 0.0)
+        U = self._backward_batch(G, tape)
+        coef = (-self._k) * self._alpha_batch(Z)
+        V = coef[:, None] * U / self._scale
+        V[~np.any(dX != 0.0, axis=1)] = 0.0
+        if self._max_speed is not None:
+            norm = np.sqrt(np.einsum("bi,bi->b", V, V))
+            over = norm > self._max_speed
+            if np.any(over):
+                V[over] *= (self._max_speed / norm[over])[:, None]
+        return V
+
+    def _batched(self, fn, X: np.ndarray, out_shape) -> np.ndarray:
+        out = np.empty(out_shape)
+        for i in range(0, X.shape[0], _CHUNK):
+            out[i : i + _CHUNK] = fn(X[i : i + _CHUNK])
+        return out
+
+    # -- the public evaluation ------------------------------------------------
+    def velocity(self, x) -> np.ndarray:
+        """ẋ = f(x) for a state ``[n]`` or a batch ``[B, n]`` (data units; result data units / s)."""
+        x = self._as_states(x)
+        if x.ndim == 1:
+            return self._velocity1(x)
+        return self._batched(self._velocity_chunk, x, x.shape)
+
+    __call__ = velocity
+
+    def _potential_chunk(self, X: np.ndarray) -> np.ndarray:
+        dX = X - self._goal
+        Y, _ = self._forward_batch(dX * self._scale + self._goal_n)
+        R = Y - self._latent_goal
+        sq = np.einsum("bi,bi->b", R, R)
+        if self._potential == "l2":
+            V = np.sqrt(sq)
+        elif self._potential == "soft-l2":
+            V = np.sqrt(sq + self._eps2)
+        else:
+            V = 0.5 * sq
+        V[~np.any(dX != 0.0, axis=1)] = self._potential_at_goal()
+        return V
+
+    def _potential_at_goal(self) -> float:
+        return math.sqrt(self._eps2) if self._potential == "soft-l2" else 0.0
+
+    def potential(self, x) -> np.ndarray | float:
+        """V(x) = Φ(ψ(x_n) − ψ(x*_n)) for ``[n]`` (a float) or ``[B, n]`` (``[B]``).
+
+        V has its minimum at the goal and decreases along every path of the
+        field (it lives in latent units, which are normalised data units).
+        """
+        x = self._as_states(x)
+        if x.ndim == 1:
+            xn = self._normalize1(x)
+            if xn == self._goal_n_list:
+                return self._potential_at_goal()
+            y, _ = self._forward1(xn)
+            sq = sum((yi - gi) ** 2 for yi, gi in zip(y, self._latent_list))
+            if self._potential == "l2":
+                return math.sqrt(sq)
+            if self._potential == "soft-l2":
+                return math.sqrt(sq + self._eps2)
+            return 0.5 * sq
+        return self._batched(self._potential_chunk, x, x.shape[:1])
+
+    # -- integration ----------------------------------------------------------
+    def step(self, x, dt: float, method: str = "euler") -> np.ndarray:
+        """One step of explicit Euler (``x + dt·f(x)``) or classic RK4 from ``x`` ``[n]`` or ``[B, n]``."""
+        x = self._as_states(x)
+        dt = _positive_finite(dt, "dt")
+        if method == "euler":
+            return x + dt * self.velocity(x)
+        if method == "rk4":
+            f = self.velocity
+            k1 = f(x)
+            k2 = f(x + 0.5 * dt * k1)
+            k3 = f(x + 0.5 * dt * k2)
+            k4 = f(x + dt * k3)
+            return x + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        raise ConfigError(f"unknown integration method {method!r}; choose {' or '.join(METHODS)}")
+
+    def rollout(self, x0, dt: float, steps: int | None = None, *, until_goal: float | None = None,
+                max_steps: int = 100_000, method: str = "euler") -> np.ndarray:
+        """Integrate from ``x0`` and return the path.
+
+        Args:
+            x0: the start ``[n]`` (the path is ``[T + 1, n]``) or starts ``[B, n]``
+                (the paths are ``[T + 1, B, n]``; a start that reached the goal
+                radius stays where it entered it).
+            dt: the time step, seconds.
+            steps: the number of steps; None: as many as needed to reach the
+                goal radius, at most ``max_steps``.
+            until_goal: stop (each start) once it is within this distance of the
+                goal (data units); None: never stop early.
+            method: ``"euler"`` or ``"rk4"``.
+        """
+        x = self._as_states(x0).copy()
+        dt = _positive_finite(dt, "dt")
+        if method not in METHODS:
+            raise ConfigError(f"unknown integration method {method!r}; choose {' or '.join(METHODS)}")
+        if steps is None:
+            if until_goal is None:
+                raise ConfigError("rollout needs steps, until_goal, or both")
+            n_steps = int(max_steps)
+        else:
+            n_steps = int(steps)
+        if n_steps < 0:
+            raise ConfigError(f"steps must be >= 0, got {n_steps}")
+        radius = None if until_goal is None else _positive_finite(until_goal, "until_goal")
+        goal = self._goal
+        path = [x.copy()]
+        if x.ndim == 1:
+            for _ in range(n_steps):
+                if radius is not None and math.dist(x.tolist(), self._goal_list) <= radius:
+                    break
+                x = self.step(x, dt, method)
+                path.append(x)
+            return np.array(path)
+        active = np.ones(x.shape[0], bool)
+        for _ in range(n_steps):
+            if radius is not None:
+                active &= np.linalg.norm(x - goal, axis=1) > radius
+                if not active.any():
+                    break
+            x = x.copy()
+            x[active] = self.step(x[active], dt, method)
+            path.append(x)
+        return np.array(path)
+
+
+def load(path: str | os.PathLike) -> RuntimePolicy:
+    """Load a ``.sdsef`` model file for numpy inference (no JAX needed)."""
+    return RuntimePolicy.from_file(path)
