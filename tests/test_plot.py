@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import jax
 import matplotlib.image
 import numpy as np
 import pytest
@@ -21,6 +22,7 @@ from sdsef.plot import (
 )
 
 CONFIG = FitConfig(model=ModelConfig(n_layers=2, n_features=16))
+RES = 31  # one grid size throughout, so the grid evaluation compiles once
 
 
 def _demos(n_dim: int, n_demos: int = 3, length: int = 40, seed: int = 0) -> Demonstrations:
@@ -39,6 +41,19 @@ def _demos(n_dim: int, n_demos: int = 3, length: int = 40, seed: int = 0) -> Dem
 def case2d():
     demos = _demos(2)
     return initial_policy(demos, CONFIG), demos
+
+
+@pytest.fixture(scope="module")
+def ax2d(case2d):
+    policy, demos = case2d
+    return plot_policy_2d(policy, demos, resolution=RES, title="my title")
+
+
+@pytest.fixture(scope="module")
+def case3d():
+    demos = _demos(3)
+    policy = initial_policy(demos, CONFIG)
+    return policy, demos, plot_policy_nd(policy, demos)
 
 
 def _check_png(path, min_side: int = 200) -> np.ndarray:
@@ -63,33 +78,32 @@ def test_field_on_grid_matches_pointwise_evaluation(case2d):
     assert xs.shape == ys.shape == (7,)
     assert potential.shape == (7, 7) and velocity.shape == (7, 7, 2)
     # Index [i_x2, i_x1], as pcolormesh/contour/streamplot expect.
-    for i, j in [(0, 0), (2, 5), (6, 1), (6, 6)]:
-        x = np.array([xs[j], ys[i]], dtype=np.float32)
-        np.testing.assert_allclose(potential[i, j], policy.potential_value(x), rtol=1e-5, atol=1e-6)
-        np.testing.assert_allclose(velocity[i, j], policy(x), rtol=1e-5, atol=1e-5)
+    rows, cols = np.array([0, 2, 6, 6]), np.array([0, 5, 1, 6])
+    x = np.stack([xs[cols], ys[rows]], axis=-1).astype(np.float32)
+    reference = jax.jit(lambda p, x: (p.potential_value(x), p(x)))(policy, x)
+    np.testing.assert_allclose(potential[rows, cols], reference[0], rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(velocity[rows, cols], reference[1], rtol=1e-5, atol=1e-5)
 
 
-def test_heat_map_is_lowest_at_the_goal(case2d):
+def test_heat_map_is_lowest_at_the_goal(case2d, ax2d):
     policy, demos = case2d
-    ax = plot_policy_2d(policy, demos, resolution=41)
-    mesh = ax.collections[0]
-    potential = np.asarray(mesh.get_array()).reshape(41, 41)
+    potential = np.asarray(ax2d.collections[0].get_array()).reshape(RES, RES)
     i, j = np.unravel_index(np.argmin(potential), potential.shape)
     lo, hi = demos.bounds()
     span = hi - lo
-    xs = np.linspace(lo[0] - 0.1 * span[0], hi[0] + 0.1 * span[0], 41)
-    ys = np.linspace(lo[1] - 0.1 * span[1], hi[1] + 0.1 * span[1], 41)
+    xs = np.linspace(lo[0] - 0.1 * span[0], hi[0] + 0.1 * span[0], RES)
+    ys = np.linspace(lo[1] - 0.1 * span[1], hi[1] + 0.1 * span[1], RES)
+    cell = 1.2 * span / (RES - 1)  # the grid spacing, with the margin
     goal = np.asarray(policy.goal)
-    assert abs(xs[j] - goal[0]) <= span[0] * 1.2 / 40
-    assert abs(ys[i] - goal[1]) <= span[1] * 1.2 / 40
+    assert abs(xs[j] - goal[0]) <= cell[0] and abs(ys[i] - goal[1]) <= cell[1]
 
 
 # -- the 2-D figure ----------------------------------------------------------
 
 
-def test_2d_figure_labels_legend_and_curves(case2d):
-    policy, demos = case2d
-    ax = plot_policy_2d(policy, demos, resolution=50, title="my title")
+def test_2d_figure_labels_legend_and_curves(case2d, ax2d):
+    _, demos = case2d
+    ax = ax2d
     assert isinstance(ax.figure, Figure)
     assert "cm" in ax.get_xlabel() and "x1" in ax.get_xlabel()
     assert "cm" in ax.get_ylabel() and "x2" in ax.get_ylabel()
@@ -110,7 +124,7 @@ def test_2d_figure_labels_legend_and_curves(case2d):
 def test_2d_given_reproductions_are_drawn_as_given(case2d):
     policy, demos = case2d
     reps = [t[::-1] + 0.5 for t in demos.trajectories[:2]]
-    ax = plot_policy_2d(policy, demos, resolution=30, reproductions=reps, colorbar=False, legend=False)
+    ax = plot_policy_2d(policy, demos, resolution=RES, reproductions=reps, colorbar=False, legend=False)
     drawn = _gid_lines(ax, "reproduction")
     assert len(drawn) == 2
     for line, rep in zip(drawn, reps):
@@ -123,13 +137,13 @@ def test_2d_draws_into_a_given_axes(case2d):
     policy, demos = case2d
     fig = Figure()
     ax = fig.add_subplot()
-    assert plot_policy_2d(policy, demos, ax, resolution=20) is ax
+    assert plot_policy_2d(policy, demos, ax, resolution=RES) is ax
 
 
 def test_plot_policy_2d_png(case2d, tmp_path):
     policy, demos = case2d
     path = tmp_path / "sub" / "policy.png"
-    assert plot_policy(policy, demos, path, resolution=60) == str(path)
+    assert plot_policy(policy, demos, path, resolution=RES) == str(path)
     _check_png(path)
     assert sorted(p.name for p in path.parent.iterdir()) == ["policy.png"]  # no temp file left
 
@@ -144,7 +158,7 @@ def test_plot_policy_is_atomic(case2d, tmp_path, monkeypatch):
 
     monkeypatch.setattr(Figure, "savefig", fail)
     with pytest.raises(RuntimeError):
-        plot_policy(policy, demos, path, resolution=20)
+        plot_policy(policy, demos, path, resolution=RES)
     assert path.read_bytes() == b"old"
     assert [p.name for p in tmp_path.iterdir()] == ["policy.png"]
 
@@ -163,10 +177,8 @@ def test_dimension_mismatch_is_a_data_error(case2d):
 # -- n-D figures -------------------------------------------------------------
 
 
-def test_3d_figure(tmp_path):
-    demos = _demos(3)
-    policy = initial_policy(demos, CONFIG)
-    fig = plot_policy_nd(policy, demos, perturbed_starts=4)
+def test_3d_figure(case3d, tmp_path):
+    policy, demos, fig = case3d
     axes = fig.get_axes()
     (view,) = [ax for ax in axes if ax.name == "3d"]
     time_axes = [ax for ax in axes if ax.name != "3d"]
@@ -177,12 +189,12 @@ def test_3d_figure(tmp_path):
     assert time_axes[-1].get_xlabel() == "time [s]"
     assert "cm" in view.get_xlabel() and "cm" in view.get_ylabel() and "cm" in view.get_zlabel()
     perturbed = _gid_lines(view, "perturbed")
-    assert len(perturbed) == 4
-    # Three times the longest demo, and they end near the goal (the field is a straight line in).
+    assert len(perturbed) == 5
+    # Rolled out for three times the longest demo.
     assert all(len(line.get_data_3d()[0]) == 3 * max(demos.lengths) + 1 for line in perturbed)
     labels = [t.get_text() for t in view.get_legend().get_texts()]
     assert labels == ["demonstrations", "reproductions", "perturbed starts", "goal"]
-    _check_png(plot_policy(policy, demos, tmp_path / "p3.png", perturbed_starts=2))
+    _check_png(plot_policy(policy, demos, tmp_path / "p3.png"))
 
 
 def test_7d_figure_is_a_per_axis_grid(tmp_path):

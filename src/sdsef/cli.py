@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -260,12 +261,30 @@ def _default_model(name: str):
     return getattr(ModelConfig(), name)
 
 
+def _use_compilation_cache() -> None:
+    """Keep XLA's compiled programs on disk, so a second ``sdsef fit`` skips compiling.
+
+    Compiling the training step takes ~10 s on a 2-core CPU, a third of a
+    fit. The cache lives in ``$XDG_CACHE_HOME/sdsef/jax`` (default
+    ``~/.cache``); set ``SDSEF_NO_CACHE=1`` to do without it.
+    """
+    if os.environ.get("SDSEF_NO_CACHE"):
+        return
+    import jax
+
+    root = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    jax.config.update("jax_compilation_cache_dir", str(root / "sdsef" / "jax"))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.command is None:
         parser.print_help()
         return 2
+    if args.command != "shapes":
+        _use_compilation_cache()
     try:
         return args.func(args)
     except SdsefError as e:

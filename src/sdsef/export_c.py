@@ -12,8 +12,8 @@ functions are reentrant. It computes the same field as :mod:`sdsef.runtime`
 limit baked in: export ``policy.with_goal(g).with_speed(k)`` to get those.
 
 Each layer is a loop over its features: the angles θ = A z_a + b, then sin θ
-and cos θ together from one range reduction and two polynomials (the algorithm
-and constants of ``sdsef.runtime._sincos``; the loop has no branches, so
+and cos θ together from one range reduction and two polynomials (like
+``sdsef.runtime._sincos``, accurate to ~3e-16; the loop has no branches, so
 compilers vectorise it at ``-O2``), then the s, t accumulation. The sines are
 kept on the stack for the backward sweep J⁻¹v, which is one more pass over the
 features per layer and needs no transcendental function at all.
@@ -30,16 +30,7 @@ import numpy as np
 
 from sdsef import __version__
 from sdsef.modelfile import atomic_write_bytes
-from sdsef.runtime import (
-    COS_COEFFS,
-    INV_PI,
-    PI_HI,
-    PI_LO,
-    SIN_COEFFS,
-    SINCOS_LIMIT,
-    RuntimePolicy,
-    load,
-)
+from sdsef.runtime import SINCOS_LIMIT, RuntimePolicy, _pi_split, load
 
 __all__ = ["export_c"]
 
@@ -82,25 +73,39 @@ def _split_poly(var: str, coeffs) -> str:
     ])
 
 
+# The C code reduces by π/2 rather than π: polynomials of degree 15 and 16 instead
+# of 23 and 22 (Taylor remainder < 5e-17 on |r| <= π/4), and the quadrant is
+# applied by exact blends (one of the two products is zero). In C that is ~20%
+# faster than the numpy runtime's reduction, where whole-array selects cost more.
+PIO2_HI, PIO2_LO = _pi_split(2)
+SIN4_COEFFS = tuple((-1.0) ** k / math.factorial(2 * k + 1) for k in range(7, -1, -1))
+COS4_COEFFS = tuple((-1.0) ** k / math.factorial(2 * k) for k in range(8, -1, -1))
+
+
 def _sincos_function(p: str, m: int) -> str:
     return f"""\
-/* sin x[j] and cos x[j], j < {m}: x = q*pi + r with |r| <= pi/2, then the Taylor
-   series of sin r and cos r to degree 23 and 22 (error < 5e-16). Branch-free, so
-   the loop vectorises; |x| > {SINCOS_LIMIT:g} and non-finite x go to libm afterwards. */
+/* sin x[j] and cos x[j], j < {m}: x = q*pi/2 + r with |r| <= pi/4, the Taylor series of
+   sin r and cos r to degree 15 and 16, then the quadrant q mod 4 (error < 3e-16).
+   Branch-free, so the loop vectorises; |x| > {SINCOS_LIMIT:g} and non-finite x go to
+   libm afterwards. (x + M) - M with M = 1.5*2^52 rounds to an integer. */
 static void {p}_sincos_{m}(const double *restrict x, double *restrict s, double *restrict c)
 {{
     int j;
     for (j = 0; j < {m}; ++j) {{
-        const double q = (double)(x[j] * {_num(INV_PI)} + {_RINT_MAGIC}) - {_RINT_MAGIC};
-        const double r = (x[j] - q * {_num(PI_HI)}) - q * {_num(PI_LO)};
+        const double q = (double)(x[j] * {_num(2.0 / math.pi)} + {_RINT_MAGIC}) - {_RINT_MAGIC};
+        const double r = (x[j] - q * {_num(PIO2_HI)}) - q * {_num(PIO2_LO)};
         const double h = (double)(q * 0.5 + {_RINT_MAGIC}) - {_RINT_MAGIC};
-        const double sg = 1.0 - 2.0 * fabs(q - 2.0 * h); /* (-1)^q */
+        const double o = q - 2.0 * h; /* q = 2h + o, o in {{-1, 0, 1}} */
+        const double even = 1.0 - o * o;
+        const double hh = (double)(h * 0.5 + {_RINT_MAGIC}) - {_RINT_MAGIC};
+        const double sg = 1.0 - 2.0 * fabs(h - 2.0 * hh); /* (-1)^h */
         const double r2 = r * r;
         const double r4 = r2 * r2;
-{_split_poly("ps", SIN_COEFFS)}
-{_split_poly("pc", COS_COEFFS)}
-        s[j] = sg * (ps * r);
-        c[j] = sg * pc;
+{_split_poly("ps", SIN4_COEFFS)}
+{_split_poly("pc", COS4_COEFFS)}
+        const double sr = ps * r;
+        s[j] = sg * (even * sr + o * pc);
+        c[j] = sg * (even * pc - o * sr);
     }}
     for (j = 0; j < {m}; ++j) {{
         if (!(fabs(x[j]) <= {_num(SINCOS_LIMIT)})) {{
@@ -310,7 +315,7 @@ const double {p}_goal[{P}_DIM] = {{{", ".join(_num(g) for g in goal)}}};
     for (i = 0; i < {P}_DIM; ++i) u[i] /= norm;
 """
         value = "sqrt(sq)" if pot == "l2" else f"sqrt(sq + {_num(eps2)})"
-    at_goal = _num(math.sqrt(policy._eps2)) if pot == "soft-l2" else "0.0"
+    at_goal = _num(math.sqrt(policy._eps2)) if pot == "soft-l2" else "0.0"  # Φ(0)
 
     if speed is not None:
         ms = speed.phases.shape[0]

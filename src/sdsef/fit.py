@@ -9,6 +9,7 @@ padding) make the same step serve a batch of skills under ``vmap``.
 
 from __future__ import annotations
 
+import functools
 import sys
 import time
 from dataclasses import dataclass, field, replace
@@ -22,6 +23,7 @@ import optax
 from sdsef._pytree import combine, partition
 from sdsef.data.demos import Demonstrations, Normalizer
 from sdsef.errors import ConfigError, TrainingError
+from sdsef.metrics import trajectory_metrics
 from sdsef.model.features import FourierFeatures
 from sdsef.model.policy import ModelConfig, Policy
 
@@ -29,6 +31,8 @@ __all__ = ["FitConfig", "TrainingResult", "fit", "train"]
 
 LOSSES = ("mse", "smooth-l1")
 SCHEDULES = ("cosine", "constant")
+SELECTIONS = ("reproduction", "loss")
+PLATEAU_GAIN = 1e-3
 
 
 @dataclass(frozen=True)
@@ -44,7 +48,12 @@ class FitConfig:
         loss: ``"mse"`` (mean ‖ẋ − f(x)‖², the paper's) or ``"smooth-l1"`` (the authors' code).
         clip_norm: clip the gradient to this global norm (None: no clipping).
         batch_size: samples per step; None for full batch.
-        patience: stop when the best loss has not improved for this many steps (None: never).
+        patience: stop when the best loss has not improved by 0.1 % for this many steps
+            (None: never).
+        select: which of the parameters seen (every ``chunk`` steps) are
+            returned: ``"reproduction"``, those whose Euler rollouts from the
+            demos' starts reproduce the demos best (:func:`reproduction_score`),
+            or ``"loss"``, those of lowest training loss.
         seed: seeds the random features and the mini-batches: same seed, same model.
         chunk: steps between progress reports and early-stopping checks.
         progress: show a progress bar with the loss on stderr.
@@ -59,6 +68,7 @@ class FitConfig:
     clip_norm: float | None = 1.0
     batch_size: int | None = None
     patience: int | None = 300
+    select: str = "reproduction"
     seed: int = 0
     chunk: int = 50
     progress: bool = True
@@ -80,6 +90,8 @@ class FitConfig:
             raise ConfigError(f"batch_size must be >= 1 or None, got {self.batch_size}")
         if self.patience is not None and self.patience < 1:
             raise ConfigError(f"patience must be >= 1 or None, got {self.patience}")
+        if self.select not in SELECTIONS:
+            raise ConfigError(f"unknown select {self.select!r}; choose {' or '.join(SELECTIONS)}")
         if self.chunk < 1:
             raise ConfigError(f"chunk must be >= 1, got {self.chunk}")
 
@@ -92,6 +104,8 @@ class TrainingResult:
         policy: the policy with the lowest training loss seen.
         history: the training loss (mean over each ``chunk`` steps' batches).
         best_loss: the loss of ``policy`` on all samples (weight penalty included).
+        best_score: its selection score (``FitConfig.select``): the
+            :func:`reproduction_score` in data units, or the loss.
         n_steps: optimiser steps taken.
         seconds: wall time of the optimisation, compilation included.
         stop_reason: ``"steps"``, ``"plateau"`` or ``"non-finite"``.
@@ -100,6 +114,7 @@ class TrainingResult:
     policy: Policy
     history: tuple[float, ...]
     best_loss: float
+    best_score: float
     n_steps: int
     seconds: float
     stop_reason: str
@@ -146,12 +161,20 @@ def _optimizer(config: FitConfig) -> optax.GradientTransformation:
     return optax.chain(*clip, optax.adam(lr))
 
 
+class _Data(NamedTuple):
+    """The training data in normalised units: samples, and whole demos padded to one length."""
+
+    x: jax.Array  # [N, n] positions
+    v: jax.Array  # [N, n] velocities
+    w: jax.Array  # [N] 1 for a sample, 0 for padding
+    paths: jax.Array  # [D, T, n] demonstrations, each padded with its last point
+    mask: jax.Array  # [D, T] 1 on real samples
+    dt: jax.Array  # [] time step
+
+
 class _State(NamedTuple):
     trained: object
     opt_state: object
-    best: object
-    best_loss: jax.Array
-    last_improvement: jax.Array
     step: jax.Array
     key: jax.Array
     failed: jax.Array
@@ -161,9 +184,6 @@ def _init_state(trained, optimizer, key) -> _State:
     return _State(
         trained=trained,
         opt_state=optimizer.init(trained),
-        best=trained,
-        best_loss=jnp.asarray(jnp.inf, jnp.float32),
-        last_improvement=jnp.asarray(0),
         step=jnp.asarray(0),
         key=key,
         failed=jnp.asarray(False),
@@ -171,9 +191,10 @@ def _init_state(trained, optimizer, key) -> _State:
 
 
 def _make_step(config: FitConfig, optimizer):
-    """``step(state, fixed, x, v, w) -> (state, loss)``: one optimiser step."""
+    """``step(state, fixed, data) -> (state, loss)``: one optimiser step."""
 
-    def step(state: _State, fixed, x, v, w):
+    def step(state: _State, fixed, data: _Data):
+        x, v, w = data.x, data.v, data.w
         key, k_batch = jax.random.split(state.key)
         if config.batch_size is not None and config.batch_size < x.shape[0]:
             idx = jax.random.choice(k_batch, x.shape[0], (config.batch_size,), p=w / jnp.sum(w))
@@ -202,23 +223,50 @@ def _make_step(config: FitConfig, optimizer):
     return step
 
 
-def _make_tracker(config: FitConfig):
-    """``track(state, fixed, x, v, w) -> state``: keep the parameters of lowest full-data loss.
+def reproduce_normalized(policy: Policy, paths, dt):
+    """Euler rollouts ``[D, T, n]`` from the first point of each of ``paths`` ``[D, T, n]``.
 
-    The loss is measured on all samples, not on a mini-batch, so that the
+    Normalised units in and out; the paper's evaluation protocol (one step of
+    ``dt`` per demonstration sample).
+    """
+
+    def body(x, _):
+        x = x + dt * policy.velocity_normalized(x)
+        return x, x
+
+    _, xs = jax.lax.scan(body, paths[:, 0], None, length=paths.shape[1] - 1)
+    return jnp.concatenate([paths[:, :1], xs.swapaxes(0, 1)], axis=1)
+
+
+def _make_judge(config: FitConfig):
+    """``judge(trained, fixed, data) -> (loss, rollouts)`` on all the data.
+
+    Checkpoints are judged on all samples, not on a mini-batch, so that the
     parameters returned are the best ones and not the luckiest batch's.
     """
 
-    def track(state: _State, fixed, x, v, w):
-        total, _ = _loss(state.trained, fixed, x, v, w, config)
-        improved = jnp.isfinite(total) & (total < state.best_loss)
-        return state._replace(
-            best=_select(improved, state.trained, state.best),
-            best_loss=jnp.where(improved, total, state.best_loss),
-            last_improvement=jnp.where(improved, state.step, state.last_improvement),
-        )
+    def judge(trained, fixed, data: _Data):
+        total, _ = _loss(trained, fixed, data.x, data.v, data.w, config)
+        if config.select == "loss":
+            return total, None
+        return total, reproduce_normalized(combine(trained, fixed), data.paths, data.dt)
 
-    return track
+    return judge
+
+
+def reproduction_score(rollouts: np.ndarray, demos: Demonstrations, normalizer: Normalizer) -> float:
+    """Mean over demos of (RMSE + average DTW + Fréchet) / 3, in data units.
+
+    The three metrics the paper reports, on the training demonstrations; a
+    checkpoint that reproduces them better by all three scores lower.
+    """
+    total = 0.0
+    for path, demo in zip(normalizer.denormalize(np.asarray(rollouts, np.float64)), demos.trajectories):
+        path = path[: len(demo)]
+        if not np.all(np.isfinite(path)):
+            return float("inf")
+        total += sum(trajectory_metrics(path, demo).values()) / 3.0
+    return total / demos.n_demos
 
 
 def _select(cond, new, old):
@@ -228,12 +276,22 @@ def _select(cond, new, old):
 # -- data -------------------------------------------------------------------
 
 
-def training_arrays(demos: Demonstrations, normalizer: Normalizer):
-    """Normalised ``(x, ẋ)`` samples of all demonstrations, float32."""
+def training_data(demos: Demonstrations, normalizer: Normalizer) -> _Data:
+    """The demonstrations as normalised float32 arrays for :func:`train`."""
     x, v = demos.stacked()
-    return (
-        jnp.asarray(normalizer.normalize(x), jnp.float32),
-        jnp.asarray(normalizer.normalize_velocity(v), jnp.float32),
+    length = max(demos.lengths)
+    paths = np.stack(
+        [np.concatenate([t, np.repeat(t[-1:], length - len(t), axis=0)]) for t in demos.trajectories]
+    )
+    mask = np.arange(length)[None, :] < np.asarray(demos.lengths)[:, None]
+    f32 = lambda a: jnp.asarray(a, jnp.float32)
+    return _Data(
+        x=f32(normalizer.normalize(x)),
+        v=f32(normalizer.normalize_velocity(v)),
+        w=jnp.ones(len(x), jnp.float32),
+        paths=f32(normalizer.normalize(paths)),
+        mask=f32(mask),
+        dt=f32(demos.dt),
     )
 
 
@@ -244,6 +302,23 @@ def initial_policy(demos: Demonstrations, config: FitConfig) -> Policy:
 
 
 # -- the loop ---------------------------------------------------------------
+
+
+def _step_key(config: FitConfig) -> FitConfig:
+    # The fields that do not change the compiled step, set to one value so
+    # that fits differing only in them share one compilation.
+    return replace(config, seed=0, progress=False, chunk=1, patience=None)
+
+
+@functools.lru_cache(maxsize=16)
+def _compiled(config: FitConfig):
+    """``(optimizer, step, judge)`` for a configuration, jitted once per process.
+
+    One jitted step driven from Python rather than a ``lax.scan`` of steps:
+    XLA's CPU backend ran the scanned body several times slower.
+    """
+    optimizer = _optimizer(config)
+    return optimizer, jax.jit(_make_step(config, optimizer)), jax.jit(_make_judge(config))
 
 
 class _Progress:
@@ -274,18 +349,24 @@ def train(demos: Demonstrations, config: FitConfig | None = None) -> TrainingRes
     """
     config = config or FitConfig()
     policy = initial_policy(demos, config)
-    x, v = training_arrays(demos, policy.normalizer)
-    w = jnp.ones(x.shape[0], jnp.float32)
-
-    trained, fixed = partition(policy, trainable_mask(policy))
-    optimizer = _optimizer(config)
-    # One jitted step driven from Python: XLA's CPU backend runs a lax.scan
-    # body several times slower than the same step as its own program.
-    step = jax.jit(_make_step(config, optimizer))
-    track = jax.jit(_make_tracker(config))
-    state = track(_init_state(trained, optimizer, jax.random.PRNGKey(config.seed + 1)), fixed, x, v, w)
+    data = training_data(demos, policy.normalizer)
 
     start = time.perf_counter()
+    trained, fixed = partition(policy, trainable_mask(policy))
+    optimizer, step, judge = _compiled(_step_key(config))
+    state = _init_state(trained, optimizer, jax.random.PRNGKey(config.seed + 1))
+    best = _Best(trained)
+
+    def consider(state: _State) -> None:
+        loss, rollouts = judge(state.trained, fixed, data)
+        loss = float(loss)
+        if config.select == "loss":
+            score = loss
+        else:
+            score = reproduction_score(rollouts, demos, policy.normalizer)
+        best.consider(state.trained, score, loss, int(state.step))
+
+    consider(state)
     history: list[float] = []
     bar = _Progress(config.progress, config.steps, demos.name or "fit")
     stop_reason = "steps"
@@ -296,42 +377,58 @@ def train(demos: Demonstrations, config: FitConfig | None = None) -> TrainingRes
             n = min(config.chunk, config.steps - done)
             losses = []
             for _ in range(n):
-                state, loss = step(state, fixed, x, v, w)
+                state, loss = step(state, fixed, data)
                 losses.append(loss)
             done += n
-            state = track(state, fixed, x, v, w)
             loss = float(jnp.mean(jnp.stack(losses)))
             history.append(loss)
             bar.update(n, loss)
             if bool(state.failed):
                 stop_reason = "non-finite"
                 break
-            if config.patience is not None and int(state.step - state.last_improvement) >= config.patience:
+            consider(state)
+            if config.patience is not None and int(state.step) - best.last_gain >= config.patience:
                 stop_reason = "plateau"
                 break
     finally:
         bar.close()
     seconds = time.perf_counter() - start
 
-    if not np.isfinite(float(state.best_loss)):
+    if not np.isfinite(best.score):
         raise TrainingError(
-            f"{demos.name or 'fit'}: the loss was not finite from the first step; "
+            f"{demos.name or 'fit'}: no finite loss was reached; "
             "check the data's scale and the learning rate"
         )
     if stop_reason == "non-finite":
         print(
             f"sdsef: {demos.name or 'fit'}: the loss became non-finite at step {int(state.step)}; "
-            f"keeping the best parameters so far (loss {float(state.best_loss):.4g})",
+            f"keeping the best parameters so far (loss {best.loss:.4g})",
             file=sys.stderr,
         )
     return TrainingResult(
-        policy=combine(state.best, fixed),
+        policy=combine(best.trained, fixed),
         history=tuple(history),
-        best_loss=float(state.best_loss),
+        best_loss=best.loss,
+        best_score=best.score,
         n_steps=int(state.step),
         seconds=seconds,
         stop_reason=stop_reason,
     )
+
+
+class _Best:
+    """The best checkpoint so far, and the step of the last real gain (for the plateau rule)."""
+
+    def __init__(self, trained):
+        self.trained, self.score, self.loss, self.last_gain = trained, float("inf"), float("inf"), 0
+
+    def consider(self, trained, score: float, loss: float, step: int) -> None:
+        if not (np.isfinite(score) and np.isfinite(loss) and score < self.score):
+            return
+        # Only a real gain (0.1 %) postpones the plateau stop; any gain updates the best.
+        if score < (1.0 - PLATEAU_GAIN) * self.score:
+            self.last_gain = step
+        self.trained, self.score, self.loss = trained, score, loss
 
 
 def fit(demos: Demonstrations, config: FitConfig | None = None) -> Policy:

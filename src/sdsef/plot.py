@@ -25,6 +25,7 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.patheffects import withStroke
+from matplotlib.ticker import MaxNLocator
 
 from sdsef.data.demos import Demonstrations
 from sdsef.errors import DataError
@@ -45,8 +46,7 @@ __all__ = [
 DPI = 150
 
 # One look per kind of curve, shared by every figure. The gid lets a caller
-# (and the tests) find the artists of a kind again. Over the heat map the
-# demonstrations are white dashes outlined in black, visible on any colour.
+# (and the tests) find the artists of a kind again.
 _DEMO = dict(color="black", linestyle=":", linewidth=1.6, gid="demo")
 _REPRODUCTION = dict(color="red", linestyle="-", linewidth=1.4, gid="reproduction")
 _PERTURBED = dict(color="tab:blue", linestyle="-", linewidth=1.0, alpha=0.8, gid="perturbed")
@@ -154,6 +154,8 @@ def plot_policy_2d(
     lo, hi = lo - margin * span, hi + margin * span
     xs, ys, potential, velocity = field_on_grid(policy, lo, hi, resolution)
 
+    # Over the heat map the demonstrations are white dashes outlined in black,
+    # visible on any colour of it.
     width = 0.5 if compact else 1.0
     demo_style = dict(color="white", linestyle=(0, (1.5, 1.5)), linewidth=2.0 * width, gid="demo",
                       path_effects=[withStroke(linewidth=3.2 * width, foreground="black")])  # fmt: skip
@@ -258,10 +260,12 @@ def plot_policy_nd(
                 ax3.plot(*path.T, label="perturbed starts" if k == 0 else None, **_PERTURBED)
                 ax3.plot(*path[0], marker="o", markersize=4, color=_PERTURBED["color"], linestyle="none")
         ax3.plot(*goal, label="goal", **_GOAL)
-        ax3.set_xlabel(_axis_label(0, demos.units))
-        ax3.set_ylabel(_axis_label(1, demos.units))
-        ax3.set_zlabel(_axis_label(2, demos.units))
-        ax3.set_aspect("equal")
+        ax3.set_xlabel(_axis_label(0, demos.units), labelpad=10)
+        ax3.set_ylabel(_axis_label(1, demos.units), labelpad=10)
+        ax3.set_zlabel(_axis_label(2, demos.units), labelpad=10)
+        ax3.set_aspect("equal")  # true geometry: the units are shared
+        for axis in (ax3.xaxis, ax3.yaxis, ax3.zaxis):
+            axis.set_major_locator(MaxNLocator(4))
         ax3.legend(loc="upper left", fontsize="small")
     fig.suptitle(demos.name)
     return fig
@@ -279,7 +283,7 @@ def plot_policy(policy: Policy, demos: Demonstrations, path, **kw) -> str:
     """Save the figure of ``policy`` as a PNG at ``path``; returns ``path``.
 
     2-D policies get :func:`plot_policy_2d`, others :func:`plot_policy_nd`;
-    ``kw`` goes to that function.
+    ``kw`` (``reproductions=``, ``resolution=``, ...) goes to that function.
     """
     if policy.n_dim == 2:
         fig = plot_policy_2d(policy, demos, **kw).figure

@@ -66,18 +66,19 @@ METHODS = ("euler", "rk4")
 # significant bits so that q·PI_HI is exact for |q| < 2^20, and PI_LO, the
 # double nearest π − PI_HI: r is then exact to rounding for |θ| ≤ SINCOS_LIMIT.
 # Outside that range (or for non-finite θ) np.sin and np.cos are used instead.
-# The C export (sdsef.export_c) emits the same algorithm with the same constants.
+# The C export (sdsef.export_c) uses the same scheme with a π/2 reduction.
 
 _PI_DIGITS = "3.14159265358979323846264338327950288419716939937510582097494459230781640628620899"
 
 
-def _pi_split() -> tuple[float, float]:
+def _pi_split(divisor: int = 1) -> tuple[float, float]:
+    """π/divisor as HI + LO: HI with 33 significant bits, LO the double nearest the rest."""
     with localcontext() as ctx:
         ctx.prec = 80
-        pi = Decimal(_PI_DIGITS)
-        hi_bits = np.float64(float(pi)).view(np.uint64) & np.uint64(~((1 << 20) - 1) & ((1 << 64) - 1))
+        x = Decimal(_PI_DIGITS) / divisor
+        hi_bits = np.float64(float(x)).view(np.uint64) & np.uint64(~((1 << 20) - 1) & ((1 << 64) - 1))
         hi = float(hi_bits.view(np.float64))
-        lo = float(pi - Decimal(hi))
+        lo = float(x - Decimal(hi))
     return hi, lo
 
 
@@ -90,43 +91,46 @@ COS_COEFFS = tuple((-1.0) ** k / math.factorial(2 * k) for k in range(11, -1, -1
 _RINT_MAGIC = 6755399441055744.0  # 1.5·2^52: (x + M) − M rounds x to an integer, ties to even
 
 
-def _sincos(theta: np.ndarray, want_sin: bool = True) -> tuple[np.ndarray | None, np.ndarray]:
+def _sincos(theta: np.ndarray, want_sin: bool = True, bound: float | None = None):
     """``(sin θ, cos θ)`` of a float64 array, both from one range reduction.
 
-    Accurate to ~3e-16 absolute (the same as ``np.sin``/``np.cos`` to within a
-    couple of ulps). With ``want_sin=False`` the sine is skipped (returns None).
+    Accurate to ~4e-16 absolute (the same as ``np.sin``/``np.cos`` to within a
+    couple of ulps). With ``want_sin=False`` the sine is skipped (None is
+    returned for it). ``bound``, if given, is a known upper bound of |θ| that
+    spares the scan for out-of-range values.
     """
-    lo, hi = theta.min(initial=0.0), theta.max(initial=0.0)
-    if not (-SINCOS_LIMIT <= lo and hi <= SINCOS_LIMIT):  # also catches NaN
-        return (np.sin(theta) if want_sin else None), np.cos(theta)
-    q = theta * INV_PI
-    np.rint(q, out=q)
+    if bound is None or not bound <= SINCOS_LIMIT:
+        lo, hi = theta.min(initial=0.0), theta.max(initial=0.0)
+        if not (-SINCOS_LIMIT <= lo and hi <= SINCOS_LIMIT):  # also catches NaN
+            return (np.sin(theta) if want_sin else None), np.cos(theta)
+    # t = θ/π + 1.5·2^52 holds q = rint(θ/π) in its low mantissa bits, so that
+    # q = t − 1.5·2^52 exactly and the lowest bit of t's integer view is q's parity.
+    t = theta * INV_PI
+    t += _RINT_MAGIC
+    q = t - _RINT_MAGIC
     r = q * PI_HI
     np.subtract(theta, r, out=r)
-    tmp = q * PI_LO
-    r -= tmp
+    q *= PI_LO
+    r -= q
+    # (−1)^q as the sign bit: sin θ = sin((−1)^q r) and cos θ = (−1)^q cos r.
+    sign = t.view(np.int64)
+    np.left_shift(sign, 63, out=sign)
     r2 = np.multiply(r, r)
-    # The sign (−1)^q = 1 − 2·|q − 2·rint(q/2)|.
-    np.multiply(q, 0.5, out=tmp)
-    np.rint(tmp, out=tmp)
-    tmp *= -2.0
-    tmp += q
-    np.abs(tmp, out=tmp)
-    tmp *= -2.0
-    tmp += 1.0
-    c = np.full_like(r2, COS_COEFFS[0])
-    for coef in COS_COEFFS[1:]:
-        c *= r2
+    c = r2 * COS_COEFFS[0]
+    for coef in COS_COEFFS[1:-1]:
         c += coef
-    c *= tmp
+        c *= r2
+    c += COS_COEFFS[-1]
+    c.view(np.int64).__ixor__(sign)
     if not want_sin:
         return None, c
-    s = np.full_like(r2, SIN_COEFFS[0])
-    for coef in SIN_COEFFS[1:]:
-        s *= r2
+    r.view(np.int64).__ixor__(sign)
+    s = np.multiply(r2, SIN_COEFFS[0], out=q)
+    for coef in SIN_COEFFS[1:-1]:
         s += coef
+        s *= r2
+    s += SIN_COEFFS[-1]
     s *= r
-    s *= tmp
     return s, c
 
 
@@ -152,6 +156,8 @@ class _Layer(NamedTuple):
     frequencies_t: np.ndarray  # Aᵀ [d, m]
     weights_t: np.ndarray  # [W_s; W_t]ᵀ [m, 2 n_b]
     contracted_t: np.ndarray  # ([W_s; W_t] ⊗ A)ᵀ [m, 2 n_b d]
+    angle_bound: float  # max_j Σ_i |A_ji|: |θ| <= angle_bound·max|z_a| + phase_bound
+    phase_bound: float
 
     @property
     def n_cond(self) -> int:
@@ -205,6 +211,8 @@ def _make_layer(n_dim: int, split: int, flip: bool, A, b, Ws, Wt) -> _Layer:
         frequencies_t=_frozen(A.T),
         weights_t=_frozen(W.T),
         contracted_t=_frozen(contracted.T),
+        angle_bound=float(np.abs(A).sum(axis=1).max()),
+        phase_bound=float(np.abs(b).max()),
     )
 
 
@@ -219,7 +227,7 @@ class _Speed(NamedTuple):
     frequencies_t: np.ndarray  # [n, m]
 
 
-_CHUNK = 64  # rows of a batch evaluated together (their [chunk, m] temporaries stay in cache)
+_CHUNK = 256  # rows of a batch evaluated together
 
 
 def _require(arrays: dict, name: str, shape: tuple, where: str) -> np.ndarray:
@@ -254,7 +262,7 @@ class RuntimePolicy:
     __slots__ = (
         "_header", "_arrays", "_n", "_potential", "_eps2", "_layers", "_speed",
         "_scale", "_goal_n", "_goal", "_latent_goal", "_k", "_max_speed",
-        "_fast", "_goal_list", "_goal_n_list", "_scale_list", "_latent_list",
+        "_fast", "_fast11", "_goal_list", "_goal_n_list", "_scale_list", "_latent_list",
         "_sp_angle", "_sp_w", "_sp_b",
     )
 
@@ -284,15 +292,8 @@ class RuntimePolicy:
         set_(self, "_eps2", epsilon * epsilon)
 
         scale = _require(arrays, "scale", (n,), where)
-        if "goal_normalized" in arrays or "offset" not in arrays:
-            file_goal = _require(arrays, "goal", (n,), where)
-            goal_n = _require(arrays, "goal_normalized", (n,), where)
-        else:
-            # Early files stored the normalised goal as "goal" and an offset
-            # (x_n = x * scale + offset) instead of "goal_normalized".
-            goal_n = _require(arrays, "goal", (n,), where)
-            offset = _require(arrays, "offset", (n,), where)
-            file_goal = (goal_n - offset) / scale
+        file_goal = _require(arrays, "goal", (n,), where)
+        goal_n = _require(arrays, "goal_normalized", (n,), where)
         if not np.all(scale != 0):
             raise ModelFileError(f"{where}array 'scale' has a zero entry")
 
@@ -314,6 +315,10 @@ class RuntimePolicy:
             (L.a0, L.a1, L.b0, L.b1, L.n_upd, L.n_cond, L.angle_matrix, L.angle_bias, L.block)
             for L in layers
         ))
+        # n = 2 (every layer conditions one coordinate and updates the other): scalar code.
+        set_(self, "_fast11", tuple(
+            (L.a0, L.b0, L.angle_matrix, L.angle_bias, L.block) for L in layers
+        ) if all(L.n_cond == 1 and L.n_upd == 1 for L in layers) else None)
 
         speed = None
         if has_speed:
@@ -454,6 +459,19 @@ class RuntimePolicy:
         """ψ(z) for one normalised state (a list), and what the backward sweep needs."""
         exp, dot, sin = math.exp, np.dot, np.sin
         tape = []
+        z = list(z)
+        if self._fast11 is not None:
+            append = tape.append
+            for a0, b0, angle, angle_bias, block in self._fast11:
+                th = angle * z[a0]
+                th += angle_bias
+                sin(th, out=th)
+                s, t, ms, mt = dot(block, th).tolist()
+                zb = z[b0]
+                e = exp(s)
+                z[b0] = zb * e + t
+                append((zb, e, ms, mt))
+            return z, tape
         for a0, a1, b0, b1, nb, d, angle, angle_bias, block in self._fast:
             if d == 1:
                 th = angle * z[a0]
@@ -466,11 +484,17 @@ class RuntimePolicy:
             e = [exp(s) for s in r[:nb]]
             new = [zj * ej + tj for zj, ej, tj in zip(zb, e, r[nb : 2 * nb])]
             tape.append((zb, e, r[2 * nb :]))
-            z = z[:b0] + new + z[b1:]
+            z[b0:b1] = new
         return z, tape
 
     def _backward1(self, v: list, tape: list) -> list:
         """J_ψ⁻¹ v, layer by layer backwards."""
+        v = list(v)
+        if self._fast11 is not None:
+            for (a0, b0, *_), (zb, e, ms, mt) in zip(reversed(self._fast11), reversed(tape)):
+                va = v[a0]
+                v[b0] = (v[b0] + mt * va) / e + zb * (ms * va)
+            return v
         for (a0, a1, b0, b1, nb, d, *_), (zb, e, M) in zip(reversed(self._fast), reversed(tape)):
             if d == 1:
                 va = v[a0]
@@ -482,7 +506,7 @@ class RuntimePolicy:
                 (vj + qt) / ej + zj * qs
                 for vj, qt, ej, zj, qs in zip(v[b0:b1], q[nb:], e, zb, q[:nb])
             ]
-            v = v[:b0] + new + v[b1:]
+            v[b0:b1] = new
         return v
 
     def _normalize1(self, x: np.ndarray) -> list:
@@ -528,7 +552,7 @@ class RuntimePolicy:
             else:
                 th = Za @ L.frequencies_t
             th += L.phases
-            sn, cs = _sincos(th)
+            sn, cs = _sincos(th, bound=L.angle_bound * float(np.abs(Za).max(initial=0.0)) + L.phase_bound)
             st = cs @ L.weights_t
             M = sn @ L.contracted_t
             nb = L.n_upd

@@ -1,0 +1,103 @@
+"""Fitting: it learns, it is deterministic, and a failed run keeps what was good."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import numpy as np
+import pytest
+
+from conftest import synthetic_demos
+from sdsef.errors import ConfigError
+from sdsef.fit import FitConfig, train
+from sdsef.model.policy import ModelConfig
+
+SMALL = ModelConfig(n_layers=4, n_features=32)
+
+
+def _config(**kw):
+    return FitConfig(**{"model": SMALL, "steps": 200, "chunk": 20, "progress": False, **kw})
+
+
+def test_training_reduces_the_loss_and_returns_the_best(demos2d):
+    result = train(demos2d, _config())
+    assert result.n_steps == 200
+    assert result.history[-1] < 0.5 * result.history[0]
+    assert result.best_loss <= min(result.history) * 1.5
+    assert result.stop_reason == "steps"
+
+
+def test_minibatch_training_also_learns(demos2d):
+    result = train(demos2d, _config(batch_size=32))
+    assert result.history[-1] < 0.5 * result.history[0]
+
+
+def test_same_seed_same_model_other_seed_other_model(demos2d):
+    a = train(demos2d, _config(seed=3)).policy
+    b = train(demos2d, _config(seed=3)).policy
+    c = train(demos2d, _config(seed=4)).policy
+    for la, lb in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
+        np.testing.assert_array_equal(la, lb)
+    assert not np.allclose(a.flow.layers[0].features.frequencies, c.flow.layers[0].features.frequencies)
+
+
+def test_plateau_stops_early(demos2d):
+    # A learning rate this small makes no progress: the plateau rule must end it.
+    result = train(demos2d, _config(steps=2000, learning_rate=1e-9, patience=40, schedule="constant"))
+    assert result.stop_reason == "plateau"
+    assert result.n_steps < 2000
+
+
+def test_non_finite_loss_stops_and_keeps_the_last_good_parameters(demos2d, capsys):
+    # A huge learning rate without clipping blows the weights up within a few steps.
+    result = train(demos2d, _config(steps=400, learning_rate=1e4, clip_norm=None, schedule="constant"))
+    assert result.stop_reason == "non-finite"
+    assert "non-finite" in capsys.readouterr().err
+    assert np.isfinite(result.best_loss)
+    assert all(np.all(np.isfinite(leaf)) for leaf in jax.tree.leaves(result.policy))
+
+
+def test_random_features_are_not_trained(demos2d):
+    from sdsef.fit import initial_policy
+
+    config = _config()
+    before = initial_policy(demos2d, config)
+    after = train(demos2d, config).policy
+    np.testing.assert_array_equal(
+        before.flow.layers[1].features.frequencies, after.flow.layers[1].features.frequencies
+    )
+    np.testing.assert_array_equal(before.goal, after.goal)
+    assert not np.array_equal(before.flow.layers[1].scale_weights, after.flow.layers[1].scale_weights)
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [dict(steps=0), dict(learning_rate=-1.0), dict(loss="l7"), dict(batch_size=0), dict(schedule="x"), dict(select="best")],
+)
+def test_bad_configuration_is_a_clear_error(bad):
+    with pytest.raises(ConfigError):
+        FitConfig(**bad)
+
+
+def test_fit_works_in_3_and_7_dimensions():
+    for n in (3, 7):
+        demos = synthetic_demos(n)
+        result = train(demos, _config(steps=100))
+        assert result.policy.n_dim == n
+        assert result.history[-1] < result.history[0]
+
+
+def test_reproduction_score_is_the_metrics_of_the_returned_policy(demos2d):
+    from sdsef.evaluate import evaluate
+
+    result = train(demos2d, _config())
+    evaluation = evaluate(result.policy, demos2d)
+    expected = np.mean([(d["rmse"] + d["dtwd"] + d["frechet"]) / 3 for d in evaluation.per_demo])
+    np.testing.assert_allclose(result.best_score, expected, rtol=1e-3)
+
+
+def test_selection_by_loss_returns_the_lowest_loss_seen(demos2d):
+    result = train(demos2d, _config(select="loss"))
+    np.testing.assert_allclose(result.best_score, result.best_loss)
+    assert result.best_loss <= min(result.history) * 1.5

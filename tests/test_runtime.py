@@ -1,0 +1,373 @@
+"""The numpy runtime: same field as the JAX policy, stable, and usable without JAX."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import sdsef
+import sdsef.runtime as rt
+from sdsef import io
+from sdsef.data.demos import Demonstrations
+from sdsef.errors import ConfigError, ModelFileError
+from sdsef.fit import FitConfig, initial_policy
+from sdsef.model.policy import ModelConfig
+from sdsef.modelfile import read_model_file
+
+SRC = Path(sdsef.__file__).resolve().parents[1]
+
+
+# -- policies with random non-trivial weights ---------------------------------
+
+
+def make_demos(n_dim: int, seed: int = 0) -> Demonstrations:
+    """Curved demonstrations in data units far from [-0.5, 0.5] (offset and unequal spans)."""
+    rng = np.random.default_rng(seed)
+    t = np.linspace(0.0, 1.0, 40)[:, None]
+    span = 2.0 ** (np.arange(n_dim) % 3)  # 1, 2, 4, 1, ...
+    goal = rng.uniform(-5.0, 5.0, n_dim)
+    trajs = []
+    for _ in range(3):
+        start = goal + span * rng.uniform(0.5, 1.0, n_dim) * rng.choice([-1.0, 1.0], n_dim)
+        bend = span * rng.uniform(-0.3, 0.3, n_dim)
+        trajs.append(goal + (start - goal) * (1 - t) ** 2 + bend * np.sin(np.pi * t) * (1 - t))
+    return Demonstrations(tuple(trajs), dt=0.02, name="synthetic")
+
+
+def make_policy(n_dim, potential="l2", speed=True, seed=0, n_layers=4, n_features=32, weight_scale=0.3):
+    """An untrained policy whose trainable weights are random instead of zero."""
+    demos = make_demos(n_dim, seed)
+    config = FitConfig(
+        model=ModelConfig(n_layers=n_layers, n_features=n_features, potential=potential, learn_speed=speed),
+        seed=seed,
+        progress=False,
+    )
+    policy = initial_policy(demos, config)
+    rng = np.random.default_rng(seed + 100)
+
+    def rand(a):
+        return jnp.asarray(weight_scale * rng.standard_normal(np.shape(a)), jnp.float32)
+
+    layers = tuple(
+        dataclasses.replace(l, scale_weights=rand(l.scale_weights), shift_weights=rand(l.shift_weights))
+        for l in policy.flow.layers
+    )
+    sp = policy.speed
+    if sp is not None:
+        sp = dataclasses.replace(sp, weights=rand(sp.weights), bias=jnp.asarray(0.2, jnp.float32))
+    policy = dataclasses.replace(policy, flow=dataclasses.replace(policy.flow, layers=layers), speed=sp)
+    return policy, demos
+
+
+def saved(tmp_path, n_dim, **kw):
+    policy, demos = make_policy(n_dim, **kw)
+    path = tmp_path / f"model{n_dim}.sdsef"
+    io.save(policy, path)
+    return path, demos
+
+
+def data_box(demos):
+    lo, hi = demos.bounds()
+    return lo, hi, hi - lo
+
+
+def random_points(demos, count, seed=1, margin=1.0):
+    lo, hi, span = data_box(demos)
+    return np.random.default_rng(seed).uniform(lo - margin * span, hi + margin * span, (count, len(lo)))
+
+
+def rel_err(a, b):
+    return np.linalg.norm(a - b, axis=-1) / np.maximum(np.linalg.norm(b, axis=-1), 1e-300)
+
+
+@pytest.fixture(scope="module")
+def model2(tmp_path_factory):
+    return saved(tmp_path_factory.mktemp("m2"), 2)
+
+
+# -- no JAX ---------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("module", ["sdsef.runtime", "sdsef.export_c"])
+def test_import_does_not_import_jax(module):
+    code = f"import sys, {module}; bad = [m for m in sys.modules if m == 'jax' or m.startswith('jax.')]; print(bad); sys.exit(1 if bad else 0)"
+    env = {"PYTHONPATH": str(SRC), "PATH": "/usr/bin:/bin"}
+    res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert res.returncode == 0, res.stdout + res.stderr
+
+
+# -- the same field as the JAX policy ------------------------------------------
+
+
+@pytest.mark.parametrize("speed", [True, False], ids=["speed", "nospeed"])
+@pytest.mark.parametrize("potential", ["l2", "soft-l2", "quadratic"])
+@pytest.mark.parametrize("n_dim", [2, 3, 7])
+def test_matches_jax_policy_in_float64(tmp_path, n_dim, potential, speed):
+    path, demos = saved(tmp_path, n_dim, potential=potential, speed=speed, seed=n_dim)
+    policy = rt.load(path)
+    X = random_points(demos, 1000)
+    jax_policy = io.load(path)
+    with jax.enable_x64(True):
+        p64 = jax.tree.map(lambda a: jnp.asarray(a, jnp.float64), jax_policy)
+        v_ref = np.asarray(p64(jnp.asarray(X)))
+        V_ref = np.asarray(p64.potential_value(jnp.asarray(X)))
+    assert v_ref.dtype == np.float64
+    v_batch = policy.velocity(X)
+    assert rel_err(v_batch, v_ref).max() < 1e-6
+    v_single = np.array([policy.velocity(x) for x in X])
+    assert rel_err(v_single, v_ref).max() < 1e-6
+    np.testing.assert_allclose(policy.potential(X), V_ref, rtol=1e-6, atol=1e-12)
+    np.testing.assert_allclose([policy.potential(x) for x in X[:100]], V_ref[:100], rtol=1e-6, atol=1e-12)
+    # The field is genuinely non-trivial: not the identity flow's straight lines.
+    assert np.abs(v_ref).max() > 0
+
+
+@pytest.mark.parametrize("potential", ["l2", "soft-l2", "quadratic"])
+def test_zero_velocity_exactly_at_the_goal(tmp_path, potential):
+    path, demos = saved(tmp_path, 3, potential=potential)
+    policy = rt.load(path)
+    g = policy.goal
+    assert np.array_equal(policy.velocity(g), np.zeros(3))
+    assert np.array_equal(policy.velocity(np.stack([g, g + 1.0]))[0], np.zeros(3))
+    phi0 = policy.epsilon if potential == "soft-l2" else 0.0
+    assert policy.potential(g) == phi0
+    assert policy.potential(g[None])[0] == phi0
+    other = g + np.array([1.0, -2.0, 0.5])
+    moved = policy.with_goal(other)
+    assert np.array_equal(moved.velocity(other), np.zeros(3))
+    assert np.array_equal(moved.goal, other)
+    # The goal is the minimum of V.
+    X = random_points(demos, 200)
+    assert np.all(policy.potential(X) > phi0)
+
+
+def test_goal_matches_the_file(model2):
+    path, demos = model2
+    policy = rt.load(path)
+    header, arrays = read_model_file(path)
+    np.testing.assert_allclose(policy.goal, demos.goal, rtol=1e-6, atol=1e-6)
+    assert policy.n_dim == 2 == header["model"]["n_dim"]
+    again = rt.RuntimePolicy(header, arrays)
+    x = random_points(demos, 5)
+    np.testing.assert_array_equal(again.velocity(x), policy.velocity(x))
+
+
+# -- integration and stability -------------------------------------------------
+
+
+@pytest.mark.parametrize("potential", ["l2", "soft-l2", "quadratic"])
+@pytest.mark.parametrize("method", ["euler", "rk4"])
+def test_rollouts_reach_the_goal(tmp_path, potential, method):
+    path, demos = saved(tmp_path, 2, potential=potential, seed=3)
+    policy = rt.load(path)
+    _, _, span = data_box(demos)
+    radius = 0.02 * np.linalg.norm(span)
+    starts = random_points(demos, 6, seed=5, margin=0.5)
+    for x0 in starts:
+        path_ = policy.rollout(x0, dt=0.005, until_goal=radius, max_steps=20_000, method=method)
+        assert path_.shape[1:] == (2,)
+        np.testing.assert_array_equal(path_[0], x0)
+        assert np.linalg.norm(path_[-1] - policy.goal) <= radius
+    paths = policy.rollout(starts, dt=0.005, until_goal=radius, max_steps=20_000, method=method)
+    assert paths.shape[1:] == starts.shape
+    assert np.all(np.linalg.norm(paths[-1] - policy.goal, axis=1) <= radius)
+
+
+def test_with_goal_translates_the_field_and_rollouts_reach_it(model2):
+    path, demos = model2
+    policy = rt.load(path)
+    _, _, span = data_box(demos)
+    g = policy.goal + np.array([3.0, -1.5]) * span
+    moved = policy.with_goal(g)
+    X = random_points(demos, 300)
+    assert rel_err(moved.velocity(X), policy.velocity(X - g + policy.goal)).max() < 1e-9
+    np.testing.assert_allclose(moved.potential(X), policy.potential(X - g + policy.goal), rtol=1e-9, atol=1e-12)
+    radius = 0.02 * np.linalg.norm(span)
+    for x0 in random_points(demos, 4, seed=7):
+        p = moved.rollout(x0, dt=0.005, until_goal=radius, max_steps=20_000)
+        assert np.linalg.norm(p[-1] - g) <= radius
+    # The original is untouched (immutability).
+    np.testing.assert_array_equal(policy.goal, rt.load(path).goal)
+
+
+def test_with_speed_scales_velocities(model2):
+    path, demos = model2
+    policy = rt.load(path)
+    X = random_points(demos, 200)
+    v = policy.velocity(X)
+    np.testing.assert_allclose(policy.with_speed(2.5).velocity(X), 2.5 * v, rtol=1e-14)
+    np.testing.assert_allclose(policy.with_speed(2.0).with_speed(3.0).velocity(X[0]), 6.0 * policy.velocity(X[0]), rtol=1e-14)
+    assert policy.with_speed(2.0).speed_factor == 2.0
+    assert policy.speed_factor == 1.0
+    for bad in [0.0, -1.0, float("nan"), float("inf"), "fast", None]:
+        with pytest.raises(ConfigError):
+            policy.with_speed(bad)
+
+
+def test_max_speed_clamps_and_keeps_convergence(model2):
+    path, demos = model2
+    policy = rt.load(path)
+    X = random_points(demos, 500)
+    v = policy.velocity(X)
+    vmax = float(np.median(np.linalg.norm(v, axis=1)))
+    clamped = policy.with_max_speed(vmax)
+    for w in (clamped.velocity(X), np.array([clamped.velocity(x) for x in X[:100]])):
+        norms = np.linalg.norm(w, axis=1)
+        assert norms.max() <= vmax * (1 + 1e-12)
+        # A positive rescaling: same direction, and untouched below the limit.
+        ref = v[: len(w)]
+        cos = np.einsum("bi,bi->b", w, ref) / (norms * np.linalg.norm(ref, axis=1))
+        assert cos.min() > 1 - 1e-12
+        slow = np.linalg.norm(ref, axis=1) <= vmax
+        np.testing.assert_allclose(w[slow], ref[slow], rtol=1e-12)
+    assert clamped.with_max_speed(None).max_speed is None
+    for bad in [0.0, -2.0, float("nan"), "x"]:
+        with pytest.raises(ConfigError):
+            policy.with_max_speed(bad)
+    _, _, span = data_box(demos)
+    radius = 0.02 * np.linalg.norm(span)
+    x0 = random_points(demos, 1, seed=11)[0]
+    p = clamped.rollout(x0, dt=0.005, until_goal=radius, max_steps=40_000, method="rk4")
+    assert np.linalg.norm(p[-1] - policy.goal) <= radius
+    V = clamped.potential(p)
+    assert np.all(np.diff(V) <= 1e-12)
+
+
+@pytest.mark.parametrize("potential", ["l2", "soft-l2", "quadratic"])
+def test_perturbation_far_off_still_converges_with_decreasing_potential(tmp_path, potential):
+    # Weights of 0.1 rather than 0.3: far from the data, the coupling layers
+    # multiply the oscillation of their features by |z_b|·|∂s/∂z_a| each, so with
+    # large random weights the field 10 data ranges away has a Lipschitz constant
+    # of ~1e5-1e6 and no explicit integrator with a usable dt follows it (the
+    # continuous-time guarantee still holds there). The speed limit keeps the
+    # step length bounded, as a controller would.
+    path, demos = saved(tmp_path, 2, potential=potential, seed=4, weight_scale=0.1)
+    lo, hi, span = data_box(demos)
+    size = np.linalg.norm(span)
+    policy = rt.load(path).with_max_speed(2.0 * size)
+    radius = 0.02 * size
+    dt = 0.005
+    first = policy.rollout(hi + 0.2 * span, dt=dt, steps=40)
+    # A push to 10× the data range away, mid-rollout.
+    direction = np.array([1.0, -0.6]) / np.linalg.norm([1.0, -0.6])
+    pushed = first[-1] + 10.0 * size * direction
+    second = policy.rollout(pushed, dt=dt, until_goal=radius, max_steps=20_000)
+    assert np.linalg.norm(second[-1] - policy.goal) <= radius
+    V = policy.potential(second)
+    assert V[0] > policy.potential(first[-1])
+    assert np.all(np.diff(V) < 0.0)
+
+
+def test_step_methods(model2):
+    path, demos = model2
+    policy = rt.load(path)
+    x = random_points(demos, 3, seed=2)
+    dt = 0.01
+    np.testing.assert_allclose(policy.step(x, dt), x + dt * policy.velocity(x), rtol=1e-15)
+    np.testing.assert_allclose(policy.step(x[0], dt), x[0] + dt * policy.velocity(x[0]), rtol=1e-14)
+    # RK4 agrees with many tiny Euler steps (both approximate the same flow).
+    fine = x.copy()
+    for _ in range(2000):
+        fine = policy.step(fine, dt / 2000)
+    coarse = policy.step(x, dt, method="rk4")
+    assert np.abs(coarse - fine).max() < 1e-4 * np.abs(policy.velocity(x)).max() * dt + 1e-9
+    with pytest.raises(ConfigError):
+        policy.step(x, dt, method="midpoint")
+    with pytest.raises(ConfigError):
+        policy.step(x, -0.1)
+
+
+def test_rollout_arguments(model2):
+    path, demos = model2
+    policy = rt.load(path)
+    x0 = random_points(demos, 1)[0]
+    assert policy.rollout(x0, 0.01, steps=7).shape == (8, 2)
+    assert policy.rollout(np.stack([x0, x0]), 0.01, steps=7).shape == (8, 2, 2)
+    assert policy.rollout(x0, 0.01, steps=0).shape == (1, 2)
+    with pytest.raises(ConfigError):
+        policy.rollout(x0, 0.01)
+    with pytest.raises(ConfigError):
+        policy.rollout(x0, 0.01, steps=5, method="leapfrog")
+    # Stops at once when it starts inside the radius.
+    assert policy.rollout(policy.goal, 0.01, until_goal=0.1).shape == (1, 2)
+
+
+# -- errors and immutability ----------------------------------------------------
+
+
+def test_wrong_dimension_errors_name_the_shapes(model2):
+    path, _ = model2
+    policy = rt.load(path)
+    with pytest.raises(ValueError, match=r"\(2,\).*\(3,\)"):
+        policy.velocity(np.zeros(3))
+    with pytest.raises(ValueError, match=r"\(5, 3\)"):
+        policy.velocity(np.zeros((5, 3)))
+    with pytest.raises(ValueError, match=r"\(2, 2, 2\)"):
+        policy.potential(np.zeros((2, 2, 2)))
+    with pytest.raises(ValueError, match=r"shape \(2,\)"):
+        policy.with_goal([1.0, 2.0, 3.0])
+    with pytest.raises(ValueError, match="finite"):
+        policy.with_goal([1.0, float("nan")])
+    with pytest.raises(ValueError):
+        policy.with_goal("here")
+
+
+def test_immutable(model2):
+    path, _ = model2
+    policy = rt.load(path)
+    with pytest.raises(AttributeError):
+        policy.speed_factor = 3.0
+    with pytest.raises(AttributeError):
+        policy._k = 3.0
+    g = policy.goal
+    g[0] += 1.0  # a copy
+    np.testing.assert_array_equal(policy.goal, rt.load(path).goal)
+    assert "RuntimePolicy" in repr(policy.with_speed(2.0).with_max_speed(3.0))
+
+
+def test_bad_model_content_is_a_model_file_error(model2):
+    path, _ = model2
+    header, arrays = read_model_file(path)
+    broken = dict(arrays)
+    del broken["layer1.shift_weights"]
+    with pytest.raises(ModelFileError, match="layer1.shift_weights"):
+        rt.RuntimePolicy(header, broken)
+    broken = dict(arrays, scale=np.ones(3))
+    with pytest.raises(ModelFileError, match="scale"):
+        rt.RuntimePolicy(header, broken)
+    bad_header = {**header, "model": {**header["model"], "potential": "cubic"}}
+    with pytest.raises(ModelFileError, match="cubic"):
+        rt.RuntimePolicy(bad_header, arrays)
+    with pytest.raises(ModelFileError):
+        rt.load(path.parent / "missing.sdsef")
+
+
+# -- the shared sin/cos ---------------------------------------------------------
+
+
+def test_sincos_matches_numpy():
+    rng = np.random.default_rng(0)
+    theta = np.concatenate([
+        rng.uniform(-4.0, 4.0, 10_000),
+        rng.uniform(-1e3, 1e3, 10_000),
+        rng.uniform(-rt.SINCOS_LIMIT, rt.SINCOS_LIMIT, 10_000),
+        np.arange(-64, 65) * (math.pi / 2),
+        [0.0, -0.0, 1e-300, 5e-324],
+    ])
+    s, c = rt._sincos(theta)
+    assert np.abs(s - np.sin(theta)).max() < 6e-16
+    assert np.abs(c - np.cos(theta)).max() < 6e-16
+    assert rt._sincos(theta, want_sin=False)[0] is None
+    with np.errstate(invalid="ignore"):
+        odd = np.array([1e7, -3e9, np.inf, np.nan, 1.0])
+        s, c = rt._sincos(odd)
+        np.testing.assert_array_equal(s, np.sin(odd))
+        np.testing.assert_array_equal(c, np.cos(odd))
