@@ -17,7 +17,7 @@ SMALL = ModelConfig(n_layers=4, n_features=32)
 
 
 def _config(**kw):
-    return FitConfig(**{"model": SMALL, "steps": 200, "chunk": 20, "progress": False, **kw})
+    return FitConfig(**{"model": SMALL, "steps": 200, "chunk": 20, "restarts": 1, "progress": False, **kw})
 
 
 def test_training_reduces_the_loss_and_returns_the_best(demos2d):
@@ -73,7 +73,7 @@ def test_random_features_are_not_trained(demos2d):
 
 @pytest.mark.parametrize(
     "bad",
-    [dict(steps=0), dict(learning_rate=-1.0), dict(loss="l7"), dict(batch_size=0), dict(schedule="x"), dict(select="best")],
+    [dict(steps=0), dict(learning_rate=-1.0), dict(loss="l7"), dict(batch_size=0), dict(schedule="x"), dict(select="best"), dict(restarts=0)],
 )
 def test_bad_configuration_is_a_clear_error(bad):
     with pytest.raises(ConfigError):
@@ -101,3 +101,10 @@ def test_selection_by_loss_returns_the_lowest_loss_seen(demos2d):
     result = train(demos2d, _config(select="loss"))
     np.testing.assert_allclose(result.best_score, result.best_loss)
     assert result.best_loss <= min(result.history) * 1.5
+
+
+def test_restarts_return_the_best_of_the_runs(demos2d):
+    single = [train(demos2d, _config(seed=s)) for s in (5, 6)]
+    best = train(demos2d, _config(seed=5, restarts=2))
+    assert best.best_score == min(r.best_score for r in single)
+    assert best.seed == min(single, key=lambda r: r.best_score).seed

@@ -84,6 +84,7 @@ def _fit_config(args):
         batch_size=None if args.batch_size == 0 else args.batch_size,
         loss=args.loss,
         seed=args.seed,
+        restarts=args.restarts,
         progress=not args.quiet,
     )
 
@@ -215,6 +216,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--batch-size", type=int, default=_default("batch_size"), help="0 = full batch")
     g.add_argument("--loss", choices=("mse", "smooth-l1"), default=_default("loss"))
     g.add_argument("--seed", type=int, default=_default("seed"))
+    g.add_argument("--restarts", type=int, default=_default("restarts"), help="fits with other seeds; the best is kept")
     g = p.add_argument_group("model")
     g.add_argument("--layers", type=int, default=_default_model("n_layers"), help="coupling layers K")
     g.add_argument("--features", type=int, default=_default_model("n_features"), help="Fourier features m")

@@ -48,12 +48,14 @@ class FitConfig:
         loss: ``"mse"`` (mean ‖ẋ − f(x)‖², the paper's) or ``"smooth-l1"`` (the authors' code).
         clip_norm: clip the gradient to this global norm (None: no clipping).
         batch_size: samples per step; None for full batch.
-        patience: stop when the best loss has not improved by 0.1 % for this many steps
-            (None: never).
+        patience: stop when the training loss (mean over ``chunk`` steps) has not
+            improved by 0.1 % for this many steps (None: never).
         select: which of the parameters seen (every ``chunk`` steps) are
             returned: ``"reproduction"``, those whose Euler rollouts from the
             demos' starts reproduce the demos best (:func:`reproduction_score`),
             or ``"loss"``, those of lowest training loss.
+        restarts: fit this many times (seeds ``seed``, ``seed + 1``, …) and keep
+            the run with the best selection score.
         seed: seeds the random features and the mini-batches: same seed, same model.
         chunk: steps between progress reports and early-stopping checks.
         progress: show a progress bar with the loss on stderr.
@@ -66,10 +68,11 @@ class FitConfig:
     weight_decay: float = 1e-8
     loss: str = "mse"
     clip_norm: float | None = 1.0
-    batch_size: int | None = None
+    batch_size: int | None = 256
     patience: int | None = 300
     select: str = "reproduction"
     seed: int = 0
+    restarts: int = 2
     chunk: int = 50
     progress: bool = True
 
@@ -92,6 +95,8 @@ class FitConfig:
             raise ConfigError(f"patience must be >= 1 or None, got {self.patience}")
         if self.select not in SELECTIONS:
             raise ConfigError(f"unknown select {self.select!r}; choose {' or '.join(SELECTIONS)}")
+        if self.restarts < 1:
+            raise ConfigError(f"restarts must be >= 1, got {self.restarts}")
         if self.chunk < 1:
             raise ConfigError(f"chunk must be >= 1, got {self.chunk}")
 
@@ -106,9 +111,10 @@ class TrainingResult:
         best_loss: the loss of ``policy`` on all samples (weight penalty included).
         best_score: its selection score (``FitConfig.select``): the
             :func:`reproduction_score` in data units, or the loss.
-        n_steps: optimiser steps taken.
-        seconds: wall time of the optimisation, compilation included.
+        n_steps: optimiser steps taken (by the returned run).
+        seconds: wall time of the optimisation (all restarts), compilation included.
         stop_reason: ``"steps"``, ``"plateau"`` or ``"non-finite"``.
+        seed: the seed of the returned run.
     """
 
     policy: Policy
@@ -118,6 +124,7 @@ class TrainingResult:
     n_steps: int
     seconds: float
     stop_reason: str
+    seed: int
 
 
 # -- the pieces of one step -----------------------------------------------
@@ -168,7 +175,6 @@ class _Data(NamedTuple):
     v: jax.Array  # [N, n] velocities
     w: jax.Array  # [N] 1 for a sample, 0 for padding
     paths: jax.Array  # [D, T, n] demonstrations, each padded with its last point
-    mask: jax.Array  # [D, T] 1 on real samples
     dt: jax.Array  # [] time step
 
 
@@ -276,21 +282,33 @@ def _select(cond, new, old):
 # -- data -------------------------------------------------------------------
 
 
+def _bucket(n: int, multiple: int) -> int:
+    return -(-n // multiple) * multiple
+
+
 def training_data(demos: Demonstrations, normalizer: Normalizer) -> _Data:
-    """The demonstrations as normalised float32 arrays for :func:`train`."""
+    """The demonstrations as normalised float32 arrays for :func:`train`.
+
+    Sample and path counts are padded up to buckets (weight 0, resp. the
+    demo's last point), because JAX compiles anew for every array shape:
+    with buckets, all 30 LASA shapes share one compiled training step.
+    """
     x, v = demos.stacked()
-    length = max(demos.lengths)
+    n_samples = _bucket(len(x), 1024)
+    pad = n_samples - len(x)
+    x = np.concatenate([x, np.repeat(demos.goal[None], pad, axis=0)])
+    v = np.concatenate([v, np.zeros((pad, demos.n_dim))])
+    w = np.arange(n_samples) < n_samples - pad
+    length = _bucket(max(demos.lengths), 64)
     paths = np.stack(
         [np.concatenate([t, np.repeat(t[-1:], length - len(t), axis=0)]) for t in demos.trajectories]
     )
-    mask = np.arange(length)[None, :] < np.asarray(demos.lengths)[:, None]
     f32 = lambda a: jnp.asarray(a, jnp.float32)
     return _Data(
         x=f32(normalizer.normalize(x)),
         v=f32(normalizer.normalize_velocity(v)),
-        w=jnp.ones(len(x), jnp.float32),
+        w=f32(w),
         paths=f32(normalizer.normalize(paths)),
-        mask=f32(mask),
         dt=f32(demos.dt),
     )
 
@@ -344,10 +362,21 @@ class _Progress:
 def train(demos: Demonstrations, config: FitConfig | None = None) -> TrainingResult:
     """Fit a policy to ``demos``; returns the best policy with its training record.
 
+    With ``config.restarts`` > 1 the fit is repeated with seeds ``seed``,
+    ``seed + 1``, … (other random features, other mini-batches) and the run
+    with the best selection score is returned; ``seconds`` counts them all.
+
     Raises:
         TrainingError: the loss was non-finite from the very first step.
     """
     config = config or FitConfig()
+    start = time.perf_counter()
+    runs = [_train_once(demos, replace(config, seed=config.seed + k)) for k in range(config.restarts)]
+    best = min(runs, key=lambda run: run.best_score)
+    return replace(best, seconds=time.perf_counter() - start)
+
+
+def _train_once(demos: Demonstrations, config: FitConfig) -> TrainingResult:
     policy = initial_policy(demos, config)
     data = training_data(demos, policy.normalizer)
 
@@ -364,9 +393,10 @@ def train(demos: Demonstrations, config: FitConfig | None = None) -> TrainingRes
             score = loss
         else:
             score = reproduction_score(rollouts, demos, policy.normalizer)
-        best.consider(state.trained, score, loss, int(state.step))
+        best.consider(state.trained, score, loss)
 
     consider(state)
+    lowest, last_gain = float("inf"), 0
     history: list[float] = []
     bar = _Progress(config.progress, config.steps, demos.name or "fit")
     stop_reason = "steps"
@@ -387,7 +417,12 @@ def train(demos: Demonstrations, config: FitConfig | None = None) -> TrainingRes
                 stop_reason = "non-finite"
                 break
             consider(state)
-            if config.patience is not None and int(state.step) - best.last_gain >= config.patience:
+            # The plateau is judged on the training loss (its mean over a
+            # chunk): the selection score of single checkpoints is too noisy
+            # to say that training has stopped making progress.
+            if loss < (1.0 - PLATEAU_GAIN) * lowest:
+                lowest, last_gain = loss, int(state.step)
+            if config.patience is not None and int(state.step) - last_gain >= config.patience:
                 stop_reason = "plateau"
                 break
     finally:
@@ -413,24 +448,16 @@ def train(demos: Demonstrations, config: FitConfig | None = None) -> TrainingRes
         n_steps=int(state.step),
         seconds=seconds,
         stop_reason=stop_reason,
+        seed=config.seed,
     )
 
 
 class _Best:
-    """The best checkpoint so far, and the step of the last real gain (for the plateau rule)."""
+    """The best checkpoint seen so far by its selection score."""
 
     def __init__(self, trained):
-        self.trained, self.score, self.loss, self.last_gain = trained, float("inf"), float("inf"), 0
+        self.trained, self.score, self.loss = trained, float("inf"), float("inf")
 
-    def consider(self, trained, score: float, loss: float, step: int) -> None:
-        if not (np.isfinite(score) and np.isfinite(loss) and score < self.score):
-            return
-        # Only a real gain (0.1 %) postpones the plateau stop; any gain updates the best.
-        if score < (1.0 - PLATEAU_GAIN) * self.score:
-            self.last_gain = step
-        self.trained, self.score, self.loss = trained, score, loss
-
-
-def fit(demos: Demonstrations, config: FitConfig | None = None) -> Policy:
-    """Fit a globally stable policy to ``demos`` (see :func:`train` for the record)."""
-    return train(demos, config).policy
+    def consider(self, trained, score: float, loss: float) -> None:
+        if np.isfinite(score) and np.isfinite(loss) and score < self.score:
+            self.trained, self.score, self.loss = trained, score, loss

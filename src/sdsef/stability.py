@@ -64,20 +64,30 @@ def check_convergence(
 ) -> StabilityReport:
     """Roll out from random starts and report how many reach the goal.
 
+    Integration goes in pieces of one demo length, and stops as soon as every
+    start has arrived, so a well-behaved model is checked in a fraction of
+    the horizon.
+
     Args:
         goal_radius: data units; default :func:`default_goal_radius`.
-        horizon_factor: integrate for this many times the longest demo's duration.
+        horizon_factor: integrate for at most this many times the longest
+            demo's duration.
     """
     radius = default_goal_radius(demos) if goal_radius is None else float(goal_radius)
     lo, hi = demos.bounds()
-    starts = random_starts(lo, hi, n_starts, box_factor, seed)
-    steps = int(np.ceil(horizon_factor * max(demos.lengths)))
-    result = rollout(policy, starts, demos.dt, steps, goal_radius=radius)
+    x = random_starts(lo, hi, n_starts, box_factor, seed)
+    piece = max(demos.lengths)
+    pieces = int(np.ceil(horizon_factor))
+    for _ in range(pieces):
+        result = rollout(policy, x, demos.dt, piece, goal_radius=radius)
+        x = result.positions[:, -1]
+        if result.reached.all():
+            break
     return StabilityReport(
         n_starts=n_starts,
         box_factor=box_factor,
         goal_radius=radius,
-        horizon_s=steps * demos.dt,
+        horizon_s=pieces * piece * demos.dt,
         fraction_reached=float(np.mean(result.reached)),
         max_final_distance=float(np.max(result.final_distance)),
     )
