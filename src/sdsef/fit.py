@@ -72,7 +72,7 @@ class FitConfig:
     patience: int | None = 300
     select: str = "reproduction"
     seed: int = 0
-    restarts: int = 2
+    restarts: int = 1
     chunk: int = 50
     progress: bool = True
 
