@@ -65,7 +65,7 @@ class FitConfig:
     steps: int = 1500
     learning_rate: float = 5e-3
     schedule: str = "cosine"
-    weight_decay: float = 1e-8
+    weight_decay: float = 1e-4
     loss: str = "mse"
     clip_norm: float | None = 1.0
     batch_size: int | None = 256
