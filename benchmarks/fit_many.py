@@ -1,12 +1,19 @@
 """Fitting K LASA shapes one after the other vs in worker processes; prints the ratio.
 
-    python benchmarks/fit_many.py [--shapes A B ...] [--steps N] [--workers 2] [--no-flags-too]
+    python benchmarks/fit_many.py [--shapes A B ...] [--steps N] [--workers 2] [--modes seq pool ...]
 
-The sequential fit runs in this process (one compilation, then the shapes share
-it); the batched fit uses :func:`sdsef.fit_many.fit_many` with ``--workers``
-spawned processes, each compiling once. Both start cold: the persistent
-compilation cache is off here. ``--no-flags-too`` adds a pool run whose workers
-keep XLA's default threading, to see whether limiting it to one thread helps.
+Modes (each starts cold: the persistent compilation cache is off here):
+
+* ``seq``: :func:`sdsef.fit.train` shape after shape in this process (one
+  compilation, then the shapes share it): what ``fit_many(workers=1)`` does;
+* ``pool``: :func:`sdsef.fit_many.fit_many` with ``--workers`` spawned
+  processes, each compiling once (XLA's default threading in each);
+* ``pool-single-thread``: the same pool with XLA limited to one thread per
+  worker, to see whether that helps (it did not, on 2 cores);
+* ``pool1``: one worker process, to see what a process of its own costs.
+
+For every fit it prints the wall time and the CPU time of its process (all
+threads), so that a machine shared with other jobs shows as wall >> CPU.
 """
 
 from __future__ import annotations
@@ -19,20 +26,29 @@ import numpy as np
 
 from sdsef.data import load_lasa
 from sdsef.fit import FitConfig, train
-from sdsef.fit_many import _train_in_worker, fit_many, map_in_workers
+from sdsef.fit_many import _to_host, map_in_workers
+
+# One thread for XLA's CPU operations in each worker (the "pool-single-thread" mode).
+SINGLE_THREAD_FLAGS = "--xla_cpu_multi_thread_eigen=false"
 
 DEFAULT_SHAPES = ["Angle", "Leaf_2", "CShape", "GShape"]
 
 
-def _check_same(a, b) -> float:
-    """Largest absolute difference between two lists of results' parameters."""
+def timed_fit(demos, config):
+    """``(result with numpy arrays, CPU seconds of this process during the fit)``."""
+    cpu = time.process_time()
+    result = train(demos, config)
+    return _to_host(result), time.process_time() - cpu
+
+
+def _max_difference(a, b) -> float:
     import jax
 
-    worst = 0.0
-    for ra, rb in zip(a, b):
-        for la, lb in zip(jax.tree.leaves(ra.policy), jax.tree.leaves(rb.policy)):
-            worst = max(worst, float(np.max(np.abs(np.asarray(la) - np.asarray(lb)), initial=0.0)))
-    return worst
+    return max(
+        float(np.max(np.abs(np.asarray(la) - np.asarray(lb)), initial=0.0))
+        for ra, rb in zip(a, b)
+        for la, lb in zip(jax.tree.leaves(ra.policy), jax.tree.leaves(rb.policy))
+    )
 
 
 def main() -> None:
@@ -40,38 +56,42 @@ def main() -> None:
     parser.add_argument("--shapes", nargs="+", default=DEFAULT_SHAPES)
     parser.add_argument("--steps", type=int, default=FitConfig().steps)
     parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--no-flags-too", action="store_true", help="also time workers without the XLA flags")
+    parser.add_argument(
+        "--modes", nargs="+", default=["seq", "pool"], choices=["seq", "pool", "pool-single-thread", "pool1"]
+    )
     args = parser.parse_args()
 
     demos = [load_lasa(name) for name in args.shapes]
     config = FitConfig(steps=args.steps, progress=False)
-    print(f"{len(demos)} shapes ({', '.join(args.shapes)}), {args.steps} steps max, {os.cpu_count()} CPUs")
-
-    start, cpu = time.perf_counter(), time.process_time()
-    sequential = [train(d, config) for d in demos]
-    seq_wall, seq_cpu = time.perf_counter() - start, time.process_time() - cpu
-    per_shape = ", ".join(f"{n} {r.seconds:.1f} s/{r.n_steps}" for n, r in zip(args.shapes, sequential))
-    print(f"sequential: {seq_wall:.1f} s wall, {seq_cpu / seq_wall:.2f} cores busy; per shape: {per_shape}")
-    print(f"  single-shape fit: first {sequential[0].seconds:.1f} s (compiles), "
-          f"later mean {np.mean([r.seconds for r in sequential[1:]] or [np.nan]):.1f} s")  # fmt: skip
-
-    start = time.perf_counter()
-    pooled = fit_many(demos, config, workers=args.workers)
-    pool_wall = time.perf_counter() - start
+    jobs = [(d, config) for d in demos]
     print(
-        f"workers={args.workers} (XLA single-threaded): {pool_wall:.1f} s wall; "
-        f"sequential / pooled = {seq_wall / pool_wall:.2f}; "
-        f"max |param difference| {_check_same(sequential, pooled):.2g}"
+        f"{len(demos)} shapes ({', '.join(args.shapes)}), up to {args.steps} steps, "
+        f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} at start"
     )
-
-    if args.no_flags_too:
+    walls, results = {}, {}
+    for mode in args.modes:
         start = time.perf_counter()
-        map_in_workers(_train_in_worker, [(d, config) for d in demos], args.workers, xla_flags=None)
-        plain_wall = time.perf_counter() - start
-        print(
-            f"workers={args.workers} (XLA default threads): {plain_wall:.1f} s wall; "
-            f"sequential / pooled = {seq_wall / plain_wall:.2f}"
-        )
+        if mode == "seq":
+            out = [timed_fit(*job) for job in jobs]
+        else:
+            workers = 1 if mode == "pool1" else args.workers
+            flags = SINGLE_THREAD_FLAGS if mode == "pool-single-thread" else None
+            out = map_in_workers(timed_fit, jobs, workers, xla_flags=flags)
+        walls[mode] = time.perf_counter() - start
+        results[mode] = [r for r, _ in out]
+        fits = ", ".join(f"{n} {r.seconds:.1f}/{cpu:.1f}" for n, (r, cpu) in zip(args.shapes, out))
+        print(f"{mode:>21}: {walls[mode]:6.1f} s wall; per fit wall/CPU s: {fits}", flush=True)
+
+    if "seq" in walls:
+        seq = results["seq"]
+        print(f"single-shape fit: {seq[0].seconds:.1f} s with compilation, "
+              f"then {np.mean([r.seconds for r in seq[1:]] or [np.nan]):.1f} s per shape")  # fmt: skip
+        for mode in walls:
+            if mode != "seq":
+                print(
+                    f"sequential / {mode} = {walls['seq'] / walls[mode]:.2f} (above 1: {mode} is faster); "
+                    f"max |parameter difference| {_max_difference(seq, results[mode]):.2g}"
+                )
 
 
 if __name__ == "__main__":

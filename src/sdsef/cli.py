@@ -25,6 +25,7 @@ Learn globally stable motion policies from a few demonstrations
   sdsef evaluate angle.sdsef                  RMSE / DTW / Frechet on its data
   sdsef plot angle.sdsef --out angle.png      streamlines over the potential
   sdsef shapes                                list the LASA shapes
+  sdsef bench lasa --out runs/lasa            fit and score all 30 LASA shapes
 
 DATA is lasa:NAME or a file: .npy [demos, T, n] (needs --dt), .npz with
 `positions` (and optional `time`), a .csv file or a folder of .csv files.
@@ -188,6 +189,34 @@ def cmd_demo(args) -> int:
     return 0
 
 
+BENCH_SUITES = ("lasa",)
+
+
+def cmd_bench(args) -> int:
+    from sdsef.bench import run_lasa_bench
+    from sdsef.fit import FitConfig
+    from sdsef.model.policy import ModelConfig
+
+    if args.suite not in BENCH_SUITES:
+        raise SdsefError(f"unknown benchmark suite {args.suite!r}; the suites are: {', '.join(BENCH_SUITES)}")
+    config = FitConfig(
+        model=ModelConfig(n_layers=args.layers, n_features=args.features), steps=args.steps, seed=args.seed
+    )
+    doc = run_lasa_bench(
+        args.shapes, args.out, config=config, workers=args.workers, n_starts=args.starts, progress=not args.quiet
+    )
+    summary = doc["summary"]
+    print(
+        f"{len(doc['shapes'])} shapes in {doc['timing']['wall_seconds']:.1f} s; "
+        + ", ".join(f"{m} median {summary[m]['median']:.2f} mean {summary[m]['mean']:.2f}" for m in summary)
+        + f" ({doc['units']})"
+    )
+    converged = len(doc["shapes"]) - len(doc["unstable"])
+    print(f"stability: {converged}/{len(doc['shapes'])} shapes converged from every start")
+    print(f"wrote {args.out}/results.md (and .json, .csv, boxplot.png, fields.png, shape_*.png, model_*.sdsef)")
+    return 0
+
+
 def cmd_shapes(args) -> int:
     from sdsef.data import LASA_SHAPES
 
@@ -245,6 +274,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out-dir", default="sdsef-demo", help="where the model and figure go")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_demo)
+
+    p = sub.add_parser("bench", help="fit, score, stability-check and draw a benchmark suite")
+    p.add_argument("suite", metavar="SUITE", help="the benchmark: lasa (all LASA shapes)")
+    p.add_argument("--shapes", nargs="+", metavar="NAME", help="only these shapes (default: all)")
+    p.add_argument("--out", default="runs/lasa", metavar="DIR", help="output folder (default runs/lasa)")
+    p.add_argument("--steps", type=int, default=_default("steps"), help="maximum optimiser steps per fit")
+    p.add_argument("--seed", type=int, default=_default("seed"))
+    p.add_argument("--layers", type=int, default=_default_model("n_layers"), help="coupling layers K")
+    p.add_argument("--features", type=int, default=_default_model("n_features"), help="Fourier features m")
+    p.add_argument(
+        "--workers", type=int, help="processes working on shapes side by side (default: 2 on a CPU, 1 on a GPU)"
+    )
+    p.add_argument("--starts", type=int, default=1000, help="random starts per stability check")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("shapes", help="list the LASA shapes")
     p.set_defaults(func=cmd_shapes)

@@ -9,10 +9,20 @@ where the fits run changes:
   from the second skill on no time goes to compiling.
 * ``workers=W > 1``: a :class:`concurrent.futures.ProcessPoolExecutor` with the
   ``spawn`` start method (JAX does not survive ``fork``). Each worker compiles
-  once and then fits skill after skill as they are handed out. Each worker's
-  XLA runs single-threaded (:data:`WORKER_XLA_FLAGS`), so that W workers on W
-  cores do not compete for them; the parent's persistent compilation cache
-  settings are passed on, so that with the CLI's cache a worker need not compile.
+  once and then fits skill after skill as they are handed out. The parent's
+  persistent compilation cache settings are passed on, so that with the CLI's
+  cache a worker need not compile at all.
+
+Measured on the 2-core development CPU (benchmarks/fit_many.py; LASA, default
+configuration): one fit alone keeps ~1.8 cores busy (8.8 s per shape once
+compiled); two workers side by side take ~13.5 s per shape each, i.e. 6.8 s
+per shape together, but each compiles for itself first (~39 s for the first
+two shapes instead of ~25 s for the first one). Sequential / 2 workers: 0.92 for
+4 shapes, 1.04 for 8, ~1.2 extrapolated to 30. Limiting each worker's XLA to
+one thread (``--xla_cpu_multi_thread_eigen=false``) changed nothing measurable
+(13.4 against 13.6 s per fit), so workers keep XLA's default threading. Hence
+the default ``workers=1``: no slower for a few skills, no processes to spawn
+(which needs an importable ``__main__``), and one compilation.
 
 Not built (future work for GPUs): fitting a batch of skills as one ``vmap``-ped
 step over stacked parameter sets. The step's sample weights already allow it,
@@ -32,18 +42,14 @@ from typing import TYPE_CHECKING, Any
 
 from sdsef.errors import ConfigError
 
-if TYPE_CHECKING:  # JAX is imported in the workers only once their threads are set
+if TYPE_CHECKING:  # JAX is imported in a worker only after its initializer has run
     from sdsef.data.demos import Demonstrations
     from sdsef.fit import FitConfig, TrainingResult
 
-__all__ = ["DEFAULT_WORKERS", "WORKER_XLA_FLAGS", "fit_many", "map_in_workers"]
+__all__ = ["DEFAULT_WORKERS", "fit_many", "map_in_workers"]
 
-#: The default number of processes (see benchmarks/fit_many.py and NOTES.md for the measurement).
+#: The default number of processes of :func:`fit_many` (see the module docstring).
 DEFAULT_WORKERS = 1
-
-#: Added to ``XLA_FLAGS`` in each worker before JAX starts there: one thread for XLA's
-#: CPU operations, so that the parallelism is across workers, not inside each.
-WORKER_XLA_FLAGS = "--xla_cpu_multi_thread_eigen=false"
 
 # The JAX options a worker takes over from the parent (the persistent compilation cache).
 _INHERITED_JAX_OPTIONS = (
@@ -85,14 +91,16 @@ def map_in_workers(
     args_list: Sequence[tuple],
     workers: int,
     on_result: Callable[[int, Any], None] | None = None,
-    xla_flags: str | None = WORKER_XLA_FLAGS,
+    xla_flags: str | None = None,
 ) -> list:
     """``[fn(*args) for args in args_list]``, computed by ``workers`` spawned processes.
 
     ``fn`` must be importable by name (a module-level function) and its
     arguments and results picklable. ``on_result(index, result)`` is called in
-    this process as each result arrives (in completion order). The first
-    exception raised by ``fn`` is raised here, once the other tasks are cancelled.
+    this process as each result arrives (in completion order). ``xla_flags``
+    are appended to ``XLA_FLAGS`` in each worker before its JAX starts. The
+    first exception raised by ``fn`` is raised here, once the other tasks are
+    cancelled.
     """
     if workers < 1:
         raise ConfigError(f"workers must be >= 1, got {workers}")

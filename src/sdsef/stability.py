@@ -76,7 +76,8 @@ def check_convergence(
     radius = default_goal_radius(demos) if goal_radius is None else float(goal_radius)
     lo, hi = demos.bounds()
     x = random_starts(lo, hi, n_starts, box_factor, seed)
-    piece = max(demos.lengths)
+    # Pieces of a whole number of 64 steps: rollouts of other shapes reuse the compilation.
+    piece = -(-max(demos.lengths) // 64) * 64
     pieces = int(np.ceil(horizon_factor))
     for _ in range(pieces):
         result = rollout(policy, x, demos.dt, piece, goal_radius=radius)

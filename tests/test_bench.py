@@ -1,0 +1,151 @@
+"""The benchmark command and fitting many skills: same results, every output file, clean errors."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import jax
+import numpy as np
+import pytest
+
+from conftest import synthetic_demos
+from sdsef import bench
+from sdsef.cli import _use_compilation_cache, main
+from sdsef.fit import FitConfig, train
+from sdsef.fit_many import fit_many
+from sdsef.model.policy import ModelConfig
+
+TINY = ModelConfig(n_layers=2, n_features=16)
+SHAPES = ["Angle", "Leaf_2"]
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+# An invented table (not measured numbers) in the layout of ../shared/reference/lasa_reference.md.
+FAKE_REFERENCE = """\
+# Reference
+
+| shape | epochs | train s | s/epoch | RMSE | avg DTWD | Fréchet |
+|---|---|---|---|---|---|---|
+| Angle | 10 | 111 | 0.5* | 1.25 | 2.50 | 3.75 |
+| Other | 10 | 222 | 0.5 | 9.00 | 9.00 | 9.00 |
+
+More text.
+"""
+
+
+def _same_policies(a, b, atol=1e-6):
+    for la, lb in zip(jax.tree.leaves(a.policy), jax.tree.leaves(b.policy), strict=True):
+        np.testing.assert_allclose(np.asarray(la), np.asarray(lb), atol=atol, rtol=1e-5)
+
+
+@pytest.mark.slow
+def test_fit_many_matches_fitting_each_alone_in_and_out_of_process():
+    # As the CLI does: the workers take the cache settings over and need not compile again.
+    _use_compilation_cache()
+    demos = [synthetic_demos(2, seed=0), synthetic_demos(2, n_demos=2, length=50, seed=1)]
+    config = FitConfig(model=TINY, steps=30, chunk=10, progress=False)
+    alone = [train(d, config) for d in demos]
+    arrived = []
+    sequential = fit_many(demos, config, workers=1)
+    pooled = fit_many(demos, config, workers=2, on_result=lambda i, r: arrived.append(i))
+    assert sorted(arrived) == [0, 1]
+    for a, s, p in zip(alone, sequential, pooled, strict=True):
+        _same_policies(a, s)
+        _same_policies(a, p)
+        assert a.n_steps == s.n_steps == p.n_steps
+        assert a.best_loss == pytest.approx(p.best_loss, rel=1e-5)
+        assert p.stop_reason == a.stop_reason
+        assert isinstance(jax.tree.leaves(p.policy)[0], jax.Array)  # back as JAX arrays
+
+
+def test_fit_many_rejects_bad_arguments():
+    from sdsef.errors import ConfigError
+
+    demos = [synthetic_demos(2)]
+    with pytest.raises(ConfigError, match="workers"):
+        fit_many(demos, workers=0)
+    with pytest.raises(ConfigError, match="configurations"):
+        fit_many(demos, [FitConfig(), FitConfig()])
+    assert fit_many([], workers=2) == []
+
+
+def test_reference_table_is_parsed_and_a_missing_file_is_no_table(tmp_path):
+    table = bench.parse_reference_table(FAKE_REFERENCE)
+    assert set(table) == {"Angle", "Other"}
+    assert table["Angle"]["rmse"] == 1.25 and table["Angle"]["dtwd"] == 2.5
+    assert table["Angle"]["frechet"] == 3.75 and table["Angle"]["train_seconds"] == 111
+    assert table["Angle"]["s_epoch"] == 0.5  # the footnote mark is dropped
+    assert bench.parse_reference_table("no table here\n| a | b |\n") == {}
+    assert bench.read_reference(tmp_path / "absent.md") == {}
+    assert bench.read_reference(None) == {}
+
+
+@pytest.mark.slow
+def test_bench_lasa_writes_every_file(tmp_path, monkeypatch, capsys):
+    reference = tmp_path / "reference.md"
+    reference.write_text(FAKE_REFERENCE, encoding="utf-8")
+    monkeypatch.setattr(bench, "REFERENCE_PATH", reference)
+    out = tmp_path / "out"
+    args = ["bench", "lasa", "--shapes", *SHAPES, "--steps", "30", "--starts", "50",
+            "--layers", "2", "--features", "16", "--out", str(out), "-q"]  # fmt: skip
+    assert main(args) == 0
+    printed = capsys.readouterr().out
+    assert "2 shapes" in printed and "results.md" in printed
+
+    expected = ["results.json", "results.csv", "results.md", "boxplot.png", "fields.png"]
+    expected += [f"shape_{name}.png" for name in SHAPES] + [f"model_{name}.sdsef" for name in SHAPES]
+    for name in expected:
+        assert (out / name).is_file(), name
+        if name.endswith(".png"):
+            assert (out / name).read_bytes()[:8] == PNG_MAGIC, name
+    assert not list(out.glob(".*.tmp"))  # atomic writes leave no temporary files
+
+    assert main(["evaluate", str(out / "model_Angle.sdsef")]) == 0  # the model knows its data
+    doc = json.loads((out / "results.json").read_text())
+    assert [r["shape"] for r in doc["shapes"]] == SHAPES
+    for row in doc["shapes"]:
+        assert set(bench.CSV_COLUMNS) <= set(row)
+        for m in ("rmse", "dtwd", "frechet"):
+            assert len(row[f"{m}_per_demo"]) == 7
+            assert row[m] == pytest.approx(np.mean(row[f"{m}_per_demo"]))
+        assert row["n_steps"] <= 30 and row["stability_n_starts"] == 50
+        assert 0.0 <= row["stability_fraction_reached"] <= 1.0
+    assert doc["summary"]["rmse"]["n"] == 14
+    assert doc["config"]["model"]["n_layers"] == 2
+    assert {"cpu", "cpu_count", "jax", "gpu", "devices", "workers"} <= set(doc["environment"])
+    assert doc["reference"]["shapes"] == {"Angle": bench.parse_reference_table(FAKE_REFERENCE)["Angle"]}
+
+    with open(out / "results.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert [r["shape"] for r in rows] == SHAPES
+    assert tuple(rows[0]) == bench.CSV_COLUMNS
+    assert len(rows[1]["frechet_per_demo"].split(";")) == 7
+    assert float(rows[0]["rmse"]) == pytest.approx(doc["shapes"][0]["rmse"], rel=1e-6)
+
+    md = (out / "results.md").read_text()
+    for name in SHAPES:
+        assert f"| {name} |" in md
+    assert "median" in md and "14 demonstrations" in md and "total wall time" in md
+    assert "ref RMSE" in md and "| 1.25 | 2.50 | 3.75 | 111 |" in md  # the reference, side by side
+    # Without a reference table the reference columns are left out.
+    plain = bench.render_markdown({**doc, "reference": {"path": None, "shapes": {}}})
+    assert "ref RMSE" not in plain and "| Angle |" in plain
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["bench", "kitti"], "unknown benchmark suite"),
+        (["bench", "lasa", "--shapes", "Angel"], "unknown LASA shape"),
+        (["bench", "lasa", "--shapes", "Angle", "Angle"], "twice"),
+        (["bench", "lasa", "--workers", "0"], "workers"),
+        (["bench", "lasa", "--starts", "0"], "start"),
+        (["bench", "lasa", "--steps", "0"], "steps"),
+    ],
+)
+def test_bench_errors_are_one_line_and_write_nothing(tmp_path, capsys, argv, message):
+    out = tmp_path / "out"
+    assert main([*argv, "--out", str(out), "-q"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and message in err, err
+    assert not out.exists()
