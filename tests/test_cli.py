@@ -84,3 +84,18 @@ def test_help_and_shapes(capsys):
     assert main(["shapes"]) == 0
     shapes = capsys.readouterr().out.split()
     assert len(shapes) == 30 and "lasa:Angle" in shapes
+
+
+def test_export_writes_c_sources_and_refuses_a_missing_model(tmp_path, capsys):
+    from conftest import random_policy
+    from sdsef.io import save
+
+    model = tmp_path / "m.sdsef"
+    save(random_policy(2), model)
+    assert main(["export", str(model), "--c", str(tmp_path / "c")]) == 0
+    header = (tmp_path / "c" / "sdsef_model.h").read_text()
+    assert "sdsef_velocity" in header and (tmp_path / "c" / "sdsef_model.c").exists()
+    capsys.readouterr()
+    assert main(["export", str(tmp_path / "none.sdsef"), "--c", str(tmp_path / "d")]) == 2
+    assert "no such model file" in capsys.readouterr().err
+    assert not (tmp_path / "d").exists()

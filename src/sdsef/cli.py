@@ -24,6 +24,7 @@ Learn globally stable motion policies from a few demonstrations
   sdsef fit lasa:Angle --out angle.sdsef      fit a policy to data
   sdsef evaluate angle.sdsef                  RMSE / DTW / Frechet on its data
   sdsef plot angle.sdsef --out angle.png      streamlines over the potential
+  sdsef export angle.sdsef --c out/           C99 source for a controller
   sdsef shapes                                list the LASA shapes
   sdsef bench lasa --out runs/lasa            fit and score all 30 LASA shapes
 
@@ -217,6 +218,14 @@ def cmd_bench(args) -> int:
     return 0
 
 
+def cmd_export(args) -> int:
+    from sdsef.export_c import export_c
+
+    for path in export_c(args.model, args.c, name=args.name):
+        print(f"wrote {path}")
+    return 0
+
+
 def cmd_shapes(args) -> int:
     from sdsef.data import LASA_SHAPES
 
@@ -289,6 +298,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--starts", type=int, default=1000, help="random starts per stability check")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_bench)
+
+    p = sub.add_parser("export", help="write the policy as self-contained C99 source")
+    p.add_argument("model", metavar="MODEL")
+    p.add_argument("--c", required=True, metavar="OUTDIR", help="folder for <name>_model.h/.c")
+    p.add_argument("--name", default="sdsef", help="C prefix of the exported symbols")
+    p.set_defaults(func=cmd_export)
 
     p = sub.add_parser("shapes", help="list the LASA shapes")
     p.set_defaults(func=cmd_shapes)
