@@ -313,7 +313,8 @@ def build_parser() -> argparse.ArgumentParser:
 def _default(name: str):
     from sdsef.fit import FitConfig
 
-    return getattr(FitConfig(), name) if getattr(FitConfig(), name) is not None else 0
+    value = getattr(FitConfig(), name)
+    return 0 if value is None else value  # None (e.g. full batch) is spelled 0 on the command line
 
 
 def _default_model(name: str):

@@ -26,6 +26,7 @@ from sdsef.errors import ConfigError, TrainingError
 from sdsef.metrics import trajectory_metrics
 from sdsef.model.features import FourierFeatures
 from sdsef.model.policy import ModelConfig, Policy
+from sdsef.rollout import integrator_step
 
 __all__ = ["FitConfig", "TrainingResult", "fit", "train"]
 
@@ -237,7 +238,7 @@ def reproduce_normalized(policy: Policy, paths, dt):
     """
 
     def body(x, _):
-        x = x + dt * policy.velocity_normalized(x)
+        x = integrator_step(policy.velocity_normalized, x, dt, "euler")
         return x, x
 
     _, xs = jax.lax.scan(body, paths[:, 0], None, length=paths.shape[1] - 1)
