@@ -2,13 +2,11 @@
 
 from __future__ import annotations
 
-import dataclasses
-
-import jax
 import numpy as np
 import pytest
 
-from sdsef.data.demos import Demonstrations, Normalizer
+from sdsef.data import synthetic
+from sdsef.data.demos import Demonstrations
 from sdsef.model.policy import ModelConfig, Policy
 
 
@@ -22,7 +20,7 @@ def random_policy(
     n_features: int = 32,
     seed: int = 0,
 ) -> Policy:
-    """An untrained policy whose trainable weights are N(0, weight_scale²) instead of zero.
+    """A small untrained policy whose trainable weights are N(0, weight_scale²) instead of zero.
 
     Normalisation is the identity and the goal a random point, so that the
     tests exercise every term of the field.
@@ -30,23 +28,7 @@ def random_policy(
     config = ModelConfig(
         n_layers=n_layers, n_features=n_features, potential=potential, learn_speed=learn_speed
     )
-    rng = np.random.default_rng(seed)
-    goal = rng.uniform(-0.3, 0.3, n_dim)
-    policy = Policy.init(jax.random.PRNGKey(seed), config, Normalizer.identity(n_dim), goal)
-
-    def randomise(layer_like):
-        return dataclasses.replace(
-            layer_like,
-            **{
-                f.name: weight_scale * rng.standard_normal(getattr(layer_like, f.name).shape).astype(np.float32)
-                for f in dataclasses.fields(layer_like)
-                if f.name in ("scale_weights", "shift_weights", "weights")
-            },
-        )
-
-    flow = dataclasses.replace(policy.flow, layers=tuple(randomise(l) for l in policy.flow.layers))
-    speed = randomise(policy.speed) if policy.speed is not None else None
-    return dataclasses.replace(policy, flow=flow, speed=speed)
+    return synthetic.random_policy(n_dim, config, weight_scale=weight_scale, seed=seed)
 
 
 def synthetic_demos(n_dim: int = 2, n_demos: int = 3, length: int = 60, seed: int = 0) -> Demonstrations:

@@ -21,7 +21,7 @@ import numpy as np
 import optax
 
 from sdsef._pytree import combine, partition
-from sdsef.data.demos import Demonstrations, Normalizer
+from sdsef.data.demos import Demonstrations, Normalizer, blend_onto_goal
 from sdsef.errors import ConfigError, TrainingError
 from sdsef.metrics import trajectory_metrics
 from sdsef.model.features import FourierFeatures
@@ -34,6 +34,8 @@ LOSSES = ("mse", "smooth-l1")
 SCHEDULES = ("cosine", "constant")
 SELECTIONS = ("reproduction", "loss")
 PLATEAU_GAIN = 1e-3
+#: Longest curve the checkpoint score compares sample by sample (see :func:`reproduction_score`).
+SCORE_POINTS = 250
 
 
 @dataclass(frozen=True)
@@ -266,14 +268,29 @@ def reproduction_score(rollouts: np.ndarray, demos: Demonstrations, normalizer: 
 
     The three metrics the paper reports, on the training demonstrations; a
     checkpoint that reproduces them better by all three scores lower.
+
+    DTW and Fréchet cost O(T²) per demonstration: on 1000-sample robot demos,
+    scoring took as long as training. Demonstrations longer than
+    :data:`SCORE_POINTS` samples are therefore scored on every k-th sample of
+    both curves (k = ⌈T / SCORE_POINTS⌉, the last sample always kept): the
+    score only ranks checkpoints, and on curves this densely sampled the
+    thinned metrics rank them the same. Shorter demos (all of LASA) are scored
+    exactly.
     """
     total = 0.0
     for path, demo in zip(normalizer.denormalize(np.asarray(rollouts, np.float64)), demos.trajectories):
         path = path[: len(demo)]
         if not np.all(np.isfinite(path)):
             return float("inf")
-        total += sum(trajectory_metrics(path, demo).values()) / 3.0
+        keep = _thinned(len(demo))
+        total += sum(trajectory_metrics(path[keep], demo[keep]).values()) / 3.0
     return total / demos.n_demos
+
+
+def _thinned(length: int) -> np.ndarray:
+    """Indices of every k-th of ``length`` samples, ending at the last, at most ``SCORE_POINTS + 1``."""
+    stride = -(-length // SCORE_POINTS)
+    return np.arange(length - 1, -1, -stride)[::-1]
 
 
 def _select(cond, new, old):
@@ -363,15 +380,23 @@ class _Progress:
 def train(demos: Demonstrations, config: FitConfig | None = None) -> TrainingResult:
     """Fit a policy to ``demos``; returns the best policy with its training record.
 
+    Demonstrations whose final points differ are fitted blended onto their
+    mean (:func:`~sdsef.data.demos.blend_onto_goal`), the policy's goal.
+
     With ``config.restarts`` > 1 the fit is repeated with seeds ``seed``,
     ``seed + 1``, … (other random features, other mini-batches) and the run
     with the best selection score is returned; ``seconds`` counts them all.
 
     Raises:
         TrainingError: the loss was non-finite from the very first step.
+        DataError: a demonstration ends far from the others (see :func:`blend_onto_goal`).
     """
     config = config or FitConfig()
     start = time.perf_counter()
+    # One attractor: recorded demos that end slightly apart are fitted as
+    # ending at their mean final point (the goal); evaluation still compares
+    # against the demos as recorded.
+    demos = replace(demos, trajectories=blend_onto_goal(demos.trajectories, demos.name))
     runs = [_train_once(demos, replace(config, seed=config.seed + k)) for k in range(config.restarts)]
     best = min(runs, key=lambda run: run.best_score)
     return replace(best, seconds=time.perf_counter() - start)

@@ -16,7 +16,11 @@ import numpy as np
 
 from sdsef.errors import DataError
 
-__all__ = ["Demonstrations", "Normalizer"]
+__all__ = ["Demonstrations", "Normalizer", "blend_onto_goal", "GOAL_SPREAD_LIMIT"]
+
+#: How far (a fraction of the data's largest axis range) a demonstration's final
+#: point may lie from the common goal before :func:`blend_onto_goal` refuses it.
+GOAL_SPREAD_LIMIT = 0.1
 
 
 @dataclass(frozen=True)
@@ -126,7 +130,12 @@ class Demonstrations:
 
     @property
     def goal(self) -> np.ndarray:
-        """The common attractor: the mean of the demonstrations' final points."""
+        """The common attractor x*: the mean of the demonstrations' final points.
+
+        This is the authors' choice (their code takes the mean of the final
+        points as the goal). Loaders of recorded data make every demonstration
+        end exactly there (:func:`blend_onto_goal`).
+        """
         return np.mean([t[-1] for t in self.trajectories], axis=0)
 
     @property
@@ -142,3 +151,50 @@ class Demonstrations:
         """Per-axis minimum and maximum over all samples."""
         x = np.concatenate(self.trajectories)
         return x.min(axis=0), x.max(axis=0)
+
+
+def blend_onto_goal(trajectories, where: str = "") -> tuple[np.ndarray, ...]:
+    """Make demonstrations whose final points differ slightly all end at their mean.
+
+    SDS-EF learns one attractor x* with f(x*) = 0, and the demonstrations are
+    its solutions, so they should all end at x*. Recorded ones end a little
+    apart (the robot stopped a few millimetres off). The goal is the mean of
+    the final points, as in the authors' code (:attr:`Demonstrations.goal`),
+    and each demonstration ``x_i`` of ``T_i`` samples is moved onto it by a
+    correction that grows smoothly along it:
+
+        x̃_i(t_k) = x_i(t_k) + w(k / (T_i − 1)) · (x* − x_i(t_{T_i−1})),
+        w(s) = s² (3 − 2s).
+
+    w(0) = 0 keeps the start, w(1) = 1 ends at x*, and w'(0) = w'(1) = 0 leaves
+    the velocities at both ends as recorded; elsewhere a velocity changes by at
+    most 1.5 ‖δ_i‖ / duration. A per-demo shift (the LASA preprocessing, which
+    translates each demo to end at the origin) would move the start by the full
+    offset δ_i instead. Demonstrations that already share their final point
+    are returned unchanged.
+
+    Raises:
+        DataError: a final point lies farther than :data:`GOAL_SPREAD_LIMIT`
+            of the data's largest axis range from the mean: such demos do not
+            show one skill with one goal, and blending would distort them.
+    """
+    trajs = tuple(np.asarray(t, dtype=np.float64) for t in trajectories)
+    ends = np.stack([t[-1] for t in trajs])
+    if np.all(ends == ends[0]):
+        return trajs
+    goal = ends.mean(axis=0)
+    points = np.concatenate(trajs)
+    limit = GOAL_SPREAD_LIMIT * float(np.max(points.max(axis=0) - points.min(axis=0)))
+    prefix = f"{where}: " if where else ""
+    out = []
+    for i, (t, end) in enumerate(zip(trajs, ends)):
+        offset = goal - end
+        distance = float(np.linalg.norm(offset))
+        if distance > limit:
+            raise DataError(
+                f"{prefix}demo {i}: ends {distance:.4g} from the mean final point of all demos, more than "
+                f"{GOAL_SPREAD_LIMIT:.0%} of the data's range ({limit:.4g}); demos of one skill must end at one goal"
+            )
+        s = np.linspace(0.0, 1.0, len(t))[:, None]
+        out.append(t + s**2 * (3.0 - 2.0 * s) * offset)
+    return tuple(out)
