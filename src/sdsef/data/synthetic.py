@@ -26,6 +26,7 @@ import jax
 import numpy as np
 
 from sdsef.data.demos import Demonstrations, Normalizer
+from sdsef.errors import ConfigError
 from sdsef.model.policy import ModelConfig, Policy
 from sdsef.rollout import rollout
 
@@ -143,8 +144,9 @@ def synthetic_task(
     seconds where the random part of log α is zero.
 
     Args:
-        weight_scale: standard deviation of the random weights (see
-            :func:`random_policy`); larger bends the paths more.
+        weight_scale: standard deviation of the random weights in 2-D, scaled by
+            2/n in n dimensions (see :func:`random_policy`); larger bends
+            the paths more.
         config: the architecture of the true field (default :class:`ModelConfig`'s).
 
     Returns:
@@ -160,9 +162,15 @@ def synthetic_task(
     corner = rng.choice([-1.0, 1.0], n_dim)
     goal_n = corner * rng.uniform(0.2, 0.35, n_dim)
     start_n = -corner * rng.uniform(0.2, 0.35, n_dim)
+    # The derivatives of a layer's s and t grow with the dimension it is
+    # conditioned on (about n/2), and J_ψ⁻¹ multiplies ten of them: with the
+    # weights of a bent 3-D field a 7-D one is wild (speeds over orders of
+    # magnitude, too stiff for RK4 at dt = 0.01). Scaling them by 2/n keeps
+    # every dimension integrable with one default (seed 0, default model:
+    # path length / chord 3.5–10 in 2-D, 1.4–1.7 in 3-D, 1.1 in 7-D).
     policy = random_policy(
         n_dim, config, normalizer=normalizer, goal=normalizer.denormalize(goal_n),
-        weight_scale=weight_scale, seed=seed,
+        weight_scale=weight_scale * 2.0 / n_dim, seed=seed,
     )  # fmt: skip
 
     start = normalizer.denormalize(start_n)
@@ -176,5 +184,9 @@ def synthetic_task(
     radius = 0.01 * float(span.min())
     spread = start_spread * span
     paths = _true_paths(policy, _scatter(start, spread, n_demos, seed), dt, int(round(5 * duration / dt)), radius)
+    if not all(np.all(np.isfinite(p)) for p in paths):
+        raise ConfigError(
+            f"synthetic_task: weight_scale {weight_scale} gives a field too stiff to integrate at dt {dt}; use a smaller one"
+        )
     demos = Demonstrations(tuple(paths), dt=dt, name=f"synthetic-{n_dim}d-seed{seed}", units="cm")
     return SyntheticTask(demos=demos, policy=policy, start_centre=start, start_spread=spread, goal_radius=radius)
