@@ -113,7 +113,7 @@ def test_cli_fit_with_defaults_recovers_the_known_field(tmp_path, capsys, n_dim,
     if timed:
         rng = np.random.default_rng(0)
         pairs = [_uneven_time(d, demos.dt, rng) for d in demos.trajectories]
-        np.savez(path, positions=_ragged(p for p, _ in pairs), time=_ragged(t for _, t in pairs), allow_pickle=True)
+        np.savez(path, positions=_ragged([p for p, _ in pairs]), time=_ragged([t for _, t in pairs]))
         dt_args = ["--dt", str(demos.dt)]  # resample onto the task's step
     else:
         np.savez(path, positions=_ragged(demos.trajectories), dt=demos.dt)

@@ -42,6 +42,9 @@ from sdsef.modelfile import atomic_write_bytes
 
 __all__ = [
     "CSV_COLUMNS",
+    "bench_task",
+    "out_folder",
+    "run_jobs",
     "REFERENCE_PATH",
     "environment_info",
     "parse_reference_table",
@@ -224,7 +227,7 @@ def _check_shapes(shapes: Sequence[str] | None) -> list[str]:
     return shapes
 
 
-def _out_folder(out_dir) -> Path:
+def out_folder(out_dir) -> Path:
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise SdsefError(f"{out}: exists and is not a folder")
@@ -255,9 +258,17 @@ def default_workers() -> int:
     return min(2, usable)
 
 
-def _bench_shape(name: str, config, n_starts: int, out: Path) -> dict:
-    """Fit, score, check and draw one shape: one job, in this process or a worker."""
-    from sdsef.data.lasa import load_lasa
+def bench_task(name: str, source: dict, config, n_starts: int, out: Path) -> dict:
+    """Fit, score, check and draw one task: one job, in this process or a worker.
+
+    ``source`` is how to load its data, ``{"spec", "dt", "columns"}`` as for
+    :func:`sdsef.data.load_demos` (and as recorded in the model file). Writes
+    ``shape_<name>.png`` and ``model_<name>.sdsef`` to ``out``; returns the
+    result row (metrics in data units, also the average DTWD as a percentage
+    of the data's largest axis range), the policy on the host and the
+    reproductions.
+    """
+    from sdsef.data import load_demos
     from sdsef.evaluate import evaluate
     from sdsef.fit import train
     from sdsef.fit_many import _to_host
@@ -265,23 +276,26 @@ def _bench_shape(name: str, config, n_starts: int, out: Path) -> dict:
     from sdsef.plot import plot_policy
     from sdsef.stability import check_convergence
 
-    demos = load_lasa(name)
+    demos = load_demos(source["spec"], dt=source["dt"], columns=source["columns"])
     result = train(demos, config)
     evaluation = evaluate(result.policy, demos)
     t = time.perf_counter()
     stability = check_convergence(result.policy, demos, n_starts=n_starts)
     check_seconds = time.perf_counter() - t
     plot_policy(result.policy, demos, out / f"shape_{name}.png", reproductions=evaluation.reproductions)
-    # The model too, so that a shape that fails a check can be looked into without refitting.
+    # The model too, so that a task that fails a check can be looked into without refitting.
     save(
         result.policy,
         out / f"model_{name}.sdsef",
         config=config,
-        source={"spec": f"lasa:{name}", "dt": None, "columns": None},
+        source=source,
         extra={"fit_seconds": result.seconds, "n_steps": result.n_steps, "stop_reason": result.stop_reason},
     )
-    row = {"shape": name, "n_demos": demos.n_demos}
+    lo, hi = demos.bounds()
+    largest_range = float(np.max(hi - lo))
+    row = {"shape": name, "n_demos": demos.n_demos, "n_dim": demos.n_dim, "largest_range": largest_range}
     row.update({m: evaluation.mean(m) for m in METRICS})
+    row["dtwd_percent_of_range"] = 100.0 * evaluation.dtwd / largest_range
     row.update({f"{m}_per_demo": [d[m] for d in evaluation.per_demo] for m in METRICS})
     row.update(
         fit_seconds=result.seconds,
@@ -295,6 +309,23 @@ def _bench_shape(name: str, config, n_starts: int, out: Path) -> dict:
     )
     # The policy travels back as numpy arrays, for the overview figure.
     return {"row": row, "policy": _to_host(result).policy, "reproductions": evaluation.reproductions}
+
+
+def run_jobs(jobs: list[tuple], workers: int, progress: bool, desc: str) -> list[dict]:
+    """:func:`bench_task` on each of ``jobs`` (its arguments), in this process or ``workers`` processes."""
+    from sdsef.fit_many import map_in_workers
+
+    bar = _Bar(progress, len(jobs), desc)
+    try:
+        if workers == 1:
+            done = []
+            for job in jobs:
+                done.append(bench_task(*job))
+                bar.update(job[0])
+            return done
+        return map_in_workers(bench_task, jobs, workers, on_result=lambda i, _: bar.update(jobs[i][0]))
+    finally:
+        bar.close()
 
 
 def run_lasa_bench(
@@ -333,7 +364,6 @@ def run_lasa_bench(
 
     from sdsef.data.lasa import load_lasa
     from sdsef.fit import FitConfig
-    from sdsef.fit_many import map_in_workers
     from sdsef.plot import plot_grid, plot_metric_boxplot
 
     start = time.perf_counter()
@@ -346,20 +376,10 @@ def run_lasa_bench(
     workers = min(workers, len(shapes))
     config = replace(config or FitConfig(), progress=progress and workers == 1)
     demos_list = [load_lasa(name) for name in shapes]  # unknown names fail before any output
-    out = _out_folder(out_dir)
+    out = out_folder(out_dir)
 
-    jobs = [(name, config, n_starts, out) for name in shapes]
-    bar = _Bar(progress, len(shapes), "LASA")
-    try:
-        if workers == 1:
-            done = []
-            for job in jobs:
-                done.append(_bench_shape(*job))
-                bar.update(job[0])
-        else:
-            done = map_in_workers(_bench_shape, jobs, workers, on_result=lambda i, _: bar.update(shapes[i]))
-    finally:
-        bar.close()
+    jobs = [(name, {"spec": f"lasa:{name}", "dt": None, "columns": None}, config, n_starts, out) for name in shapes]
+    done = run_jobs(jobs, workers, progress, "LASA")
     shapes_wall = time.perf_counter() - start
 
     rows = [d["row"] for d in done]

@@ -174,7 +174,7 @@ def blend_onto_goal(trajectories, where: str = "") -> tuple[np.ndarray, ...]:
     are returned unchanged.
 
     Raises:
-        DataError: a final point lies farther than :data:`GOAL_SPREAD_LIMIT`
+        DataError: (naming the farthest demo) a final point lies farther than :data:`GOAL_SPREAD_LIMIT`
             of the data's largest axis range from the mean: such demos do not
             show one skill with one goal, and blending would distort them.
     """
@@ -185,16 +185,17 @@ def blend_onto_goal(trajectories, where: str = "") -> tuple[np.ndarray, ...]:
     goal = ends.mean(axis=0)
     points = np.concatenate(trajs)
     limit = GOAL_SPREAD_LIMIT * float(np.max(points.max(axis=0) - points.min(axis=0)))
-    prefix = f"{where}: " if where else ""
+    offsets = goal - ends
+    distances = np.linalg.norm(offsets, axis=1)
+    worst = int(np.argmax(distances))
+    if distances[worst] > limit:
+        prefix = f"{where}: " if where else ""
+        raise DataError(
+            f"{prefix}demo {worst}: ends {distances[worst]:.4g} from the mean final point of all demos, more than "
+            f"{GOAL_SPREAD_LIMIT:.0%} of the data's range ({limit:.4g}); demos of one skill must end at one goal"
+        )
     out = []
-    for i, (t, end) in enumerate(zip(trajs, ends)):
-        offset = goal - end
-        distance = float(np.linalg.norm(offset))
-        if distance > limit:
-            raise DataError(
-                f"{prefix}demo {i}: ends {distance:.4g} from the mean final point of all demos, more than "
-                f"{GOAL_SPREAD_LIMIT:.0%} of the data's range ({limit:.4g}); demos of one skill must end at one goal"
-            )
+    for t, offset in zip(trajs, offsets):
         s = np.linspace(0.0, 1.0, len(t))[:, None]
         out.append(t + s**2 * (3.0 - 2.0 * s) * offset)
     return tuple(out)

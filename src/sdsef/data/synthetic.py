@@ -105,6 +105,12 @@ class SyntheticTask:
         return _true_paths(self.policy, starts, self.demos.dt, steps, self.goal_radius)
 
 
+def _too_stiff(weight_scale: float, dt: float) -> ConfigError:
+    return ConfigError(
+        f"synthetic_task: weight_scale {weight_scale} gives a field too stiff to integrate at dt {dt}; use a smaller one"
+    )
+
+
 def _scatter(centre: np.ndarray, spread: np.ndarray, count: int, seed: int) -> np.ndarray:
     return centre + spread * np.random.default_rng(seed).standard_normal((count, len(centre)))
 
@@ -175,6 +181,8 @@ def synthetic_task(
 
     start = normalizer.denormalize(start_n)
     v0 = float(policy.potential_value(start))
+    if not (np.isfinite(v0) and v0 > 0):  # ψ so contracted that start and goal merge
+        raise _too_stiff(weight_scale, dt)
     if policy.speed is not None:
         policy = dataclasses.replace(
             policy, speed=dataclasses.replace(policy.speed, bias=policy.speed.bias + np.float32(np.log(v0 / duration)))
@@ -185,8 +193,6 @@ def synthetic_task(
     spread = start_spread * span
     paths = _true_paths(policy, _scatter(start, spread, n_demos, seed), dt, int(round(5 * duration / dt)), radius)
     if not all(np.all(np.isfinite(p)) for p in paths):
-        raise ConfigError(
-            f"synthetic_task: weight_scale {weight_scale} gives a field too stiff to integrate at dt {dt}; use a smaller one"
-        )
+        raise _too_stiff(weight_scale, dt)
     demos = Demonstrations(tuple(paths), dt=dt, name=f"synthetic-{n_dim}d-seed{seed}", units="cm")
     return SyntheticTask(demos=demos, policy=policy, start_centre=start, start_spread=spread, goal_radius=radius)

@@ -1,0 +1,138 @@
+"""Fit the four RoboTasks skills (real 3-D end-effector demonstrations) with the default settings.
+
+    python benchmarks/robottasks.py [--out runs/robottasks] [--tasks openbox ...] [--starts 1000] [--workers 1]
+
+Data: ``../shared/data/robottasks/{openbox,bottle2shelf,pouring,scoop}.npy`` beside the repository
+(override with ``SDSEF_SHARED=/path/to/shared``), float64 ``[9 demos, 1000 steps, 7]``; columns 0–2
+are the position (about centimetres), fitted at dt = 0.01 s. Where the data is absent the script
+says so and exits with status 0 (a user's machine has no ``../shared``).
+
+For each task (:func:`sdsef.bench.bench_task`, the same job as ``sdsef bench lasa``): the fit
+(default :class:`~sdsef.fit.FitConfig`; fit time includes compilation, which the first task
+pays), RMSE / average DTWD / Fréchet distance of the Euler reproductions in the data's units,
+the average DTWD as a percentage of the data's largest axis range, and 1000 random starts in a
+box 3× the data range (:func:`sdsef.stability.check_convergence`). Writes ``results.md`` and
+``results.json`` (plus each task's figure and model file) to ``--out`` and prints the table.
+
+Acceptance (issue 5): each fit ≤ 60 s, average DTWD ≤ 2 % of the largest axis range, 100 % of
+the random starts reach the goal. The exit status is 1 where a task misses one of them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+from sdsef import bench
+from sdsef.fit import FitConfig
+from sdsef.modelfile import atomic_write_bytes
+
+TASKS = ("openbox", "bottle2shelf", "pouring", "scoop")
+DT = 0.01
+COLUMNS = "0:3"
+MAX_FIT_SECONDS = 60.0
+MAX_DTWD_PERCENT = 2.0
+
+
+def shared_dir() -> Path:
+    """``$SDSEF_SHARED``, else ``../shared`` beside the repository."""
+    override = os.environ.get("SDSEF_SHARED")
+    return Path(override) if override else Path(__file__).resolve().parents[1].parent / "shared"
+
+
+def misses(row: dict) -> list[str]:
+    """What of the acceptance a task's row misses (empty: it passes)."""
+    out = []
+    if row["fit_seconds"] > MAX_FIT_SECONDS:
+        out.append(f"fit {row['fit_seconds']:.1f} s > {MAX_FIT_SECONDS:.0f} s")
+    if row["dtwd_percent_of_range"] > MAX_DTWD_PERCENT:
+        out.append(f"avg DTWD {row['dtwd_percent_of_range']:.2f} % of range > {MAX_DTWD_PERCENT:g} %")
+    if row["stability_fraction_reached"] < 1.0:
+        out.append(f"only {row['stability_fraction_reached']:.1%} of random starts converged")
+    return out
+
+
+def render(doc: dict) -> str:
+    """The markdown table of ``results.json``."""
+    env, cfg = doc["environment"], doc["config"]
+    lines = [
+        "# RoboTasks benchmark: 3-D end-effector position, default settings",
+        "",
+        f"Data: {doc['data']} (columns {COLUMNS}, dt {DT} s). Metrics in the data's units (≈ cm): "
+        "RMSE, average DTW distance and Fréchet distance between each demonstration and the Euler "
+        "rollout from its start, means over the 9 demos. Stability: "
+        f"{doc['n_starts']} random starts in a box 3× the data's range, converged = within 1 % of the "
+        "largest range of the goal.",
+        "",
+        "| task | fit s | steps | stop | RMSE | avg DTWD | DTWD % of range | Fréchet | largest range | converged | max final dist | acceptance |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in doc["tasks"]:
+        missed = misses(r)
+        lines.append(
+            f"| {r['shape']} | {r['fit_seconds']:.1f} | {r['n_steps']} | {r['stop_reason']} | {r['rmse']:.3f} | "
+            f"{r['dtwd']:.3f} | {r['dtwd_percent_of_range']:.2f} | {r['frechet']:.3f} | {r['largest_range']:.2f} | "
+            f"{r['stability_fraction_reached']:.1%} | {r['stability_max_final_distance']:.3g} | "
+            f"{'pass' if not missed else '**' + '; '.join(missed) + '**'} |"
+        )
+    lines += [
+        "",
+        f"Acceptance: fit ≤ {MAX_FIT_SECONDS:.0f} s (compilation included), avg DTWD ≤ {MAX_DTWD_PERCENT:g} % "
+        "of the largest axis range, 100 % of the random starts converged.",
+        "",
+        f"Fit: up to {cfg['steps']} steps, lr {cfg['learning_rate']}, batch {cfg['batch_size']}, "
+        f"{cfg['model']['n_layers']} layers × {cfg['model']['n_features']} features, length scale "
+        f"{cfg['model']['length_scale']}, seed {cfg['seed']}.",
+        f"Total wall time {doc['wall_seconds']:.1f} s; CPU {env['cpu']}, {env['cpu_count']} cores, "
+        f"{env['workers']} process(es); JAX {env['jax']} ({env['backend']}); sdsef {env['sdsef']}.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", default="runs/robottasks", help="output folder (default runs/robottasks)")
+    parser.add_argument("--tasks", nargs="+", choices=TASKS, default=list(TASKS))
+    parser.add_argument("--starts", type=int, default=1000, help="random starts per stability check")
+    parser.add_argument("--workers", type=int, default=1, help="processes fitting side by side (default 1: fit times as a user sees them)")
+    args = parser.parse_args()
+
+    data = shared_dir() / "data" / "robottasks"
+    files = {t: data / f"{t}.npy" for t in args.tasks}
+    absent = [str(f) for f in files.values() if not f.is_file()]
+    if absent:
+        print(f"robottasks benchmark skipped: data not found ({', '.join(absent)}); set SDSEF_SHARED")
+        return 0
+
+    start = time.perf_counter()
+    out = bench.out_folder(args.out)
+    config = FitConfig(progress=False)
+    jobs = [(t, {"spec": str(files[t]), "dt": DT, "columns": COLUMNS}, config, args.starts, out) for t in args.tasks]
+    rows = [d["row"] for d in bench.run_jobs(jobs, args.workers, progress=True, desc="robottasks")]
+    doc = {
+        "suite": "robottasks",
+        "data": str(data),
+        "units": "data units (≈ cm)",
+        "config": asdict(config),
+        "n_starts": args.starts,
+        "tasks": rows,
+        "wall_seconds": time.perf_counter() - start,
+        "environment": bench.environment_info(args.workers),
+        "failed": {r["shape"]: misses(r) for r in rows if misses(r)},
+    }
+    table = render(doc)
+    atomic_write_bytes(out / "results.json", (json.dumps(doc, indent=2) + "\n").encode())
+    atomic_write_bytes(out / "results.md", table.encode())
+    print(table)
+    print(f"wrote {out}/results.md, results.json, shape_<task>.png, model_<task>.sdsef")
+    return 1 if doc["failed"] else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
