@@ -207,8 +207,8 @@ def test_7d_figure_is_a_per_axis_grid(tmp_path):
     for ax in visible:
         (goal,) = _gid_lines(ax, "goal")
         assert len(_gid_lines(ax, "reproduction")) == 2
-    labels = [t.get_text() for t in visible[0].get_legend().get_texts()]
-    assert labels == ["demonstrations", "reproductions", "goal"]
+    (legend,) = fig.legends  # one, above the grid
+    assert [t.get_text() for t in legend.get_texts()] == ["demonstrations", "reproductions", "goal"]
     _check_png(plot_policy(policy, demos, tmp_path / "p7.png"))
 
 

@@ -247,7 +247,11 @@ def plot_policy_nd(
     for ax in axes[:n][-ncols:]:
         ax.set_xlabel("time [s]")
         ax.xaxis.set_tick_params(labelbottom=True)
-    axes[0].legend(loc="best", fontsize="small")
+    if view_3d:
+        axes[0].legend(loc="best", fontsize="small")
+    else:
+        # Above the grid, not over a panel's curves (with 7 joints every panel is busy).
+        fig.legend(*axes[0].get_legend_handles_labels(), loc="outside upper center", ncols=3, fontsize="small")
 
     if view_3d:
         ax3 = left.add_subplot(projection="3d")
@@ -262,8 +266,13 @@ def plot_policy_nd(
         ax3.plot(*goal, label="goal", **_GOAL)
         ax3.set_xlabel(_axis_label(0, demos.units), labelpad=10)
         ax3.set_ylabel(_axis_label(1, demos.units), labelpad=10)
-        ax3.set_zlabel(_axis_label(2, demos.units), labelpad=10)
-        ax3.set_aspect("equal")  # true geometry: the units are shared
+        ax3.set_zlabel(_axis_label(2, demos.units), labelpad=4)
+        # True geometry (the units are shared): box sides in proportion to
+        # the axis ranges, as set_aspect("equal") makes them, but zoomed out
+        # a little so the z label stays in the panel instead of spilling
+        # over the per-axis plots.
+        limits = np.array([ax3.get_xlim3d(), ax3.get_ylim3d(), ax3.get_zlim3d()])
+        ax3.set_box_aspect(np.ptp(limits, axis=1), zoom=0.8)
         for axis in (ax3.xaxis, ax3.yaxis, ax3.zaxis):
             axis.set_major_locator(MaxNLocator(4))
         ax3.legend(loc="upper left", fontsize="small")
