@@ -81,6 +81,34 @@ CASES = [
 ]
 
 
+@pytest.mark.parametrize("n_dim", [2, 3])
+def test_exact_export_matches_exact_runtime_and_tables_stay_close(tmp_path, n_dim):
+    policy_jax, demos = make_policy(n_dim, seed=30 + n_dim)
+    path = tmp_path / "m.sdsef"
+    io.save(policy_jax, path)
+    exact = rt.load(path, tables=False)
+    X = random_points(demos, 300)
+    v_exact = exact.velocity(X)
+    exe, files = build(exact, tmp_path / "exact")
+    assert "_T_" not in files[1].read_text()  # no table in the exact source
+    assert rel_err(run(exe, X)[:, :n_dim], v_exact).max() <= 1e-12
+    exe, files = build(rt.load(path), tmp_path / "tables")
+    assert "_T_" in files[1].read_text()
+    assert rel_err(run(exe, X)[:, :n_dim], v_exact).max() <= 1e-9
+
+
+def test_cli_export_exact_writes_the_small_source(tmp_path):
+    from sdsef.cli import main
+
+    policy_jax, _ = make_policy(2, seed=3)
+    path = tmp_path / "m.sdsef"
+    io.save(policy_jax, path)
+    assert main(["export", str(path), "--c", str(tmp_path / "t")]) == 0
+    assert main(["export", str(path), "--c", str(tmp_path / "e"), "--exact"]) == 0
+    tabled, exact = (tmp_path / "t" / "sdsef_model.c").stat().st_size, (tmp_path / "e" / "sdsef_model.c").stat().st_size
+    assert exact < tabled
+
+
 @pytest.mark.parametrize("case", CASES, ids=lambda c: f"{c['n_dim']}d-{c['potential']}")
 @pytest.mark.parametrize("modified", [False, True], ids=["as-saved", "goal-speed-limit"])
 def test_c_matches_runtime(tmp_path, case, modified):

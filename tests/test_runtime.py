@@ -130,6 +130,34 @@ def test_matches_jax_policy_in_float64(tmp_path, n_dim, potential, speed):
     assert np.abs(v_ref).max() > 0
 
 
+@pytest.mark.parametrize("n_dim", [2, 3, 7])
+def test_tables_agree_with_exact_evaluation(tmp_path, n_dim):
+    # Realistic weights: with larger ones the field gets so ill-conditioned that
+    # a 1e-15 relative change of the input moves the velocity by 1e-9 and more,
+    # and tables vs exact then differ by that same rounding-level amount.
+    path, demos = saved(tmp_path, n_dim, seed=20 + n_dim, n_layers=6, n_features=64, weight_scale=0.3)
+    fast, exact = rt.load(path), rt.load(path, tables=False)
+    assert fast.tables and not exact.tables
+    n_tabulated = sum(L.table is not None for L in fast._layers)
+    assert n_tabulated == (6 if n_dim <= 3 else 0)  # conditioners of 1 or 2 inputs only
+    assert (fast._speed.table is not None) == (n_dim == 2)
+    near = random_points(demos, 500, margin=1.0)  # inside the tabulated 3x box
+    far = random_points(demos, 200, seed=2, margin=6.0)  # mostly outside: computed exactly
+    for X, tol in ((near, 1e-9), (far, 1e-9)):
+        ref = exact.velocity(X)
+        assert rel_err(fast.velocity(X), ref).max() <= tol
+        ref1 = np.array([exact.velocity(x) for x in X[:100]])
+        assert rel_err(np.array([fast.velocity(x) for x in X[:100]]), ref1).max() <= tol
+        np.testing.assert_allclose(fast.potential(X), exact.potential(X), rtol=1e-10)
+
+
+def test_tables_are_shared_by_derived_policies(model2):
+    path, demos = model2
+    policy = rt.load(path)
+    moved = policy.with_goal(policy.goal + 1.0).with_speed(2.0).with_max_speed(5.0)
+    assert moved._layers is policy._layers and moved.tables
+
+
 @pytest.mark.parametrize("potential", ["l2", "soft-l2", "quadratic"])
 def test_zero_velocity_exactly_at_the_goal(tmp_path, potential):
     path, demos = saved(tmp_path, 3, potential=potential)

@@ -219,9 +219,11 @@ def cmd_bench(args) -> int:
 
 
 def cmd_export(args) -> int:
+    from sdsef import runtime
     from sdsef.export_c import export_c
 
-    for path in export_c(args.model, args.c, name=args.name):
+    policy = runtime.load(args.model, tables=not args.exact)
+    for path in export_c(policy, args.c, name=args.name, source=Path(args.model).name):
         print(f"wrote {path}")
     return 0
 
@@ -303,6 +305,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("model", metavar="MODEL")
     p.add_argument("--c", required=True, metavar="OUTDIR", help="folder for <name>_model.h/.c")
     p.add_argument("--name", default="sdsef", help="C prefix of the exported symbols")
+    p.add_argument("--exact", action="store_true",
+                   help="no Chebyshev tables: a source several times smaller, queries ~10x slower")
     p.set_defaults(func=cmd_export)
 
     p = sub.add_parser("shapes", help="list the LASA shapes")

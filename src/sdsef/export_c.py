@@ -8,15 +8,23 @@ The generated code needs only ``<math.h>`` and a C99 compiler; the weights are
 embedded as ``static const double`` arrays printed with ``%.17g`` (exact round
 trip), nothing is allocated on the heap and no global is written, so the
 functions are reentrant. It computes the same field as :mod:`sdsef.runtime`
-(to ~1e-15 relative), with the runtime policy's goal, speed factor and speed
+(to rounding, ~1e-15 relative, where both use the same tables or both sum the
+features; ~1e-11 where only the runtime has a table), with the runtime policy's goal, speed factor and speed
 limit baked in: export ``policy.with_goal(g).with_speed(k)`` to get those.
 
-Each layer is a loop over its features: the angles θ = A z_a + b, then sin θ
-and cos θ together from one range reduction and two polynomials (like
-``sdsef.runtime._sincos``, accurate to ~3e-16; the loop has no branches, so
-compilers vectorise it at ``-O2``), then the s, t accumulation. The sines are
-kept on the stack for the backward sweep J⁻¹v, which is one more pass over the
-features per layer and needs no transcendental function at all.
+Layers whose conditioner has one input and a table in the runtime policy (every
+layer of a 2-D model, half of a 3-D one; see :mod:`sdsef.chebyshev`) embed that
+table and evaluate it the way the runtime's single-state path does: a cell
+lookup and Horner's rule on one row, s, t and the Jacobian term together.
+Other layers, states outside a table, and the speed α are summed over their
+features: the angles θ = A z_a + b, then sin θ and cos θ together from one
+range reduction and two polynomials (like ``sdsef.runtime._sincos``, accurate
+to ~3e-16; the loop has no branches, so compilers vectorise it at ``-O2``).
+Each layer keeps z_b, e^s and the Jacobian term for the backward sweep J⁻¹v,
+which then costs a few multiply-adds per layer. The tables make the source
+about 6× larger (1.4 MB for a K = 10, m = 200 2-D model) and a query ~8×
+faster; export a policy loaded with ``tables=False`` (``sdsef export
+--exact``) for the small, table-free source.
 """
 
 from __future__ import annotations
@@ -117,52 +125,92 @@ static void {p}_sincos_{m}(const double *restrict x, double *restrict s, double 
 """
 
 
-def _layer_functions(p: str, kind: tuple[int, int, int, int, int]) -> str:
+def _layer_functions(p: str, kind: tuple[int, int, int, int, int], degree: int | None) -> str:
+    """C for one kind of layer: the forward step, keeping b, e^s and the Jacobian term M for the backward one.
+
+    With ``degree`` (a layer of one conditioning input and a table), the forward
+    step first looks z_a up in the table and runs Horner's rule on its row; the
+    m features are summed only when z_a is outside the table.
+    """
     a0, da, b0, db, m = kind
-    tag = f"{a0}_{da}_{b0}_{db}_{m}"
+    tag = _layer_tag(kind, degree)
+    nr = 2 * db + 2 * db * da  # s, t, then M[k*da + i] = -d(s, t)_k / dz_a[i]
+    table_args = "const double *restrict T, double lo, double inv, int cells,\n                              " if degree else ""
+    lookup = ""
+    if degree:
+        lookup = f"""\
+    const double q = (z[{a0}] - lo) * inv;
+    if (q >= 0.0 && q < (double)cells) {{
+        const int c = (int)q;
+        const double t = 2.0 * (q - (double)c) - 1.0;
+        const double *row = T + c * {(degree + 1) * nr};
+        for (k = 0; k < {nr}; ++k) r[k] = row[k];
+        for (j = 1; j <= {degree}; ++j)
+            for (k = 0; k < {nr}; ++k) r[k] = r[k] * t + row[j * {nr} + k];
+    }} else
+"""
     return f"""\
 /* Coupling layer, conditioning z[{a0}..{a0 + da - 1}], updating z[{b0}..{b0 + db - 1}], {m} features.
-   A [{m}][{da}], b [{m}], W [{m}][{2 * db}] = sqrt(2/m)·(scale weights, shift weights). */
-static void {p}_forward_{tag}(const double *restrict A, const double *restrict b,
+   A [{m}][{da}], b [{m}], W [{m}][{2 * db}] = sqrt(2/m)·(scale weights, shift weights){"; T: the table" if degree else ""}.
+   Keeps zb = z_b, e = exp(s) and M = -d(s, t)/dz_a for the backward step. */
+static void {p}_forward_{tag}({table_args}const double *restrict A, const double *restrict b,
                               const double *restrict W, double *restrict z,
-                              double *restrict sn, double *restrict zb, double *restrict e)
+                              double *restrict zb, double *restrict e, double *restrict M)
 {{
-    double th[{m}], cs[{m}], acc[{2 * db}];
+    double r[{nr}];
     int i, j, k;
-    for (j = 0; j < {m}; ++j) {{
-        double a = b[j];
-        for (i = 0; i < {da}; ++i) a += A[j * {da} + i] * z[{a0} + i];
-        th[j] = a;
+{lookup}    {{
+        double th[{m}], sn[{m}], cs[{m}];
+        for (j = 0; j < {m}; ++j) {{
+            double a = b[j];
+            for (i = 0; i < {da}; ++i) a += A[j * {da} + i] * z[{a0} + i];
+            th[j] = a;
+        }}
+        {p}_sincos_{m}(th, sn, cs);
+        for (k = 0; k < {nr}; ++k) r[k] = 0.0;
+        for (j = 0; j < {m}; ++j)
+            for (k = 0; k < {2 * db}; ++k) {{
+                const double w = W[j * {2 * db} + k];
+                r[k] += w * cs[j];
+                for (i = 0; i < {da}; ++i) r[{2 * db} + k * {da} + i] += w * A[j * {da} + i] * sn[j];
+            }}
     }}
-    {p}_sincos_{m}(th, sn, cs);
-    for (k = 0; k < {2 * db}; ++k) acc[k] = 0.0;
-    for (j = 0; j < {m}; ++j)
-        for (k = 0; k < {2 * db}; ++k) acc[k] += W[j * {2 * db} + k] * cs[j];
     for (k = 0; k < {db}; ++k) {{
         zb[k] = z[{b0} + k];
-        e[k] = exp(acc[k]);
-        z[{b0} + k] = zb[k] * e[k] + acc[{db} + k];
+        e[k] = exp(r[k]);
+        z[{b0} + k] = zb[k] * e[k] + r[{db} + k];
     }}
+    for (k = 0; k < {2 * db * da}; ++k) M[k] = r[{2 * db} + k];
 }}
+"""
 
-/* v <- J(z)^-1 v for the same layer, from what the forward pass kept. */
-static void {p}_backward_{tag}(const double *restrict A, const double *restrict W,
-                               const double *restrict sn, const double *restrict zb,
-                               const double *restrict e, double *restrict v)
+
+def _backward_function(p: str, a0: int, da: int, b0: int, db: int) -> str:
+    return f"""\
+/* v <- J(z)^-1 v for a layer conditioning z[{a0}..{a0 + da - 1}] and updating z[{b0}..{b0 + db - 1}]. */
+static void {p}_backward_{a0}_{da}_{b0}_{db}(const double *restrict zb, const double *restrict e,
+                               const double *restrict M, double *restrict v)
 {{
-    double va[{da}], q[{2 * db}];
-    int i, j, k;
-    for (i = 0; i < {da}; ++i) va[i] = v[{a0} + i];
-    for (k = 0; k < {2 * db}; ++k) q[k] = 0.0;
-    for (j = 0; j < {m}; ++j) {{
-        double a = 0.0;
-        for (i = 0; i < {da}; ++i) a += A[j * {da} + i] * va[i];
-        a *= sn[j];
-        for (k = 0; k < {2 * db}; ++k) q[k] += W[j * {2 * db} + k] * a;
+    double q[{2 * db}];
+    int i, k;
+    for (k = 0; k < {2 * db}; ++k) {{
+        q[k] = 0.0;
+        for (i = 0; i < {da}; ++i) q[k] += M[k * {da} + i] * v[{a0} + i];
     }}
     for (k = 0; k < {db}; ++k) v[{b0} + k] = (v[{b0} + k] + q[{db} + k]) / e[k] + zb[k] * q[k];
 }}
 """
+
+
+def _layer_tag(kind: tuple[int, int, int, int, int], degree: int | None) -> str:
+    return "_".join(map(str, kind)) + (f"_t{degree}" if degree else "")
+
+
+def _c_table(L) -> int | None:
+    """The degree of the layer's table if the C code uses it (1-D tables only), else None."""
+    if L.table is None or L.table.monomials is None:
+        return None
+    return L.table.degree
 
 
 def _generate(policy: RuntimePolicy, name: str, source: str) -> tuple[str, str]:
@@ -174,13 +222,13 @@ def _generate(policy: RuntimePolicy, name: str, source: str) -> tuple[str, str]:
     M = max(L.n_features for L in layers)
     speed = policy._speed
     pot = policy._potential
-    kinds = []
-    for L in layers:
-        kind = (L.a0, L.n_cond, L.b0, L.n_upd, L.n_features)
-        if kind not in kinds:
-            kinds.append(kind)
+    def kind(L):
+        return (L.a0, L.n_cond, L.b0, L.n_upd, L.n_features)
+
+    forward_kinds = list(dict.fromkeys((kind(L), _c_table(L)) for L in layers))
+    backward_kinds = list(dict.fromkeys(kind(L)[:4] for L in layers))
     sincos_sizes = sorted({L.n_features for L in layers} | ({speed.phases.shape[0]} if speed else set()))
-    stack_bytes = 8 * (K * M + 2 * K * n + 6 * n + 3 * M + 8)
+    stack_bytes = 8 * (2 * K * n + 2 * K * n * n + 8 * n + 3 * M + 8)
 
     goal = policy._goal
     k = policy._k
@@ -259,8 +307,6 @@ void {p}_step_rk4(double *x, double dt);
 
 #include "{p}_model.h"
 
-#define {P}_MAXM_ {M}
-
 const double {p}_goal[{P}_DIM] = {{{", ".join(_num(g) for g in goal)}}};
 """)
     out.append(_array(f"{p}_goal_n_", policy._goal_n))
@@ -271,6 +317,8 @@ const double {p}_goal[{P}_DIM] = {{{", ".join(_num(g) for g in goal)}}};
         out.append(_array(f"{p}_l{i}_A_", L.frequencies))
         out.append(_array(f"{p}_l{i}_b_", L.phases))
         out.append(_array(f"{p}_l{i}_W_", W))
+        if _c_table(L):
+            out.append(_array(f"{p}_l{i}_T_", L.table.monomials))
     if speed is not None:
         out.append(_array(f"{p}_speed_A_", speed.frequencies))
         out.append(_array(f"{p}_speed_b_", speed.phases))
@@ -279,19 +327,24 @@ const double {p}_goal[{P}_DIM] = {{{", ".join(_num(g) for g in goal)}}};
     for m in sincos_sizes:
         out.append(_sincos_function(p, m))
         out.append("\n")
-    for kind in kinds:
-        out.append(_layer_functions(p, kind))
+    for layer_kind, degree in forward_kinds:
+        out.append(_layer_functions(p, layer_kind, degree))
+        out.append("\n")
+    for a0, da, b0, db in backward_kinds:
+        out.append(_backward_function(p, a0, da, b0, db))
         out.append("\n")
 
-    def tag(L):
-        return f"{L.a0}_{L.n_cond}_{L.b0}_{L.n_upd}_{L.n_features}"
+    def forward_call(i, L):
+        table = ""
+        if _c_table(L):
+            t = L.table
+            table = f"{p}_l{i}_T_, {_num(t.lo[0])}, {_num(t.inv_width)}, {t.cells[0]}, "
+        return (f"    {p}_forward_{_layer_tag(kind(L), _c_table(L))}({table}{p}_l{i}_A_, {p}_l{i}_b_, "
+                f"{p}_l{i}_W_, y, zb[{i}], e[{i}], M[{i}]);")
 
-    fwd_calls = "\n".join(
-        f"    {p}_forward_{tag(L)}({p}_l{i}_A_, {p}_l{i}_b_, {p}_l{i}_W_, y, sn[{i}], zb[{i}], e[{i}]);"
-        for i, L in enumerate(layers)
-    )
+    fwd_calls = "\n".join(forward_call(i, L) for i, L in enumerate(layers))
     bwd_calls = "\n".join(
-        f"    {p}_backward_{tag(L)}({p}_l{i}_A_, {p}_l{i}_W_, sn[{i}], zb[{i}], e[{i}], u);"
+        f"    {p}_backward_{L.a0}_{L.n_cond}_{L.b0}_{L.n_upd}(zb[{i}], e[{i}], M[{i}], u);"
         for i, L in reversed(list(enumerate(layers)))
     )
     fwd_only = fwd_calls
@@ -363,7 +416,7 @@ static int {p}_normalize_(const double *x, double *xn)
 void {p}_velocity(const double *x, double *xdot)
 {{
     double xn[{P}_DIM], y[{P}_DIM], u[{P}_DIM];
-    double sn[{P}_N_LAYERS][{P}_MAXM_], zb[{P}_N_LAYERS][{P}_DIM], e[{P}_N_LAYERS][{P}_DIM];
+    double zb[{P}_N_LAYERS][{P}_DIM], e[{P}_N_LAYERS][{P}_DIM], M[{P}_N_LAYERS][2 * {P}_DIM * {P}_DIM];
     double sq = 0.0, norm = 1.0, alpha = 1.0, coef;
     int i;
     (void)norm;
@@ -382,7 +435,7 @@ void {p}_velocity(const double *x, double *xdot)
 double {p}_potential(const double *x)
 {{
     double xn[{P}_DIM], y[{P}_DIM], r;
-    double sn[{P}_N_LAYERS][{P}_MAXM_], zb[{P}_N_LAYERS][{P}_DIM], e[{P}_N_LAYERS][{P}_DIM];
+    double zb[{P}_N_LAYERS][{P}_DIM], e[{P}_N_LAYERS][{P}_DIM], M[{P}_N_LAYERS][2 * {P}_DIM * {P}_DIM];
     double sq = 0.0;
     int i;
     if ({p}_normalize_(x, xn)) return {at_goal};
@@ -421,7 +474,7 @@ void {p}_step_rk4(double *x, double dt)
 
 
 def export_c(model: str | os.PathLike | RuntimePolicy, outdir: str | os.PathLike,
-             name: str = "sdsef") -> list[Path]:
+             name: str = "sdsef", source: str = "") -> list[Path]:
     """Write ``outdir/<name>_model.h`` and ``outdir/<name>_model.c``; returns their paths.
 
     Args:
@@ -431,13 +484,15 @@ def export_c(model: str | os.PathLike | RuntimePolicy, outdir: str | os.PathLike
             written atomically: it is either the old one or the whole new one.
         name: the C prefix of every exported symbol and of the file names
             (``<name>_velocity``, ``<NAME>_DIM``); a C identifier.
+        source: where the model came from, for the header comment (default:
+            the file name when ``model`` is a path).
     """
     if not isinstance(name, str) or not _IDENT.match(name):
         raise ValueError(f"name must be a C identifier (letters, digits, _), got {name!r}")
     if isinstance(model, RuntimePolicy):
-        policy, source = model, ""
+        policy = model
     else:
-        policy, source = load(model), Path(model).name
+        policy, source = load(model), source or Path(model).name
     header, source_c = _generate(policy, name, source)
     outdir = Path(outdir)
     h_path = outdir / f"{name}_model.h"

@@ -16,19 +16,27 @@ weights, and per layer the matrices arranged for the two code paths below.
 Importing this module imports numpy, :mod:`sdsef.modelfile` and
 :mod:`sdsef.errors` only.
 
-Two code paths give the same numbers (to rounding, ~1e-15 relative):
+Where a layer's conditioner u ↦ (s(u), t(u)) has one or two inputs (every
+layer of a 2-D model, every layer of a 3-D one) and for the speed of a 2-D
+model, the m-feature sums are evaluated from piecewise Chebyshev tables built
+at load time (:mod:`sdsef.chebyshev`) over the region a 3× box around the
+demonstrations visits: a cell lookup and a dot product instead of m sines and
+cosines, within ~1e-14 of the exact values (relative; the Jacobian terms, the
+tables' own derivatives, within ~1e-11). States outside the tabulated region
+are computed exactly, and ``tables=False`` computes everything exactly. The
+stability argument is untouched: the tables *are* a coupling flow ψ̃ whose
+Jacobian the field inverts exactly, so the field is the natural gradient of
+Φ∘ψ̃, and the goal, computed through the same ψ̃, is still an exact zero.
 
-- A single state ``[n]`` is dominated by interpreter and ufunc-call overhead, so
-  it does the n-sized arithmetic on Python floats and calls numpy only on the
-  m-sized feature vectors: per layer one product for the 2m angles (θ + π/2 for
-  the cosines, θ for the sines, so that one ``np.sin`` call yields both), one
-  ``np.sin``, and one product by a block matrix that gives s, t *and* the
-  contraction of the backward pass ``[W_s; W_t] diag(sin θ) A`` at once; the
-  backward sweep J⁻¹v is then a few scalar operations per layer.
-- A batch ``[B, n]`` is processed in chunks of rows that stay in cache, with
-  sin θ and cos θ computed together by :func:`_sincos` (one shared range
-  reduction, two polynomials, all as whole-array operations), which is several
-  times faster than ``np.sin`` plus ``np.cos`` in float64.
+A single state ``[n]`` is dominated by interpreter and ufunc-call overhead, so
+it does the n-sized arithmetic on Python floats and calls numpy only on the
+table rows (or, exactly, on the m-sized feature vectors: one product for the
+2m angles θ + π/2 and θ, so that one ``np.sin`` yields cosines and sines, and
+one product by a block matrix that gives s, t and the Jacobian term
+``[W_s; W_t] diag(sin θ) A`` at once); the backward sweep J⁻¹v is a few scalar
+operations per layer. A batch ``[B, n]`` is processed in chunks of rows, with
+sin θ and cos θ of the exact path computed together by :func:`_sincos` (one
+shared range reduction, two polynomials, all as whole-array operations).
 
 At a goal position exactly, the velocity is exactly zero (and V = 0) whatever
 the potential: positions are normalised *relative to the current goal*,
@@ -50,6 +58,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from sdsef.chebyshev import FeatureTable, evaluate, evaluate_one, tabulate
 from sdsef.errors import ConfigError, ModelFileError
 from sdsef.modelfile import read_model_file
 
@@ -158,6 +167,8 @@ class _Layer(NamedTuple):
     contracted_t: np.ndarray  # ([W_s; W_t] ⊗ A)ᵀ [m, 2 n_b d]
     angle_bound: float  # max_j Σ_i |A_ji|: |θ| <= angle_bound·max|z_a| + phase_bound
     phase_bound: float
+    # [s, t, −∂s/∂z_a, −∂t/∂z_a] tabulated over the region z_a visits, or None
+    table: FeatureTable | None = None
 
     @property
     def n_cond(self) -> int:
@@ -225,9 +236,73 @@ class _Speed(NamedTuple):
     bias: float
     angle_matrix: np.ndarray  # [m, n + 1] (bias column last)
     frequencies_t: np.ndarray  # [n, m]
+    table: FeatureTable | None = None  # w·φ(x_n) tabulated (n = 2), or None
 
 
-_CHUNK = 256  # rows of a batch evaluated together
+_CHUNK = 1024  # rows of a batch evaluated together
+# Tables cover what the normalised box [−TABLE_BOX, TABLE_BOX]^n (the data span
+# [−0.5, 0.5]^n three times over) maps to, widened by TABLE_MARGIN of each range.
+TABLE_BOX = 1.5
+TABLE_MARGIN = 0.25
+_TABLE_SAMPLES = 2048
+
+
+def _exact_conditioner(L: _Layer, Za: np.ndarray) -> np.ndarray:
+    """[s, t, −∂s/∂z_a, −∂t/∂z_a] of a batch from the m features."""
+    th = Za * L.frequencies_t[0] if L.n_cond == 1 else Za @ L.frequencies_t
+    th += L.phases
+    sn, cs = _sincos(th, bound=L.angle_bound * float(np.abs(Za).max(initial=0.0)) + L.phase_bound)
+    return np.concatenate([cs @ L.weights_t, sn @ L.contracted_t], axis=1)
+
+
+def _conditioner(L: _Layer, Za: np.ndarray) -> np.ndarray:
+    if L.table is None:
+        return _exact_conditioner(L, Za)
+    out, inside = evaluate(L.table, Za)
+    if not inside.all():
+        outside = ~inside
+        out[outside] = _exact_conditioner(L, Za[outside])
+    return out
+
+
+def _layer_forward(L: _Layer, Z: np.ndarray):
+    """One layer on a batch: the new states and what the backward sweep needs."""
+    r = _conditioner(L, Z[:, L.a0 : L.a1])
+    nb = L.n_upd
+    e = np.exp(r[:, :nb])
+    zb = Z[:, L.b0 : L.b1]
+    out = Z.copy()
+    out[:, L.b0 : L.b1] = zb * e + r[:, nb : 2 * nb]
+    return out, (zb, e, r[:, 2 * nb :])
+
+
+def _widened(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    pad = TABLE_MARGIN * (hi - lo) + 1e-9
+    return lo - pad, hi + pad
+
+
+def _with_tables(layers: list[_Layer], speed: _Speed | None, n: int):
+    """Tabulate every conditioner of ≤ 2 inputs (and a 2-D speed) over the region a sample visits.
+
+    The sample, uniform in the normalised 3× box, is pushed through the layers
+    one by one (through the tables just built, which is cheap), so that each
+    table spans the inputs its layer actually receives.
+    """
+    rng = np.random.default_rng(0)
+    Z = rng.uniform(-TABLE_BOX, TABLE_BOX, (_TABLE_SAMPLES, n))
+    if speed is not None and n == 2:
+        speed = speed._replace(table=tabulate(speed.weights[None, :], speed.frequencies, speed.phases,
+                                              *_widened(Z.min(axis=0), Z.max(axis=0))))
+    out = []
+    for L in layers:
+        if L.n_cond <= 2:
+            Za = Z[:, L.a0 : L.a1]
+            W = np.concatenate([L.scale_weights, L.shift_weights])
+            L = L._replace(table=tabulate(W, L.frequencies, L.phases,
+                                          *_widened(Za.min(axis=0), Za.max(axis=0)), derivatives=True))
+        out.append(L)
+        Z, _ = _layer_forward(L, Z)
+    return out, speed
 
 
 def _require(arrays: dict, name: str, shape: tuple, where: str) -> np.ndarray:
@@ -262,12 +337,11 @@ class RuntimePolicy:
     __slots__ = (
         "_header", "_arrays", "_n", "_potential", "_eps2", "_layers", "_speed",
         "_scale", "_goal_n", "_goal", "_latent_goal", "_k", "_max_speed",
-        "_fast", "_fast11", "_goal_list", "_goal_n_list", "_scale_list", "_latent_list",
-        "_sp_angle", "_sp_w", "_sp_b",
+        "_goal_list", "_goal_n_list", "_scale_list", "_latent_list", "_tables", "_planar",
     )
 
     def __init__(self, header: dict, arrays: dict, *, goal=None, speed_factor: float = 1.0,
-                 max_speed: float | None = None, _where: str = ""):
+                 max_speed: float | None = None, tables: bool = True, _where: str = ""):
         where = _where
         try:
             model = header["model"]
@@ -310,15 +384,6 @@ class RuntimePolicy:
             Ws = _require(arrays, f"layer{k}.scale_weights", (n - d, m), where)
             Wt = _require(arrays, f"layer{k}.shift_weights", (n - d, m), where)
             layers.append(_make_layer(n, split, flip, A, b, Ws, Wt))
-        set_(self, "_layers", tuple(layers))
-        set_(self, "_fast", tuple(
-            (L.a0, L.a1, L.b0, L.b1, L.n_upd, L.n_cond, L.angle_matrix, L.angle_bias, L.block)
-            for L in layers
-        ))
-        # n = 2 (every layer conditions one coordinate and updates the other): scalar code.
-        set_(self, "_fast11", tuple(
-            (L.a0, L.b0, L.angle_matrix, L.angle_bias, L.block) for L in layers
-        ) if all(L.n_cond == 1 and L.n_upd == 1 for L in layers) else None)
 
         speed = None
         if has_speed:
@@ -331,10 +396,18 @@ class RuntimePolicy:
             c = float(_require(arrays, "speed.bias", (), where))
             speed = _Speed(_frozen(A), _frozen(b), _frozen(w), c,
                            _frozen(np.concatenate([A, b[:, None]], axis=1)), _frozen(A.T))
+        if tables:
+            layers, speed = _with_tables(layers, speed, n)
+        set_(self, "_layers", tuple(layers))
         set_(self, "_speed", speed)
-        set_(self, "_sp_angle", None if speed is None else speed.angle_matrix)
-        set_(self, "_sp_w", None if speed is None else speed.weights)
-        set_(self, "_sp_b", 0.0 if speed is None else speed.bias)
+        # n = 2 with every layer tabulated (the common case): one state's whole
+        # sweep runs on Python floats, each layer a Horner loop over one table row.
+        planar = n == 2 and all(L.table is not None for L in layers)
+        set_(self, "_planar", tuple(
+            (L.a0, L.b0, L.table.lo[0], L.table.inv_width, L.table.cells[0], L.table.monomials, L)
+            for L in layers
+        ) if planar else None)
+        set_(self, "_tables", bool(tables))
 
         if goal is None:
             goal = file_goal
@@ -354,14 +427,16 @@ class RuntimePolicy:
 
     # -- construction -------------------------------------------------------
     @classmethod
-    def from_file(cls, path: str | os.PathLike) -> "RuntimePolicy":
+    def from_file(cls, path: str | os.PathLike, *, tables: bool = True) -> "RuntimePolicy":
         header, arrays = read_model_file(path)
-        return cls(header, arrays, _where=f"{path}: ")
+        return cls(header, arrays, tables=tables, _where=f"{path}: ")
 
     def _replace(self, **changes) -> "RuntimePolicy":
-        kwargs = dict(goal=self._goal, speed_factor=self._k, max_speed=self._max_speed)
-        kwargs.update(changes)
-        return RuntimePolicy(self._header, self._arrays, **kwargs)
+        # Shares the (immutable) layers and tables: re-targeting costs nothing.
+        new = object.__new__(RuntimePolicy)
+        for name in self.__slots__:
+            object.__setattr__(new, name, changes.get(name, getattr(self, name)))
+        return new
 
     def with_goal(self, goal) -> "RuntimePolicy":
         """The field translated rigidly so that its attractor is ``goal`` (data units).
@@ -369,14 +444,15 @@ class RuntimePolicy:
         f_g(x) = f(x − g + x*): the shape of every path and the speed along it
         are preserved, and so is global stability.
         """
-        return self._replace(goal=self._check_point(goal, "goal"))
+        goal = _frozen(self._check_point(goal, "goal"))
+        return self._replace(_goal=goal, _goal_list=goal.tolist())
 
     def with_speed(self, factor: float) -> "RuntimePolicy":
         """The field times ``factor`` > 0 (on top of any factor already set).
 
         The paths are the same, traversed ``factor`` times faster.
         """
-        return self._replace(speed_factor=self._k * _positive_finite(factor, "speed factor"))
+        return self._replace(_k=self._k * _positive_finite(factor, "speed factor"))
 
     def with_max_speed(self, max_speed: float | None) -> "RuntimePolicy":
         """Clamp ‖ẋ‖ (data units / s) to ``max_speed`` (None: no clamp).
@@ -384,7 +460,7 @@ class RuntimePolicy:
         Velocities above the limit are scaled down by a positive factor, which
         keeps V decreasing along every path: the policy stays globally stable.
         """
-        return self._replace(max_speed=None if max_speed is None else _positive_finite(max_speed, "max_speed"))
+        return self._replace(_max_speed=None if max_speed is None else _positive_finite(max_speed, "max_speed"))
 
     def __setattr__(self, name, value):
         raise AttributeError(f"RuntimePolicy is immutable; use with_goal / with_speed / with_max_speed")
@@ -427,6 +503,11 @@ class RuntimePolicy:
         return dict(self._header)
 
     @property
+    def tables(self) -> bool:
+        """Whether feature sums of ≤ 2 inputs come from Chebyshev tables (see the module docstring)."""
+        return self._tables
+
+    @property
     def n_layers(self) -> int:
         return len(self._layers)
 
@@ -454,60 +535,91 @@ class RuntimePolicy:
             f"{n}-D policy, got shape {x.shape}"
         )
 
-    # -- single state, Python floats around the m-sized numpy work ----------
+    # -- single state, Python floats around the table rows or m-sized numpy work
+    @staticmethod
+    def _conditioner1(L: _Layer, za: list) -> list:
+        """[s, t, −∂s/∂z_a, −∂t/∂z_a] at one state, from the table if it covers z_a."""
+        if L.table is not None:
+            r = evaluate_one(L.table, za)
+            if r is not None:
+                return r
+        if L.angle_bias is not None:
+            th = L.angle_matrix * za[0]
+            th += L.angle_bias
+        else:
+            th = np.dot(L.angle_matrix, np.array(za + [1.0]))
+        np.sin(th, out=th)
+        return np.dot(L.block, th).tolist()
+
     def _forward1(self, z: list) -> tuple[list, list]:
         """ψ(z) for one normalised state (a list), and what the backward sweep needs."""
-        exp, dot, sin = math.exp, np.dot, np.sin
+        exp, conditioner = math.exp, self._conditioner1
         tape = []
         z = list(z)
-        if self._fast11 is not None:
+        if self._planar is not None:
             append = tape.append
-            for a0, b0, angle, angle_bias, block in self._fast11:
-                th = angle * z[a0]
-                th += angle_bias
-                sin(th, out=th)
-                s, t, ms, mt = dot(block, th).tolist()
+            for a0, b0, lo, inv, cells, monomials, L in self._planar:
+                u = z[a0]
+                q = (u - lo) * inv
+                if 0.0 <= q < cells:
+                    i = int(q)
+                    t = 2.0 * (q - i) - 1.0
+                    rows = iter(monomials[i])
+                    s, sh, ms, mt = next(rows)
+                    for c0, c1, c2, c3 in rows:
+                        s = s * t + c0
+                        sh = sh * t + c1
+                        ms = ms * t + c2
+                        mt = mt * t + c3
+                else:
+                    s, sh, ms, mt = conditioner(L, [u])
                 zb = z[b0]
                 e = exp(s)
-                z[b0] = zb * e + t
+                z[b0] = zb * e + sh
                 append((zb, e, ms, mt))
             return z, tape
-        for a0, a1, b0, b1, nb, d, angle, angle_bias, block in self._fast:
-            if d == 1:
-                th = angle * z[a0]
-                th += angle_bias
-            else:
-                th = dot(angle, np.array(z[a0:a1] + [1.0]))
-            sin(th, out=th)
-            r = dot(block, th).tolist()
-            zb = z[b0:b1]
+        for L in self._layers:
+            r = conditioner(L, z[L.a0 : L.a1])
+            nb = L.n_upd
+            zb = z[L.b0 : L.b1]
             e = [exp(s) for s in r[:nb]]
-            new = [zj * ej + tj for zj, ej, tj in zip(zb, e, r[nb : 2 * nb])]
+            z[L.b0 : L.b1] = [zj * ej + tj for zj, ej, tj in zip(zb, e, r[nb : 2 * nb])]
             tape.append((zb, e, r[2 * nb :]))
-            z[b0:b1] = new
         return z, tape
 
     def _backward1(self, v: list, tape: list) -> list:
         """J_ψ⁻¹ v, layer by layer backwards."""
         v = list(v)
-        if self._fast11 is not None:
-            for (a0, b0, *_), (zb, e, ms, mt) in zip(reversed(self._fast11), reversed(tape)):
+        if self._planar is not None:
+            for (a0, b0, *_), (zb, e, ms, mt) in zip(reversed(self._planar), reversed(tape)):
                 va = v[a0]
                 v[b0] = (v[b0] + mt * va) / e + zb * (ms * va)
             return v
-        for (a0, a1, b0, b1, nb, d, *_), (zb, e, M) in zip(reversed(self._fast), reversed(tape)):
+        for L, (zb, e, M) in zip(reversed(self._layers), reversed(tape)):
+            nb, d = L.n_upd, L.n_cond
             if d == 1:
-                va = v[a0]
+                va = v[L.a0]
                 q = [mk * va for mk in M]
             else:
-                va = v[a0:a1]
+                va = v[L.a0 : L.a1]
                 q = [sum(map(mul, M[k * d : (k + 1) * d], va)) for k in range(2 * nb)]
-            new = [
+            v[L.b0 : L.b1] = [
                 (vj + qt) / ej + zj * qs
-                for vj, qt, ej, zj, qs in zip(v[b0:b1], q[nb:], e, zb, q[:nb])
+                for vj, qt, ej, zj, qs in zip(v[L.b0 : L.b1], q[nb:], e, zb, q[:nb])
             ]
-            v[b0:b1] = new
         return v
+
+    def _alpha1(self, xn: list) -> float:
+        sp = self._speed
+        if sp is None:
+            return 1.0
+        if sp.table is not None:
+            r = evaluate_one(sp.table, xn)
+            if r is not None:
+                return math.exp(r[0] + sp.bias)
+        th = np.dot(sp.angle_matrix, np.array(xn + [1.0]))
+        np.cos(th, out=th)
+        return math.exp(float(np.dot(sp.weights, th)) + sp.bias)
 
     def _normalize1(self, x: np.ndarray) -> list:
         return [(xi - gi) * si + ni for xi, gi, si, ni in
@@ -528,12 +640,7 @@ class RuntimePolicy:
                 return np.zeros(self._n)
             g = [ri / norm for ri in r]
         u = self._backward1(g, tape)
-        alpha = 1.0
-        if self._sp_angle is not None:
-            th = np.dot(self._sp_angle, np.array(xn + [1.0]))
-            np.cos(th, out=th)
-            alpha = math.exp(float(np.dot(self._sp_w, th)) + self._sp_b)
-        coef = -self._k * alpha
+        coef = -self._k * self._alpha1(xn)
         v = [coef * ui / si for ui, si in zip(u, self._scale_list)]
         if self._max_speed is not None:
             norm = math.sqrt(sum(vi * vi for vi in v))
@@ -546,21 +653,8 @@ class RuntimePolicy:
     def _forward_batch(self, Z: np.ndarray) -> tuple[np.ndarray, list]:
         tape = []
         for L in self._layers:
-            Za = Z[:, L.a0 : L.a1]
-            if L.n_cond == 1:
-                th = Za * L.frequencies_t[0]
-            else:
-                th = Za @ L.frequencies_t
-            th += L.phases
-            sn, cs = _sincos(th, bound=L.angle_bound * float(np.abs(Za).max(initial=0.0)) + L.phase_bound)
-            st = cs @ L.weights_t
-            M = sn @ L.contracted_t
-            nb = L.n_upd
-            e = np.exp(st[:, :nb])
-            zb = Z[:, L.b0 : L.b1]
-            tape.append((zb, e, M))
-            Z = Z.copy()
-            Z[:, L.b0 : L.b1] = zb * e + st[:, nb:]
+            Z, kept = _layer_forward(L, Z)
+            tape.append(kept)
         return Z, tape
 
     def _backward_batch(self, V: np.ndarray, tape: list) -> np.ndarray:
@@ -576,12 +670,23 @@ class RuntimePolicy:
         return V
 
     def _alpha_batch(self, Z: np.ndarray) -> np.ndarray:
-        if self._speed is None:
+        sp = self._speed
+        if sp is None:
             return np.ones(Z.shape[0])
-        th = Z @ self._speed.frequencies_t
-        th += self._speed.phases
-        _, cs = _sincos(th, want_sin=False)
-        return np.exp(cs @ self._speed.weights + self._speed.bias)
+
+        def exact(Z):
+            th = Z @ sp.frequencies_t
+            th += sp.phases
+            return _sincos(th, want_sin=False)[1] @ sp.weights
+
+        if sp.table is None:
+            arg = exact(Z)
+        else:
+            values, inside = evaluate(sp.table, Z)
+            arg = values[:, 0]
+            if not inside.all():
+                arg[~inside] = exact(Z[~inside])
+        return np.exp(arg + sp.bias)
 
     def _velocity_chunk(self, X: np.ndarray) -> np.ndarray:
         dX = X - self._goal
@@ -725,6 +830,10 @@ class RuntimePolicy:
         return np.array(path)
 
 
-def load(path: str | os.PathLike) -> RuntimePolicy:
-    """Load a ``.sdsef`` model file for numpy inference (no JAX needed)."""
-    return RuntimePolicy.from_file(path)
+def load(path: str | os.PathLike, *, tables: bool = True) -> RuntimePolicy:
+    """Load a ``.sdsef`` model file for numpy inference (no JAX needed).
+
+    ``tables=False`` evaluates every feature sum exactly instead of from the
+    Chebyshev tables (slower; the two agree to ~1e-11 relative).
+    """
+    return RuntimePolicy.from_file(path, tables=tables)
