@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
+from sdsef import runtime
 from sdsef.cli import main
 from sdsef.io import load
 from sdsef.data import load_lasa
@@ -15,16 +17,54 @@ from sdsef.stability import check_convergence
 REFERENCE = {"Angle": {"rmse": 6.45, "dtwd": 2.00, "frechet": 4.72}}
 
 
-@pytest.mark.slow
-def test_default_fit_beats_the_reference_and_converges_from_everywhere(tmp_path):
-    model = tmp_path / "angle.sdsef"
-    report = tmp_path / "angle.json"
+@pytest.fixture(scope="module")
+def angle(tmp_path_factory):
+    """Angle fitted with the defaults through the CLI, and its evaluation report."""
+    tmp = tmp_path_factory.mktemp("angle")
+    model, report = tmp / "angle.sdsef", tmp / "angle.json"
     assert main(["fit", "lasa:Angle", "--out", str(model), "-q"]) == 0
     assert main(["evaluate", str(model), "--json", str(report)]) == 0
-    metrics = json.loads(report.read_text())
+    return model, json.loads(report.read_text())
+
+
+@pytest.mark.slow
+def test_default_fit_beats_the_reference_and_converges_from_everywhere(angle):
+    model, metrics = angle
     for key, limit in REFERENCE["Angle"].items():
         assert metrics[key] <= limit, f"{key} {metrics[key]:.3f} > reference {limit}"
 
     # The guarantee, numerically: 1000 random starts in a box 3x the data range.
     stability = check_convergence(load(model), load_lasa("Angle"), n_starts=1000, box_factor=3.0)
     assert stability.fraction_reached == 1.0, stability
+
+
+@pytest.mark.slow
+def test_trained_runtime_policy_survives_far_starts_and_pushes(angle):
+    model, _ = angle
+    policy = runtime.load(model)
+    demos = load_lasa("Angle")
+    lo, hi = demos.bounds()
+    span, centre = hi - lo, 0.5 * (lo + hi)
+    radius = 0.01 * span.max()
+    rng = np.random.default_rng(0)
+
+    # Starts anywhere in a box 10x the data range, at the data's time step.
+    starts = centre + rng.uniform(-5.0, 5.0, (60, 2)) * span
+    plain = policy.rollout(starts, dt=demos.dt, until_goal=radius, max_steps=20_000)
+    assert np.all(np.linalg.norm(plain[-1] - policy.goal, axis=1) <= radius)
+
+    # Pushed 10 data ranges away in random directions after 100 steps of a demonstration.
+    first = policy.rollout(demos.trajectories[0][0], dt=demos.dt, steps=100)
+    angles = rng.uniform(0.0, 2.0 * np.pi, 40)
+    pushed = first[-1] + 10.0 * np.linalg.norm(span) * np.stack([np.cos(angles), np.sin(angles)], axis=1)
+
+    # Explicit Euler need not decrease V step by step far out, where the field
+    # turns quickly; monotone steps make it so, and still arrive.
+    for x0 in (starts, pushed):
+        path = policy.rollout(x0, dt=demos.dt, until_goal=radius, max_steps=20_000, monotone=True)
+        assert np.all(np.linalg.norm(path[-1] - policy.goal, axis=1) <= radius)
+        V = policy.potential(path.reshape(-1, 2)).reshape(path.shape[:2])
+        dV = np.diff(V, axis=0)
+        moving = np.any(np.diff(path, axis=0) != 0.0, axis=2)
+        assert moving.sum(axis=0).min() > 0
+        assert np.all(dV[moving] < 0.0) and np.all(dV[~moving] == 0.0)

@@ -294,6 +294,29 @@ def test_perturbation_far_off_still_converges_with_decreasing_potential(tmp_path
     assert np.all(np.diff(V) < 0.0)
 
 
+@pytest.mark.parametrize("method", ["euler", "rk4"])
+def test_monotone_steps_decrease_the_potential_where_plain_steps_do_not(model2, method):
+    path, demos = model2
+    policy = rt.load(path)
+    X = random_points(demos, 300, margin=2.0)
+    dt = 20 * demos.dt  # coarse enough that plain steps overshoot somewhere
+    V0 = policy.potential(X)
+    assert np.any(policy.potential(policy.step(X, dt, method)) >= V0)
+    stepped = policy.step(X, dt, method, monotone=True)
+    assert np.all(policy.potential(stepped) < V0)
+    single = np.array([policy.step(x, dt, method, monotone=True) for x in X[:30]])
+    np.testing.assert_allclose(single, stepped[:30], rtol=1e-9, atol=1e-12)
+    # steps that already decrease V are left as they are
+    plain = policy.step(X, dt, method)
+    fine = policy.potential(plain) < V0
+    np.testing.assert_array_equal(stepped[fine], plain[fine])
+    # the goal is a fixed point
+    np.testing.assert_array_equal(policy.step(policy.goal, dt, method, monotone=True), policy.goal)
+    path_ = policy.rollout(X[:20], dt=dt, steps=50, monotone=True, method=method)
+    V = policy.potential(path_.reshape(-1, 2)).reshape(path_.shape[:2])
+    assert np.all(np.diff(V, axis=0) <= 0.0)
+
+
 def test_step_methods(model2):
     path, demos = model2
     policy = rt.load(path)

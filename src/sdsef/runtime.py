@@ -66,6 +66,7 @@ __all__ = ["RuntimePolicy", "load", "POTENTIALS", "METHODS"]
 
 POTENTIALS = ("l2", "soft-l2", "quadratic")
 METHODS = ("euler", "rk4")
+MAX_HALVINGS = 40  # of a monotone step: 2^-40 dt is ~1e-12 dt
 
 # -- sin and cos together, for whole arrays -----------------------------------
 #
@@ -766,23 +767,59 @@ class RuntimePolicy:
         return self._batched(self._potential_chunk, x, x.shape[:1])
 
     # -- integration ----------------------------------------------------------
-    def step(self, x, dt: float, method: str = "euler") -> np.ndarray:
-        """One step of explicit Euler (``x + dt·f(x)``) or classic RK4 from ``x`` ``[n]`` or ``[B, n]``."""
+    def step(self, x, dt: float, method: str = "euler", *, monotone: bool = False) -> np.ndarray:
+        """One step of explicit Euler (``x + dt·f(x)``) or classic RK4 from ``x`` ``[n]`` or ``[B, n]``.
+
+        With ``monotone=True`` the step is halved, per state, until it decreases
+        V (at most ``MAX_HALVINGS`` times; a state no step of which decreases V
+        stays put). The flow decreases V, but a finite step need not where the
+        field turns quickly — far from the data, say; this makes the guarantee
+        hold for the discrete path itself: V(x_{k+1}) < V(x_k) at every step
+        that moves.
+        """
         x = self._as_states(x)
         dt = _positive_finite(dt, "dt")
+        if method not in METHODS:
+            raise ConfigError(f"unknown integration method {method!r}; choose {' or '.join(METHODS)}")
+        if not monotone:
+            return self._step(x, dt, method)
+        return self._monotone_step(x, dt, method, self.potential(x))[0]
+
+    def _monotone_step(self, x: np.ndarray, dt: float, method: str, V0):
+        """:meth:`step` with ``monotone=True`` given V(x); returns the new states and their V."""
+        if x.ndim == 1:
+            for _ in range(MAX_HALVINGS + 1):
+                new = self._step(x, dt, method)
+                V1 = self.potential(new)
+                if V1 < V0 or np.array_equal(new, x):
+                    return new, V1
+                dt *= 0.5
+            return x.copy(), V0
+        out, V_out = x.copy(), np.array(V0, dtype=np.float64)
+        todo = np.arange(x.shape[0])
+        for _ in range(MAX_HALVINGS + 1):
+            new = self._step(x[todo], dt, method)
+            V1 = self.potential(new)
+            ok = (V1 < V0[todo]) | np.all(new == x[todo], axis=1)
+            out[todo[ok]], V_out[todo[ok]] = new[ok], V1[ok]
+            todo = todo[~ok]
+            if todo.size == 0:
+                break
+            dt *= 0.5
+        return out, V_out
+
+    def _step(self, x: np.ndarray, dt: float, method: str) -> np.ndarray:
+        f = self.velocity
         if method == "euler":
-            return x + dt * self.velocity(x)
-        if method == "rk4":
-            f = self.velocity
-            k1 = f(x)
-            k2 = f(x + 0.5 * dt * k1)
-            k3 = f(x + 0.5 * dt * k2)
-            k4 = f(x + dt * k3)
-            return x + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-        raise ConfigError(f"unknown integration method {method!r}; choose {' or '.join(METHODS)}")
+            return x + dt * f(x)
+        k1 = f(x)
+        k2 = f(x + 0.5 * dt * k1)
+        k3 = f(x + 0.5 * dt * k2)
+        k4 = f(x + dt * k3)
+        return x + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
     def rollout(self, x0, dt: float, steps: int | None = None, *, until_goal: float | None = None,
-                max_steps: int = 100_000, method: str = "euler") -> np.ndarray:
+                max_steps: int = 100_000, method: str = "euler", monotone: bool = False) -> np.ndarray:
         """Integrate from ``x0`` and return the path.
 
         Args:
@@ -795,6 +832,8 @@ class RuntimePolicy:
             until_goal: stop (each start) once it is within this distance of the
                 goal (data units); None: never stop early.
             method: ``"euler"`` or ``"rk4"``.
+            monotone: halve steps that would not decrease V (see :meth:`step`),
+                so that V decreases along the returned path.
         """
         x = self._as_states(x0).copy()
         dt = _positive_finite(dt, "dt")
@@ -811,11 +850,16 @@ class RuntimePolicy:
         radius = None if until_goal is None else _positive_finite(until_goal, "until_goal")
         goal = self._goal
         path = [x.copy()]
+        # With monotone steps, V of the accepted states is carried to the next step.
+        V = self.potential(x) if monotone else None
         if x.ndim == 1:
             for _ in range(n_steps):
                 if radius is not None and math.dist(x.tolist(), self._goal_list) <= radius:
                     break
-                x = self.step(x, dt, method)
+                if monotone:
+                    x, V = self._monotone_step(x, dt, method, V)
+                else:
+                    x = self._step(x, dt, method)
                 path.append(x)
             return np.array(path)
         active = np.ones(x.shape[0], bool)
@@ -825,7 +869,10 @@ class RuntimePolicy:
                 if not active.any():
                     break
             x = x.copy()
-            x[active] = self.step(x[active], dt, method)
+            if monotone:
+                x[active], V[active] = self._monotone_step(x[active], dt, method, V[active])
+            else:
+                x[active] = self._step(x[active], dt, method)
             path.append(x)
         return np.array(path)
 
