@@ -119,6 +119,7 @@ def test_c_matches_runtime(tmp_path, case, modified):
     if modified:
         _, _, span = data_box(demos)
         policy = policy.with_goal(policy.goal + 0.7 * span).with_speed(1.8)
+        policy = policy.with_goal(policy.goal - 0.2 * span, preserve="field")
         vmax = float(np.median(np.linalg.norm(policy.velocity(random_points(demos, 200)), axis=1)))
         policy = policy.with_max_speed(vmax)
     exe, _ = build(policy, tmp_path)

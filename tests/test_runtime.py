@@ -226,6 +226,36 @@ def test_with_goal_translates_the_field_and_rollouts_reach_it(model2):
     np.testing.assert_array_equal(policy.goal, rt.load(path).goal)
 
 
+def test_with_goal_preserving_the_field_moves_only_the_attractor(model2):
+    path, demos = model2
+    policy = rt.load(path)
+    _, _, span = data_box(demos)
+    g = policy.goal + np.array([0.4, -0.3]) * span
+    moved = policy.with_goal(g, preserve="field")
+    np.testing.assert_array_equal(moved.goal, g)
+    np.testing.assert_array_equal(moved.velocity(g), np.zeros(2))
+    np.testing.assert_array_equal(moved.velocity(np.stack([g, g])), np.zeros((2, 2)))
+    assert moved.potential(g) == 0.0 and np.all(moved.potential(random_points(demos, 100)) > 0.0)
+    # same ψ, so the same field where the two potentials' gradients align; different elsewhere
+    X = random_points(demos, 300)
+    assert rel_err(moved.velocity(X), policy.velocity(X)).max() > 1e-3
+    # keeping the old goal changes nothing
+    same = policy.with_goal(policy.goal, preserve="field")
+    assert rel_err(same.velocity(X), policy.velocity(X)).max() <= 1e-12
+    radius = 0.02 * np.linalg.norm(span)
+    for x0 in random_points(demos, 4, seed=8):
+        p = moved.rollout(x0, dt=0.005, until_goal=radius, max_steps=20_000, monotone=True)
+        assert np.linalg.norm(p[-1] - g) <= radius
+        assert np.all(np.diff(moved.potential(p)) <= 0.0)
+    # a later rigid translation moves that field as a whole
+    shift = np.array([1.0, 2.0]) * span
+    both = moved.with_goal(g + shift)
+    np.testing.assert_array_equal(both.goal, g + shift)
+    assert rel_err(both.velocity(X + shift), moved.velocity(X)).max() < 1e-9
+    with pytest.raises(ConfigError, match="preserve"):
+        policy.with_goal(g, preserve="speed")
+
+
 def test_with_speed_scales_velocities(model2):
     path, demos = model2
     policy = rt.load(path)

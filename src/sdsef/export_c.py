@@ -230,7 +230,7 @@ def _generate(policy: RuntimePolicy, name: str, source: str) -> tuple[str, str]:
     sincos_sizes = sorted({L.n_features for L in layers} | ({speed.phases.shape[0]} if speed else set()))
     stack_bytes = 8 * (2 * K * n + 2 * K * n * n + 8 * n + 3 * M + 8)
 
-    goal = policy._goal
+    goal = policy._target
     k = policy._k
     vmax = policy._max_speed
     goal_txt = ", ".join("%.10g" % g for g in goal)
@@ -240,7 +240,8 @@ def _generate(policy: RuntimePolicy, name: str, source: str) -> tuple[str, str]:
  * Generated code: do not edit; export again instead.
  *
  *   f(x) = -k * alpha(x_n) * J_psi(x_n)^-1 grad Phi(psi(x_n) - psi(x*_n)) / scale,
- *   x_n = (x - goal) * scale + x*_n,   potential '{pot}', {K} layers, {M} features.
+ *   x_n = (x - anchor) * scale + x*_n,   potential '{pot}', {K} layers, {M} features
+ *   (anchor = goal, unless the goal was moved with preserve="field": then psi(x*_n) is psi(goal_n)).
  *
  * Baked in: goal = ({goal_txt}), speed factor k = {k:g},
  * {"no speed limit" if vmax is None else f"speed limit |xdot| <= {vmax:g}"} (data units / s). Change them on the
@@ -309,6 +310,7 @@ void {p}_step_rk4(double *x, double dt);
 
 const double {p}_goal[{P}_DIM] = {{{", ".join(_num(g) for g in goal)}}};
 """)
+    out.append(_array(f"{p}_anchor_", policy._goal))  # x_n = (x - anchor) * scale + goal_n
     out.append(_array(f"{p}_goal_n_", policy._goal_n))
     out.append(_array(f"{p}_scale_", policy._scale))
     out.append(_array(f"{p}_latent_goal_", policy._latent_goal))
@@ -406,9 +408,8 @@ static int {p}_normalize_(const double *x, double *xn)
 {{
     int i, at_goal = 1;
     for (i = 0; i < {P}_DIM; ++i) {{
-        const double d = x[i] - {p}_goal[i];
-        if (d != 0.0) at_goal = 0;
-        xn[i] = d * {p}_scale_[i] + {p}_goal_n_[i];
+        if (x[i] != {p}_goal[i]) at_goal = 0;
+        xn[i] = (x[i] - {p}_anchor_[i]) * {p}_scale_[i] + {p}_goal_n_[i];
     }}
     return at_goal;
 }}

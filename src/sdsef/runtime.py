@@ -339,6 +339,7 @@ class RuntimePolicy:
         "_header", "_arrays", "_n", "_potential", "_eps2", "_layers", "_speed",
         "_scale", "_goal_n", "_goal", "_latent_goal", "_k", "_max_speed",
         "_goal_list", "_goal_n_list", "_scale_list", "_latent_list", "_tables", "_planar",
+        "_target", "_target_list",
     )
 
     def __init__(self, header: dict, arrays: dict, *, goal=None, speed_factor: float = 1.0,
@@ -422,6 +423,11 @@ class RuntimePolicy:
         set_(self, "_scale_list", scale.tolist())
         set_(self, "_k", _positive_finite(speed_factor, "speed factor"))
         set_(self, "_max_speed", None if max_speed is None else _positive_finite(max_speed, "max_speed"))
+        # _goal anchors the normalisation (x_n = (x − _goal)·scale + x*_n); _target is
+        # the attractor, ψ(_target_n) the latent goal. They differ only after
+        # with_goal(g, preserve="field").
+        set_(self, "_target", self._goal)
+        set_(self, "_target_list", self._goal_list)
         latent = self._forward1(goal_n.tolist())[0]
         set_(self, "_latent_list", latent)
         set_(self, "_latent_goal", _frozen(latent))
@@ -439,14 +445,30 @@ class RuntimePolicy:
             object.__setattr__(new, name, changes.get(name, getattr(self, name)))
         return new
 
-    def with_goal(self, goal) -> "RuntimePolicy":
-        """The field translated rigidly so that its attractor is ``goal`` (data units).
+    def with_goal(self, goal, preserve: str = "shape") -> "RuntimePolicy":
+        """A policy whose attractor is ``goal`` (data units); globally stable either way.
 
-        f_g(x) = f(x − g + x*): the shape of every path and the speed along it
-        are preserved, and so is global stability.
+        ``preserve="shape"`` (default) translates the learned field rigidly,
+        f_g(x) = f(x − g + x*): every path keeps its shape and speed profile,
+        shifted by g − x*, so a motion started at its demonstration's start
+        shifted by g − x* reproduces the demonstration, shifted.
+
+        ``preserve="field"`` keeps the learned diffeomorphism where it is and
+        moves only the potential's minimum: V_g(x) = Φ(ψ(x_n) − ψ(g_n)). The
+        latent paths are straight lines to ψ(g_n) instead of ψ(x*_n), so from
+        the demonstrations' starts the motion first moves much like the
+        demonstrations and then bends to end at g; the farther g is from x*,
+        the more the paths differ from the demonstrations.
         """
         goal = _frozen(self._check_point(goal, "goal"))
-        return self._replace(_goal=goal, _goal_list=goal.tolist())
+        if preserve == "shape":
+            anchor = _frozen(self._goal + (goal - self._target))
+            return self._replace(_goal=anchor, _goal_list=anchor.tolist(), _target=goal, _target_list=goal.tolist())
+        if preserve == "field":
+            latent = self._forward1(self._normalize1(goal))[0]
+            return self._replace(_target=goal, _target_list=goal.tolist(),
+                                 _latent_goal=_frozen(latent), _latent_list=latent)
+        raise ConfigError(f"preserve must be 'shape' or 'field', got {preserve!r}")
 
     def with_speed(self, factor: float) -> "RuntimePolicy":
         """The field times ``factor`` > 0 (on top of any factor already set).
@@ -471,7 +493,7 @@ class RuntimePolicy:
         if self._max_speed is not None:
             extra += f", max_speed={self._max_speed:g}"
         return (f"RuntimePolicy(n_dim={self._n}, layers={len(self._layers)}, "
-                f"potential={self._potential!r}, goal={self._goal.tolist()}{extra})")
+                f"potential={self._potential!r}, goal={self._target.tolist()}{extra})")
 
     # -- properties ---------------------------------------------------------
     @property
@@ -481,7 +503,7 @@ class RuntimePolicy:
     @property
     def goal(self) -> np.ndarray:
         """The attractor, data units."""
-        return self._goal.copy()
+        return self._target.copy()
 
     @property
     def speed_factor(self) -> float:
@@ -627,9 +649,9 @@ class RuntimePolicy:
                 zip(x.tolist(), self._goal_list, self._scale_list, self._goal_n_list)]
 
     def _velocity1(self, x: np.ndarray) -> np.ndarray:
-        xn = self._normalize1(x)
-        if xn == self._goal_n_list:
+        if x.tolist() == self._target_list:
             return np.zeros(self._n)
+        xn = self._normalize1(x)
         y, tape = self._forward1(xn)
         r = [yi - gi for yi, gi in zip(y, self._latent_list)]
         pot = self._potential
@@ -705,7 +727,7 @@ class RuntimePolicy:
         U = self._backward_batch(G, tape)
         coef = (-self._k) * self._alpha_batch(Z)
         V = coef[:, None] * U / self._scale
-        V[~np.any(dX != 0.0, axis=1)] = 0.0
+        V[~np.any(X != self._target, axis=1)] = 0.0
         if self._max_speed is not None:
             norm = np.sqrt(np.einsum("bi,bi->b", V, V))
             over = norm > self._max_speed
@@ -740,7 +762,7 @@ class RuntimePolicy:
             V = np.sqrt(sq + self._eps2)
         else:
             V = 0.5 * sq
-        V[~np.any(dX != 0.0, axis=1)] = self._potential_at_goal()
+        V[~np.any(X != self._target, axis=1)] = self._potential_at_goal()
         return V
 
     def _potential_at_goal(self) -> float:
@@ -754,9 +776,9 @@ class RuntimePolicy:
         """
         x = self._as_states(x)
         if x.ndim == 1:
-            xn = self._normalize1(x)
-            if xn == self._goal_n_list:
+            if x.tolist() == self._target_list:
                 return self._potential_at_goal()
+            xn = self._normalize1(x)
             y, _ = self._forward1(xn)
             sq = sum((yi - gi) ** 2 for yi, gi in zip(y, self._latent_list))
             if self._potential == "l2":
@@ -848,13 +870,13 @@ class RuntimePolicy:
         if n_steps < 0:
             raise ConfigError(f"steps must be >= 0, got {n_steps}")
         radius = None if until_goal is None else _positive_finite(until_goal, "until_goal")
-        goal = self._goal
+        goal = self._target
         path = [x.copy()]
         # With monotone steps, V of the accepted states is carried to the next step.
         V = self.potential(x) if monotone else None
         if x.ndim == 1:
             for _ in range(n_steps):
-                if radius is not None and math.dist(x.tolist(), self._goal_list) <= radius:
+                if radius is not None and math.dist(x.tolist(), self._target_list) <= radius:
                     break
                 if monotone:
                     x, V = self._monotone_step(x, dt, method, V)
