@@ -17,22 +17,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from sdsef.errors import ConfigError
+from sdsef.integrators import METHODS, integrator_step
 from sdsef.model.policy import Policy
 
 __all__ = ["METHODS", "Rollout", "rollout", "integrator_step"]
-
-METHODS = ("euler", "rk4")
-
-
-def integrator_step(field, x, dt, method: str):
-    """One step of ``method`` for ẋ = field(x)."""
-    if method == "euler":
-        return x + dt * field(x)
-    k1 = field(x)
-    k2 = field(x + 0.5 * dt * k1)
-    k3 = field(x + 0.5 * dt * k2)
-    k4 = field(x + dt * k3)
-    return x + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
 
 @dataclass(frozen=True)

@@ -60,12 +60,12 @@ import numpy as np
 
 from sdsef.chebyshev import FeatureTable, evaluate, evaluate_one, tabulate
 from sdsef.errors import ConfigError, ModelFileError
+from sdsef.integrators import METHODS, integrator_step
 from sdsef.modelfile import read_model_file
 
 __all__ = ["RuntimePolicy", "load", "POTENTIALS", "METHODS"]
 
 POTENTIALS = ("l2", "soft-l2", "quadratic")
-METHODS = ("euler", "rk4")
 MAX_HALVINGS = 40  # of a monotone step: 2^-40 dt is ~1e-12 dt
 
 # -- sin and cos together, for whole arrays -----------------------------------
@@ -831,14 +831,7 @@ class RuntimePolicy:
         return out, V_out
 
     def _step(self, x: np.ndarray, dt: float, method: str) -> np.ndarray:
-        f = self.velocity
-        if method == "euler":
-            return x + dt * f(x)
-        k1 = f(x)
-        k2 = f(x + 0.5 * dt * k1)
-        k3 = f(x + 0.5 * dt * k2)
-        k4 = f(x + dt * k3)
-        return x + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        return integrator_step(self.velocity, x, dt, method)
 
     def rollout(self, x0, dt: float, steps: int | None = None, *, until_goal: float | None = None,
                 max_steps: int = 100_000, method: str = "euler", monotone: bool = False) -> np.ndarray:
