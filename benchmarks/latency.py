@@ -195,9 +195,10 @@ def main(argv=None) -> int:
         import sdsef.runtime
 
         rp = sdsef.runtime.load(model)
+        # Queries uniform in the demonstrations' bounding box, where a controller works.
         rng = np.random.default_rng(0)
-        spread = np.abs(rp.goal) + 1.0
-        xb = rp.goal + rng.uniform(-1.0, 1.0, (BATCH, rp.n_dim)) * spread
+        lo, hi = rp.data_box
+        xb = rng.uniform(lo, hi, (BATCH, rp.n_dim))
         x1 = xb[0]
 
         rows = []

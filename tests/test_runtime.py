@@ -151,6 +151,17 @@ def test_tables_agree_with_exact_evaluation(tmp_path, n_dim):
         np.testing.assert_allclose(fast.potential(X), exact.potential(X), rtol=1e-10)
 
 
+def test_data_box_is_the_demonstrations_bounding_box(model2):
+    path, demos = model2
+    policy = rt.load(path)
+    lo, hi = demos.bounds()
+    np.testing.assert_allclose(policy.data_box[0], lo, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(policy.data_box[1], hi, rtol=1e-6, atol=1e-6)
+    shift = np.array([2.0, -1.0])
+    moved = policy.with_goal(policy.goal + shift)
+    np.testing.assert_allclose(moved.data_box[0], lo + shift, rtol=1e-6, atol=1e-6)
+
+
 def test_tables_are_shared_by_derived_policies(model2):
     path, demos = model2
     policy = rt.load(path)

@@ -506,6 +506,16 @@ class RuntimePolicy:
         return self._target.copy()
 
     @property
+    def data_box(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(lo, hi)``: the bounding box of the demonstrations the model was fitted on (data units).
+
+        It is where the normalisation maps [−0.5, 0.5]^n, so it moves with a
+        rigid ``with_goal``; the tables cover (at least) this box three times over.
+        """
+        return (self._goal + (-0.5 - self._goal_n) / self._scale,
+                self._goal + (0.5 - self._goal_n) / self._scale)
+
+    @property
     def speed_factor(self) -> float:
         return self._k
 
