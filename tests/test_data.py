@@ -99,8 +99,10 @@ def test_lasa_rejects_dt():
 
 
 def _curves(n_demos: int = 3, length: int = 50, n_dim: int = 3) -> np.ndarray:
+    # Random walks shifted to end at one common goal, as demonstrations do.
     rng = np.random.default_rng(0)
-    return rng.normal(size=(n_demos, length, n_dim)).cumsum(axis=1)
+    walks = rng.normal(size=(n_demos, length, n_dim)).cumsum(axis=1)
+    return walks - walks[:, -1:]
 
 
 def _assert_same(demos: Demonstrations, expected) -> None:
@@ -142,6 +144,7 @@ def test_npz_round_trip_rectangular_with_file_dt(tmp_path: Path):
 
 def test_npz_round_trip_ragged_with_uniform_time(tmp_path: Path):
     trajs = [np.random.default_rng(i).normal(size=(20 + 5 * i, 2)) for i in range(3)]
+    trajs = [t - t[-1] for t in trajs]  # one common goal
     times = [0.1 * np.arange(len(t)) + i for i, t in enumerate(trajs)]
     ragged = np.empty(3, dtype=object)
     ragged[:] = trajs

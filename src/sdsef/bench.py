@@ -278,6 +278,7 @@ def _bench_shape(name: str, config, n_starts: int, out: Path) -> dict:
         out / f"model_{name}.sdsef",
         config=config,
         source={"spec": f"lasa:{name}", "dt": None, "columns": None},
+        demos=demos,
         extra={"fit_seconds": result.seconds, "n_steps": result.n_steps, "stop_reason": result.stop_reason},
     )
     row = {"shape": name, "n_demos": demos.n_demos}

@@ -23,6 +23,7 @@ Learn globally stable motion policies from a few demonstrations
   sdsef demo                                  fit a LASA shape, print metrics, draw it
   sdsef fit lasa:Angle --out angle.sdsef      fit a policy to data
   sdsef evaluate angle.sdsef                  RMSE / DTW / Frechet on its data
+  sdsef check angle.sdsef                     stability certificate (exit 1 if it fails)
   sdsef plot angle.sdsef --out angle.png      streamlines over the potential
   sdsef export angle.sdsef --c out/           C99 source for a controller
   sdsef shapes                                list the LASA shapes
@@ -91,16 +92,25 @@ def _fit_config(args):
     )
 
 
-def _fit_and_save(demos, config, out: str, source: dict):
+def _fit_and_save(demos, config, out: str, source: dict, checkpoint: str | None = None):
     from sdsef.fit import train
     from sdsef.io import save
 
-    result = train(demos, config)
+    def write_checkpoint(policy):
+        save(policy, checkpoint, config=config, source=source, demos=demos, extra={"checkpoint": True})
+
+    try:
+        result = train(demos, config, checkpoint=write_checkpoint if checkpoint else None)
+    except KeyboardInterrupt:
+        if checkpoint and Path(checkpoint).exists():
+            raise KeyboardInterrupt(f"the best parameters so far are in {checkpoint}") from None
+        raise
     save(
         result.policy,
         out,
         config=config,
         source=source,
+        demos=demos,
         extra={
             "fit_seconds": result.seconds,
             "n_steps": result.n_steps,
@@ -116,13 +126,54 @@ def cmd_fit(args) -> int:
     config = _fit_config(args)
     demos = _load_data(args.data, args.dt, args.columns)
     source = {"spec": _spec_for_record(args.data), "dt": args.dt, "columns": args.columns}
-    result = _fit_and_save(demos, config, args.out, source)
+    if args.checkpoint:
+        _check_output_path(args.checkpoint)
+    result = _fit_and_save(demos, config, args.out, source, checkpoint=args.checkpoint)
     print(
         f"fitted {demos.name}: {demos.n_demos} demos, n={demos.n_dim}, "
         f"{result.n_steps} steps in {result.seconds:.1f} s ({result.stop_reason}), "
         f"loss {result.best_loss:.4g} -> {args.out}"
     )
+    if args.no_check:
+        return 0
+    from sdsef.certificate import DataRegion, certify
+
+    certificate = certify(result.policy, DataRegion.from_demos(demos), n_starts=QUICK_STARTS, n_far=QUICK_STARTS // 10)
+    print(f"check ({QUICK_STARTS} starts): {certificate.verdict()}")
+    if not certificate.passed:
+        print(*certificate.lines(), sep="\n")
+        print(f"sdsef: {args.out} was written but fails the check; see `sdsef check {args.out}`", file=sys.stderr)
+        return 1
     return 0
+
+
+# Starts of the check that `sdsef fit` runs at its end (`sdsef check` defaults to 10,000).
+QUICK_STARTS = 1000
+
+
+def cmd_check(args) -> int:
+    from sdsef.certificate import DataRegion, certify
+    from sdsef.io import load, read_info
+    from sdsef.modelfile import atomic_write_bytes
+
+    if args.starts < 1 or args.far < 0:
+        raise SdsefError(f"--starts must be >= 1 and --far >= 0, got {args.starts} and {args.far}")
+    if args.json:
+        _check_output_path(args.json)
+    policy = load(args.model)
+    region = None if args.data else DataRegion.from_header(read_info(args.model), args.model)
+    if region is None:  # a file written without its data region: read the data
+        demos = _model_data(args.model, args.data, args.dt, args.columns)
+        if demos.n_dim != policy.n_dim:
+            raise SdsefError(f"{args.model}: the model has dimension {policy.n_dim} but {demos.name} has {demos.n_dim}")
+        region = DataRegion.from_demos(demos)
+    certificate = certify(policy, region, n_starts=args.starts, n_far=args.far)
+    print(f"{args.model}: {certificate.verdict()}")
+    print(*certificate.lines(), sep="\n")
+    if args.json:
+        doc = {"model": str(args.model), **certificate.to_json()}
+        atomic_write_bytes(args.json, (json.dumps(doc, indent=2) + "\n").encode())
+    return 0 if certificate.passed else 1
 
 
 def _spec_for_record(spec: str) -> str:
@@ -262,7 +313,21 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--potential", choices=POTENTIALS, default=_default_model("potential"))
     g.add_argument("--no-speed", action="store_true", help="do not learn the speed factor")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--checkpoint", metavar="FILE",
+        help="write the best parameters so far to FILE (atomically) every 30 s and when interrupted",
+    )
+    p.add_argument("--no-check", action="store_true", help=f"skip the quick certificate ({QUICK_STARTS} starts) at the end")
     p.set_defaults(func=cmd_fit)
+
+    p = sub.add_parser("check", help="numerical stability certificate of a model (exit 1 if it fails)")
+    p.add_argument("model", metavar="MODEL")
+    p.add_argument("data", metavar="DATA", nargs="?", help="only for model files that do not record their data region")
+    p.add_argument("--starts", type=int, default=10_000, help="random starts in the 3x data box (default 10000)")
+    p.add_argument("--far", type=int, default=1000, help="random starts in the 10x data box (default 1000)")
+    p.add_argument("--json", metavar="FILE", help="also write the report as JSON")
+    _add_data_options(p)
+    p.set_defaults(func=cmd_check)
 
     p = sub.add_parser("evaluate", help="RMSE, average DTW and Frechet distance of a model")
     p.add_argument("model", metavar="MODEL")
@@ -352,8 +417,10 @@ def main(argv: list[str] | None = None) -> int:
     except SdsefError as e:
         print(f"sdsef: error: {e}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("sdsef: interrupted; no file was written", file=sys.stderr)
+    except KeyboardInterrupt as e:
+        # Files are written whole or not at all (atomic renames); a checkpoint
+        # is the one file an interrupted fit leaves, when one was asked for.
+        print(f"sdsef: interrupted; {e or 'no file was written'}", file=sys.stderr)
         return 130
 
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 import functools
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import NamedTuple
 
@@ -360,24 +361,39 @@ class _Progress:
             self._bar.close()
 
 
-def train(demos: Demonstrations, config: FitConfig | None = None) -> TrainingResult:
+def train(
+    demos: Demonstrations,
+    config: FitConfig | None = None,
+    checkpoint: Callable[[Policy], None] | None = None,
+    checkpoint_seconds: float = 30.0,
+) -> TrainingResult:
     """Fit a policy to ``demos``; returns the best policy with its training record.
 
     With ``config.restarts`` > 1 the fit is repeated with seeds ``seed``,
     ``seed + 1``, … (other random features, other mini-batches) and the run
     with the best selection score is returned; ``seconds`` counts them all.
 
+    Args:
+        checkpoint: called with the best policy so far (of the current run)
+            whenever it improved and ``checkpoint_seconds`` have passed since
+            the last call, and once more when training is interrupted
+            (KeyboardInterrupt, which is then re-raised), so that a long fit
+            stopped by Ctrl-C keeps what it had learnt.
+
     Raises:
         TrainingError: the loss was non-finite from the very first step.
     """
     config = config or FitConfig()
     start = time.perf_counter()
-    runs = [_train_once(demos, replace(config, seed=config.seed + k)) for k in range(config.restarts)]
+    runs = [
+        _train_once(demos, replace(config, seed=config.seed + k), checkpoint, checkpoint_seconds)
+        for k in range(config.restarts)
+    ]
     best = min(runs, key=lambda run: run.best_score)
     return replace(best, seconds=time.perf_counter() - start)
 
 
-def _train_once(demos: Demonstrations, config: FitConfig) -> TrainingResult:
+def _train_once(demos: Demonstrations, config: FitConfig, checkpoint=None, checkpoint_seconds=30.0) -> TrainingResult:
     policy = initial_policy(demos, config)
     data = training_data(demos, policy.normalizer)
 
@@ -397,6 +413,14 @@ def _train_once(demos: Demonstrations, config: FitConfig) -> TrainingResult:
         best.consider(state.trained, score, loss)
 
     consider(state)
+    saved = {"score": float("inf"), "at": time.perf_counter()}
+
+    def save_best(force: bool) -> None:
+        due = time.perf_counter() - saved["at"] >= checkpoint_seconds
+        if checkpoint is not None and np.isfinite(best.score) and best.score < saved["score"] and (force or due):
+            checkpoint(combine(best.trained, fixed))
+            saved.update(score=best.score, at=time.perf_counter())
+
     lowest, last_gain = float("inf"), 0
     history: list[float] = []
     bar = _Progress(config.progress, config.steps, demos.name or "fit")
@@ -418,6 +442,7 @@ def _train_once(demos: Demonstrations, config: FitConfig) -> TrainingResult:
                 stop_reason = "non-finite"
                 break
             consider(state)
+            save_best(force=False)
             # The plateau is judged on the training loss (its mean over a
             # chunk): the selection score of single checkpoints is too noisy
             # to say that training has stopped making progress.
@@ -426,6 +451,9 @@ def _train_once(demos: Demonstrations, config: FitConfig) -> TrainingResult:
             if config.patience is not None and int(state.step) - last_gain >= config.patience:
                 stop_reason = "plateau"
                 break
+    except KeyboardInterrupt:
+        save_best(force=True)
+        raise
     finally:
         bar.close()
     seconds = time.perf_counter() - start

@@ -65,6 +65,7 @@ def save(
     config=None,
     source: dict | None = None,
     extra: dict | None = None,
+    demos=None,
 ) -> None:
     """Write ``policy`` to ``path`` atomically.
 
@@ -72,9 +73,15 @@ def save(
         config: the :class:`~sdsef.fit.FitConfig` it was fitted with (recorded).
         source: where the data came from, e.g. ``{"spec": "lasa:Angle", "dt": None}``.
         extra: any further JSON-able metadata (fit time, loss, ...).
+        demos: the training :class:`~sdsef.data.Demonstrations`; their bounding
+            box, time step and longest length are recorded as ``data``, so that
+            ``sdsef check`` needs nothing but the file.
     """
+    from sdsef.certificate import DataRegion
+
     structure, arrays = policy_arrays(policy)
     header = {
+        "data": DataRegion.from_demos(demos).to_json() if demos is not None else None,
         "format": "sdsef-model",
         "sdsef_version": __version__,
         "model": structure,

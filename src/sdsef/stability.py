@@ -5,19 +5,27 @@ numerically and from far away, that is a claim worth testing on each model:
 starts are drawn uniformly in the data's bounding box grown ``box_factor``
 times about its centre, integrated with explicit Euler at the data's time step,
 and each counts as converged once it comes within ``goal_radius`` of the goal.
+
+:func:`monitored_rollouts` is what the certificate (:mod:`sdsef.certificate`)
+runs: the same Euler rollouts with each step's displacement capped, watching
+V at every step and V̇ = ∇V·f along the way.
 """
 
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from typing import NamedTuple
+from functools import partial
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
 from sdsef.data.demos import Demonstrations
 from sdsef.model.policy import Policy
 from sdsef.rollout import rollout
 
-__all__ = ["StabilityReport", "random_starts", "check_convergence"]
+__all__ = ["StabilityReport", "random_starts", "check_convergence", "MonitoredRollouts", "monitored_rollouts"]
 
 
 @dataclass(frozen=True)
@@ -49,8 +57,12 @@ def random_starts(lo, hi, n: int, box_factor: float, seed: int = 0) -> np.ndarra
 
 def default_goal_radius(demos: Demonstrations) -> float:
     """1 % of the data's largest axis range."""
-    lo, hi = demos.bounds()
-    return 0.01 * float(np.max(hi - lo))
+    return goal_radius_for(*demos.bounds())
+
+
+def goal_radius_for(lo, hi) -> float:
+    """1 % of the largest axis range of the box [lo, hi]."""
+    return 0.01 * float(np.max(np.asarray(hi, float) - np.asarray(lo, float)))
 
 
 def check_convergence(
@@ -92,3 +104,211 @@ def check_convergence(
         fraction_reached=float(np.mean(result.reached)),
         max_final_distance=float(np.max(result.final_distance)),
     )
+
+
+# -- monitored rollouts ---------------------------------------------------
+
+# V̇ is evaluated by autodiff at every VDOT_EVERY-th visited state: a forward-mode
+# pass costs about as much as the step itself, and states 8 steps apart are
+# close together, so this checks the whole path at 1/8 of the price.
+VDOT_EVERY = 8
+# Stragglers move to a batch this small once no start waits for a slot.
+TAIL = 32
+
+
+@dataclass(frozen=True)
+class MonitoredRollouts:
+    """Per start, what :func:`monitored_rollouts` saw (data units, seconds).
+
+    Attributes:
+        final: ``[B, n]`` last positions.
+        reached: ``[B]`` came within the goal radius.
+        nonfinite: ``[B]`` met a state where f or V was not finite.
+        steps: ``[B]`` Euler steps taken.
+        capped: ``[B]`` steps whose displacement was capped (:func:`monitored_rollouts`).
+        v_rises: ``[B]`` steps that raised V by more than ``rtol`` (relative).
+        worst_rise: ``[B]`` the largest relative rise of V in one step.
+        worst_vdot: ``[B]`` the largest V̇ = ∇V·f seen (autodiff; negative is right).
+        v_start, v_end: ``[B]`` V at the start and at the last position.
+    """
+
+    final: np.ndarray
+    reached: np.ndarray
+    nonfinite: np.ndarray
+    steps: np.ndarray
+    capped: np.ndarray
+    v_rises: np.ndarray
+    worst_rise: np.ndarray
+    worst_vdot: np.ndarray
+    v_start: np.ndarray
+    v_end: np.ndarray
+
+
+class _Slots(NamedTuple):
+    """A batch of rollouts in flight, one row per slot."""
+
+    x: jax.Array  # [C, n] position
+    f: jax.Array  # [C, n] f(x)
+    v: jax.Array  # [C] V(x)
+    done: jax.Array  # [C] reached, failed, out of steps, or an empty slot
+    reached: jax.Array
+    nonfinite: jax.Array
+    steps: jax.Array
+    capped: jax.Array
+    v_rises: jax.Array
+    worst_rise: jax.Array
+    worst_vdot: jax.Array
+
+
+def _vdot(policy: Policy, x, f):
+    """V̇(x) = ∇V(x)·f(x) by forward-mode autodiff of V, independent of the closed form."""
+    return jax.jvp(policy.potential_value, (x,), (f,))[1]
+
+
+@partial(jax.jit, static_argnames=("blocks",))
+def _monitored_piece(policy: Policy, slots: _Slots, dt, max_step, radius, rtol, max_steps, blocks: int):
+    """``blocks × VDOT_EVERY`` capped Euler steps for every live slot.
+
+    A step is x' = x + h f(x) with h = min(dt, max_step / ‖f(x)‖). f(x') and
+    V(x') come from one evaluation that the next step reuses, so watching V
+    costs nothing; V̇ is evaluated once per block.
+    """
+    goal = policy.goal
+
+    def step(s: _Slots, _):
+        live = ~s.done
+        speed = jnp.linalg.norm(s.f, axis=-1)
+        h = jnp.minimum(dt, max_step / jnp.maximum(speed, 1e-30))
+        x = jnp.where(live[:, None], s.x + h[:, None] * s.f, s.x)
+        f, v = policy.velocity_and_potential(x)
+        finite = jnp.isfinite(v) & jnp.all(jnp.isfinite(f), axis=-1)
+        rise = jnp.where(live & finite, (v - s.v) / jnp.maximum(jnp.abs(s.v), 1e-30), 0.0)
+        reached = s.reached | (live & finite & (jnp.linalg.norm(x - goal, axis=-1) <= radius))
+        nonfinite = s.nonfinite | (live & ~finite)
+        steps = s.steps + live
+        return s._replace(
+            x=x,
+            f=jnp.where(live[:, None], f, s.f),
+            v=jnp.where(live, v, s.v),
+            done=s.done | reached | nonfinite | (steps >= max_steps),
+            reached=reached,
+            nonfinite=nonfinite,
+            steps=steps,
+            capped=s.capped + (live & (h < dt)),
+            v_rises=s.v_rises + (rise > rtol),
+            worst_rise=jnp.maximum(s.worst_rise, rise),
+        ), None
+
+    def block(s: _Slots, _):
+        s, _ = jax.lax.scan(step, s, None, length=VDOT_EVERY)
+        away = jnp.linalg.norm(s.x - goal, axis=-1) > 0
+        vdot = jnp.where(~s.nonfinite & away, _vdot(policy, s.x, s.f), -jnp.inf)
+        return s._replace(worst_vdot=jnp.maximum(s.worst_vdot, vdot)), None
+
+    slots, _ = jax.lax.scan(block, slots, None, length=blocks)
+    return slots
+
+
+_field = jax.jit(lambda policy, x: policy.velocity_and_potential(x))
+_vdot_jit = jax.jit(_vdot)
+
+
+def monitored_rollouts(
+    policy: Policy,
+    starts,
+    dt: float,
+    max_steps: int,
+    goal_radius: float,
+    max_step: float,
+    rtol: float = 1e-5,
+    batch: int = 512,
+    blocks: int = 8,
+) -> MonitoredRollouts:
+    """Euler rollouts from every start until it reaches the goal, watching V on the way.
+
+    Each step moves by ``h f(x)`` with ``h = min(dt, max_step / ‖f(x)‖)``: at
+    most ``max_step`` data units. That is the field with its speed clamped to
+    ``max_step / dt``, a positive rescaling, so V remains a Lyapunov function
+    of it; it keeps Euler from jumping across the stiff far field of a
+    model, where a step of dt at the local speed would overshoot by a data range.
+
+    The starts are worked through ``batch`` at a time in fixed slots: every
+    ``blocks × VDOT_EVERY`` steps, slots whose rollout has ended (reached, met a
+    non-finite value, or took ``max_steps`` steps) take the next waiting start.
+    One compiled program serves any number of starts, and no work is spent on
+    rollouts that have already arrived.
+
+    Args:
+        rtol: a step counts as raising V when V rises by more than this
+            fraction (float32 rounding of V is ~1e-6 of it).
+    """
+    starts = np.atleast_2d(np.asarray(starts, np.float64))
+    n_starts, n_dim = starts.shape
+    dtype = policy.goal.dtype
+    f0, v0 = (np.asarray(a, np.float64) for a in _field(policy, jnp.asarray(starts, dtype)))
+    vdot0 = np.asarray(_vdot_jit(policy, jnp.asarray(starts, dtype), jnp.asarray(f0, dtype)), np.float64)
+    goal = np.asarray(policy.goal, np.float64)
+    finite0 = np.isfinite(v0) & np.all(np.isfinite(f0), axis=-1)
+    reached0 = finite0 & (np.linalg.norm(starts - goal, axis=-1) <= goal_radius)
+
+    fresh = dict(x=starts, f=f0, v=v0, reached=reached0, nonfinite=~finite0, done=reached0 | ~finite0,
+                 worst_vdot=np.where(finite0, vdot0, -np.inf))
+    results = {name: np.zeros((n_starts, *a.shape[1:]), a.dtype) for name, a in _empty(1, goal)._asdict().items()}
+    # The slots, all empty (done) at first; slot_of[i] is the start in slot i, or -1.
+    host, slot_of, waiting = _empty(batch, goal), np.full(batch, -1), 0
+    while True:
+        ended = np.flatnonzero(host.done & (slot_of >= 0))
+        for name, a in host._asdict().items():
+            results[name][slot_of[ended]] = a[ended]
+        slot_of[ended] = -1
+        free = np.flatnonzero(slot_of < 0)[: n_starts - waiting]
+        new = np.arange(waiting, waiting + len(free))
+        waiting += len(free)
+        slot_of[free] = new
+        empty = _empty(len(slot_of), goal)
+        host = _Slots(**{
+            name: _put(a, free, fresh[name][new] if name in fresh else getattr(empty, name)[free])
+            for name, a in host._asdict().items()
+        })
+        live = np.flatnonzero(slot_of >= 0)
+        if len(live) == 0:
+            break
+        if waiting == n_starts and len(live) <= TAIL < len(slot_of):
+            # The last few stragglers: move them to a small batch rather than
+            # carry hundreds of finished slots through their long rollouts.
+            keep = np.concatenate([live, np.flatnonzero(slot_of < 0)[: TAIL - len(live)]])
+            host = _Slots(*(a[keep] for a in host))
+            slot_of = slot_of[keep]
+        device = _Slots(*(jnp.asarray(a, dtype) if a.dtype.kind == "f" else jnp.asarray(a) for a in host))
+        device = _monitored_piece(
+            policy, device, float(dt), float(max_step), float(goal_radius), float(rtol), int(max_steps), blocks
+        )
+        host = _Slots(*(np.asarray(a).astype(e.dtype) for a, e in zip(device, host)))
+    return MonitoredRollouts(
+        final=results["x"],
+        reached=results["reached"],
+        nonfinite=results["nonfinite"],
+        steps=results["steps"],
+        capped=results["capped"],
+        v_rises=results["v_rises"],
+        worst_rise=results["worst_rise"],
+        worst_vdot=results["worst_vdot"],
+        v_start=v0,
+        v_end=results["v"],
+    )
+
+
+def _empty(size: int, goal: np.ndarray) -> _Slots:
+    """``size`` empty slots (done, parked at the goal)."""
+    return _Slots(
+        x=np.repeat(goal[None], size, axis=0), f=np.zeros((size, len(goal))), v=np.zeros(size),
+        done=np.ones(size, bool), reached=np.zeros(size, bool), nonfinite=np.zeros(size, bool),
+        steps=np.zeros(size, np.int32), capped=np.zeros(size, np.int32), v_rises=np.zeros(size, np.int32),
+        worst_rise=np.full(size, -np.inf), worst_vdot=np.full(size, -np.inf),
+    )
+
+
+def _put(a: np.ndarray, rows: np.ndarray, values) -> np.ndarray:
+    a = a.copy()
+    a[rows] = values
+    return a

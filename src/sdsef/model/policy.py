@@ -128,15 +128,23 @@ class Policy:
     def latent_goal(self):
         return self.flow(self.goal_normalized)
 
-    def velocity_normalized(self, x_n):
-        """f(x_n) for ``x_n`` ``[..., n]`` in normalised units."""
+    def velocity_and_potential_normalized(self, x_n):
+        """``(f(x_n), V(x_n))`` from one forward sweep of ψ (normalised units).
+
+        A rollout that watches V along its path gets V for free this way; under
+        jit, callers that use only f lose nothing (the V terms are dead code).
+        """
         y_goal = self.latent_goal()
         grad = lambda y: potential_gradient(self.potential, y - y_goal, self.epsilon)
-        _, v = self.flow.forward_and_inverse_jvp(x_n, grad)
+        y, v = self.flow.forward_and_inverse_jvp(x_n, grad)
         v = -v
         if self.speed is not None:
             v = self.speed(x_n) * v
-        return v
+        return v, potential_value(self.potential, y - y_goal, self.epsilon)
+
+    def velocity_normalized(self, x_n):
+        """f(x_n) for ``x_n`` ``[..., n]`` in normalised units."""
+        return self.velocity_and_potential_normalized(x_n)[0]
 
     def potential_normalized(self, x_n):
         """V(x_n) = Φ(ψ(x_n) − ψ(x*))."""
@@ -160,6 +168,11 @@ class Policy:
     def potential_value(self, x):
         """V(x) for ``x`` in data units (V itself lives in latent units)."""
         return self.potential_normalized(self.normalize(x))
+
+    def velocity_and_potential(self, x):
+        """``(f(x), V(x))`` in data units, sharing one forward sweep of ψ."""
+        v, value = self.velocity_and_potential_normalized(self.normalize(x))
+        return v / self.scale, value
 
     def with_goal(self, goal) -> "Policy":
         """The same field translated so that its attractor sits at ``goal`` (data units).
