@@ -420,7 +420,7 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt as e:
         # Files are written whole or not at all (atomic renames); a checkpoint
         # is the one file an interrupted fit leaves, when one was asked for.
-        print(f"sdsef: interrupted; {e or 'no file was written'}", file=sys.stderr)
+        print(f"sdsef: interrupted; {str(e) or 'no file was written'}", file=sys.stderr)
         return 130
 
 
