@@ -130,6 +130,45 @@ def test_matches_jax_policy_in_float64(tmp_path, n_dim, potential, speed):
     assert np.abs(v_ref).max() > 0
 
 
+@pytest.mark.parametrize("n_dim", [2, 3, 7])
+def test_tables_agree_with_exact_evaluation(tmp_path, n_dim):
+    # Realistic weights: with larger ones the field gets so ill-conditioned that
+    # a 1e-15 relative change of the input moves the velocity by 1e-9 and more,
+    # and tables vs exact then differ by that same rounding-level amount.
+    path, demos = saved(tmp_path, n_dim, seed=20 + n_dim, n_layers=6, n_features=64, weight_scale=0.3)
+    fast, exact = rt.load(path), rt.load(path, tables=False)
+    assert fast.tables and not exact.tables
+    n_tabulated = sum(L.table is not None for L in fast._layers)
+    assert n_tabulated == (6 if n_dim <= 3 else 0)  # conditioners of 1 or 2 inputs only
+    assert (fast._speed.table is not None) == (n_dim == 2)
+    near = random_points(demos, 500, margin=1.0)  # inside the tabulated 3x box
+    far = random_points(demos, 200, seed=2, margin=6.0)  # mostly outside: computed exactly
+    for X, tol in ((near, 1e-9), (far, 1e-9)):
+        ref = exact.velocity(X)
+        assert rel_err(fast.velocity(X), ref).max() <= tol
+        ref1 = np.array([exact.velocity(x) for x in X[:100]])
+        assert rel_err(np.array([fast.velocity(x) for x in X[:100]]), ref1).max() <= tol
+        np.testing.assert_allclose(fast.potential(X), exact.potential(X), rtol=1e-10)
+
+
+def test_data_box_is_the_demonstrations_bounding_box(model2):
+    path, demos = model2
+    policy = rt.load(path)
+    lo, hi = demos.bounds()
+    np.testing.assert_allclose(policy.data_box[0], lo, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(policy.data_box[1], hi, rtol=1e-6, atol=1e-6)
+    shift = np.array([2.0, -1.0])
+    moved = policy.with_goal(policy.goal + shift)
+    np.testing.assert_allclose(moved.data_box[0], lo + shift, rtol=1e-6, atol=1e-6)
+
+
+def test_tables_are_shared_by_derived_policies(model2):
+    path, demos = model2
+    policy = rt.load(path)
+    moved = policy.with_goal(policy.goal + 1.0).with_speed(2.0).with_max_speed(5.0)
+    assert moved._layers is policy._layers and moved.tables
+
+
 @pytest.mark.parametrize("potential", ["l2", "soft-l2", "quadratic"])
 def test_zero_velocity_exactly_at_the_goal(tmp_path, potential):
     path, demos = saved(tmp_path, 3, potential=potential)
@@ -198,6 +237,36 @@ def test_with_goal_translates_the_field_and_rollouts_reach_it(model2):
     np.testing.assert_array_equal(policy.goal, rt.load(path).goal)
 
 
+def test_with_goal_preserving_the_field_moves_only_the_attractor(model2):
+    path, demos = model2
+    policy = rt.load(path)
+    _, _, span = data_box(demos)
+    g = policy.goal + np.array([0.4, -0.3]) * span
+    moved = policy.with_goal(g, preserve="field")
+    np.testing.assert_array_equal(moved.goal, g)
+    np.testing.assert_array_equal(moved.velocity(g), np.zeros(2))
+    np.testing.assert_array_equal(moved.velocity(np.stack([g, g])), np.zeros((2, 2)))
+    assert moved.potential(g) == 0.0 and np.all(moved.potential(random_points(demos, 100)) > 0.0)
+    # same ψ, so the same field where the two potentials' gradients align; different elsewhere
+    X = random_points(demos, 300)
+    assert rel_err(moved.velocity(X), policy.velocity(X)).max() > 1e-3
+    # keeping the old goal changes nothing
+    same = policy.with_goal(policy.goal, preserve="field")
+    assert rel_err(same.velocity(X), policy.velocity(X)).max() <= 1e-12
+    radius = 0.02 * np.linalg.norm(span)
+    for x0 in random_points(demos, 4, seed=8):
+        p = moved.rollout(x0, dt=0.005, until_goal=radius, max_steps=20_000, monotone=True)
+        assert np.linalg.norm(p[-1] - g) <= radius
+        assert np.all(np.diff(moved.potential(p)) <= 0.0)
+    # a later rigid translation moves that field as a whole
+    shift = np.array([1.0, 2.0]) * span
+    both = moved.with_goal(g + shift)
+    np.testing.assert_array_equal(both.goal, g + shift)
+    assert rel_err(both.velocity(X + shift), moved.velocity(X)).max() < 1e-9
+    with pytest.raises(ConfigError, match="preserve"):
+        policy.with_goal(g, preserve="speed")
+
+
 def test_with_speed_scales_velocities(model2):
     path, demos = model2
     policy = rt.load(path)
@@ -264,6 +333,29 @@ def test_perturbation_far_off_still_converges_with_decreasing_potential(tmp_path
     V = policy.potential(second)
     assert V[0] > policy.potential(first[-1])
     assert np.all(np.diff(V) < 0.0)
+
+
+@pytest.mark.parametrize("method", ["euler", "rk4"])
+def test_monotone_steps_decrease_the_potential_where_plain_steps_do_not(model2, method):
+    path, demos = model2
+    policy = rt.load(path)
+    X = random_points(demos, 300, margin=2.0)
+    dt = 20 * demos.dt  # coarse enough that plain steps overshoot somewhere
+    V0 = policy.potential(X)
+    assert np.any(policy.potential(policy.step(X, dt, method)) >= V0)
+    stepped = policy.step(X, dt, method, monotone=True)
+    assert np.all(policy.potential(stepped) < V0)
+    single = np.array([policy.step(x, dt, method, monotone=True) for x in X[:30]])
+    np.testing.assert_allclose(single, stepped[:30], rtol=1e-9, atol=1e-12)
+    # steps that already decrease V are left as they are
+    plain = policy.step(X, dt, method)
+    fine = policy.potential(plain) < V0
+    np.testing.assert_array_equal(stepped[fine], plain[fine])
+    # the goal is a fixed point
+    np.testing.assert_array_equal(policy.step(policy.goal, dt, method, monotone=True), policy.goal)
+    path_ = policy.rollout(X[:20], dt=dt, steps=50, monotone=True, method=method)
+    V = policy.potential(path_.reshape(-1, 2)).reshape(path_.shape[:2])
+    assert np.all(np.diff(V, axis=0) <= 0.0)
 
 
 def test_step_methods(model2):

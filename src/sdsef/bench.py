@@ -289,6 +289,7 @@ def bench_task(name: str, source: dict, config, n_starts: int, out: Path) -> dic
         out / f"model_{name}.sdsef",
         config=config,
         source=source,
+        demos=demos,
         extra={"fit_seconds": result.seconds, "n_steps": result.n_steps, "stop_reason": result.stop_reason},
     )
     lo, hi = demos.bounds()
