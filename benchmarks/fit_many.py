@@ -4,7 +4,7 @@
 
 Modes (each starts cold: the persistent compilation cache is off here):
 
-* ``seq``: :func:`sdsef.fit.train` shape after shape in this process (one
+* ``seq``: :func:`sdsef.training.train` shape after shape in this process (one
   compilation, then the shapes share it): what ``fit_many(workers=1)`` does;
 * ``pool``: :func:`sdsef.fit_many.fit_many` with ``--workers`` spawned
   processes, each compiling once (XLA's default threading in each);
@@ -25,7 +25,7 @@ import time
 import numpy as np
 
 from sdsef.data import load_lasa
-from sdsef.fit import FitConfig, train
+from sdsef.training import FitConfig, train
 from sdsef.fit_many import _to_host, map_in_workers
 
 # One thread for XLA's CPU operations in each worker (the "pool-single-thread" mode).

@@ -14,8 +14,8 @@ import argparse
 import time
 
 from sdsef.data import load_lasa
-from sdsef.evaluate import evaluate
-from sdsef.fit import FitConfig, train
+from sdsef.evaluation import evaluate
+from sdsef.training import FitConfig, train
 from sdsef.stability import check_convergence
 
 # ../shared/reference/lasa_reference.md: the authors' code, default settings, this machine type.

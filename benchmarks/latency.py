@@ -99,7 +99,7 @@ def default_model(path: Path, seed: int = 0) -> None:
 
     from sdsef import io
     from sdsef.data.demos import Demonstrations
-    from sdsef.fit import FitConfig, initial_policy
+    from sdsef.training import FitConfig, initial_policy
     from sdsef.model.policy import ModelConfig
 
     rng = np.random.default_rng(seed)

@@ -8,7 +8,7 @@ are the position (about centimetres), fitted at dt = 0.01 s. Where the data is a
 says so and exits with status 0 (a user's machine has no ``../shared``).
 
 For each task (:func:`sdsef.bench.bench_task`, the same job as ``sdsef bench lasa``): the fit
-(default :class:`~sdsef.fit.FitConfig`; fit time includes compilation, which the first task
+(default :class:`~sdsef.training.FitConfig`; fit time includes compilation, which the first task
 pays), RMSE / average DTWD / Fréchet distance of the Euler reproductions in the data's units,
 the average DTWD as a percentage of the data's largest axis range, and 1000 random starts in a
 box 3× the data range (:func:`sdsef.stability.check_convergence`). Writes ``results.md`` and
@@ -29,7 +29,7 @@ from dataclasses import asdict
 from pathlib import Path
 
 from sdsef import bench
-from sdsef.fit import FitConfig
+from sdsef.training import FitConfig
 from sdsef.modelfile import atomic_write_bytes
 
 TASKS = ("openbox", "bottle2shelf", "pouring", "scoop")

@@ -12,7 +12,7 @@ import pytest
 from conftest import synthetic_demos
 from sdsef import bench
 from sdsef.cli import _use_compilation_cache, main
-from sdsef.fit import FitConfig, train
+from sdsef.training import FitConfig, train
 from sdsef.fit_many import fit_many
 from sdsef.model.policy import ModelConfig
 

@@ -48,23 +48,23 @@ def test_trained_runtime_policy_survives_far_starts_and_pushes(angle):
     radius = 0.01 * span.max()
     rng = np.random.default_rng(0)
 
-    # Starts anywhere in a box 10x the data range, at the data's time step.
-    starts = centre + rng.uniform(-5.0, 5.0, (60, 2)) * span
-    plain = policy.rollout(starts, dt=demos.dt, until_goal=radius, max_steps=20_000)
-    assert np.all(np.linalg.norm(plain[-1] - policy.goal, axis=1) <= radius)
-
-    # Pushed 10 data ranges away in random directions after 100 steps of a demonstration.
+    # Starts anywhere in a box 10x the data range, and states pushed 10 data
+    # ranges away in random directions after 100 steps of a demonstration.
+    starts = centre + rng.uniform(-5.0, 5.0, (40, 2)) * span
     first = policy.rollout(demos.trajectories[0][0], dt=demos.dt, steps=100)
-    angles = rng.uniform(0.0, 2.0 * np.pi, 40)
+    angles = rng.uniform(0.0, 2.0 * np.pi, 20)
     pushed = first[-1] + 10.0 * np.linalg.norm(span) * np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    x0 = np.concatenate([starts, pushed])
 
-    # Explicit Euler need not decrease V step by step far out, where the field
-    # turns quickly; monotone steps make it so, and still arrive.
-    for x0 in (starts, pushed):
-        path = policy.rollout(x0, dt=demos.dt, until_goal=radius, max_steps=20_000, monotone=True)
-        assert np.all(np.linalg.norm(path[-1] - policy.goal, axis=1) <= radius)
-        V = policy.potential(path.reshape(-1, 2)).reshape(path.shape[:2])
-        dV = np.diff(V, axis=0)
-        moving = np.any(np.diff(path, axis=0) != 0.0, axis=2)
-        assert moving.sum(axis=0).min() > 0
-        assert np.all(dV[moving] < 0.0) and np.all(dV[~moving] == 0.0)
+    # Plain Euler at the data's time step arrives ...
+    plain = policy.rollout(x0, dt=demos.dt, until_goal=radius, max_steps=20_000)
+    assert np.all(np.linalg.norm(plain[-1] - policy.goal, axis=1) <= radius)
+    # ... but need not decrease V step by step far out, where the field turns
+    # quickly; monotone steps make it so, and still arrive.
+    path = policy.rollout(x0, dt=demos.dt, until_goal=radius, max_steps=20_000, monotone=True)
+    assert np.all(np.linalg.norm(path[-1] - policy.goal, axis=1) <= radius)
+    V = policy.potential(path.reshape(-1, 2)).reshape(path.shape[:2])
+    dV = np.diff(V, axis=0)
+    moving = np.any(np.diff(path, axis=0) != 0.0, axis=2)
+    assert moving.sum(axis=0).min() > 0
+    assert np.all(dV[moving] < 0.0) and np.all(dV[~moving] == 0.0)

@@ -10,7 +10,7 @@ import pytest
 
 from conftest import synthetic_demos
 from sdsef.errors import ConfigError
-from sdsef.fit import FitConfig, train
+from sdsef.training import FitConfig, train
 from sdsef.model.policy import ModelConfig
 
 SMALL = ModelConfig(n_layers=4, n_features=32)
@@ -59,7 +59,7 @@ def test_non_finite_loss_stops_and_keeps_the_last_good_parameters(demos2d, capsy
 
 
 def test_random_features_are_not_trained(demos2d):
-    from sdsef.fit import initial_policy
+    from sdsef.training import initial_policy
 
     config = _config()
     before = initial_policy(demos2d, config)
@@ -89,7 +89,7 @@ def test_fit_works_in_3_and_7_dimensions():
 
 
 def test_reproduction_score_is_the_metrics_of_the_returned_policy(demos2d):
-    from sdsef.evaluate import evaluate
+    from sdsef.evaluation import evaluate
 
     result = train(demos2d, _config())
     evaluation = evaluate(result.policy, demos2d)
@@ -108,3 +108,16 @@ def test_restarts_return_the_best_of_the_runs(demos2d):
     best = train(demos2d, _config(seed=5, restarts=2))
     assert best.best_score == min(r.best_score for r in single)
     assert best.seed == min(single, key=lambda r: r.best_score).seed
+
+
+def test_package_level_names_are_the_functions_even_after_their_modules_are_imported():
+    import sdsef
+    import sdsef.evaluation
+    import sdsef.rollouts
+    import sdsef.training
+
+    assert sdsef.fit is sdsef.training.fit and sdsef.train is sdsef.training.train
+    assert sdsef.evaluate is sdsef.evaluation.evaluate and sdsef.rollout is sdsef.rollouts.rollout
+    demos = synthetic_demos()
+    policy = sdsef.fit(demos, FitConfig(model=ModelConfig(n_layers=2, n_features=8), steps=20, progress=False))
+    assert isinstance(policy, sdsef.Policy)

@@ -10,7 +10,7 @@ from matplotlib.figure import Figure
 
 from sdsef.data.demos import Demonstrations
 from sdsef.errors import DataError
-from sdsef.fit import FitConfig, initial_policy
+from sdsef.training import FitConfig, initial_policy
 from sdsef.model.policy import ModelConfig
 from sdsef.plot import (
     field_on_grid,

@@ -11,7 +11,7 @@ import pytest
 from sdsef.data import load_demos
 from sdsef.data.demos import GOAL_SPREAD_LIMIT, Demonstrations, blend_onto_goal
 from sdsef.errors import DataError
-from sdsef.fit import FitConfig, train
+from sdsef.training import FitConfig, train
 from sdsef.model.policy import ModelConfig
 
 SHARED = Path(os.environ.get("SDSEF_SHARED") or Path(__file__).resolve().parents[1].parent / "shared")
@@ -104,8 +104,8 @@ def test_blend_leaves_demos_with_one_goal_alone_and_refuses_far_apart_goals():
     same = _apart([np.zeros(3)] * 3)
     for a, b in zip(same, blend_onto_goal(same)):
         np.testing.assert_array_equal(a, b)
-    far = _apart([np.zeros(3), np.zeros(3), np.array([0.0, 0.0, 4.0])])  # range 10: the limit is 1
-    assert GOAL_SPREAD_LIMIT == 0.1
+    far = _apart([np.zeros(3), np.zeros(3), np.array([0.0, 0.0, 4.0])])  # range 10: the limit is 0.5
+    assert GOAL_SPREAD_LIMIT == 0.05
     with pytest.raises(DataError, match=r"^arm\.npz: demo 2: ends 2\.667 from the mean final point"):
         blend_onto_goal(far, "arm.npz")
 

@@ -18,7 +18,7 @@ import sdsef.runtime as rt
 from sdsef import io
 from sdsef.data.demos import Demonstrations
 from sdsef.errors import ConfigError, ModelFileError
-from sdsef.fit import FitConfig, initial_policy
+from sdsef.training import FitConfig, initial_policy
 from sdsef.model.policy import ModelConfig
 from sdsef.modelfile import read_model_file
 

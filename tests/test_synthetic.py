@@ -12,10 +12,10 @@ import pytest
 from sdsef.cli import main
 from sdsef.data.synthetic import random_policy, synthetic_task
 from sdsef.errors import ConfigError
-from sdsef.fit import FitConfig, initial_policy
+from sdsef.training import FitConfig, initial_policy
 from sdsef.io import load
 from sdsef.model.policy import ModelConfig
-from sdsef.rollout import rollout
+from sdsef.rollouts import rollout
 
 SMALL = ModelConfig(n_layers=4, n_features=32)
 

@@ -2,7 +2,7 @@
 
 :func:`run_lasa_bench` (``sdsef bench lasa``) fits one policy per LASA shape
 (:func:`sdsef.fit_many.fit_many`), evaluates it with the paper's protocol
-(:func:`sdsef.evaluate.evaluate`: RMSE, average DTW distance and Fréchet
+(:func:`sdsef.evaluation.evaluate`: RMSE, average DTW distance and Fréchet
 distance of the Euler rollouts from each demonstration's start, in LASA units),
 checks that random starts in a box three times the data's range reach the goal
 (:func:`sdsef.stability.check_convergence`), and writes to one folder:
@@ -269,8 +269,8 @@ def bench_task(name: str, source: dict, config, n_starts: int, out: Path) -> dic
     reproductions.
     """
     from sdsef.data import load_demos
-    from sdsef.evaluate import evaluate
-    from sdsef.fit import train
+    from sdsef.evaluation import evaluate
+    from sdsef.training import train
     from sdsef.fit_many import _to_host
     from sdsef.io import save
     from sdsef.plot import plot_policy
@@ -348,7 +348,7 @@ def run_lasa_bench(
 
     Args:
         shapes: LASA shape names; None is all 30.
-        config: the :class:`~sdsef.fit.FitConfig` of every fit (None: the default;
+        config: the :class:`~sdsef.training.FitConfig` of every fit (None: the default;
             its ``progress`` is overridden by ``progress``).
         workers: processes to fit in; None is :func:`default_workers`.
         n_starts: random starts of each stability check.
@@ -364,7 +364,7 @@ def run_lasa_bench(
     from dataclasses import replace
 
     from sdsef.data.lasa import load_lasa
-    from sdsef.fit import FitConfig
+    from sdsef.training import FitConfig
     from sdsef.plot import plot_grid, plot_metric_boxplot
 
     start = time.perf_counter()

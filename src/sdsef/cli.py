@@ -70,7 +70,7 @@ def _check_output_path(path: str) -> None:
 
 
 def _fit_config(args):
-    from sdsef.fit import FitConfig
+    from sdsef.training import FitConfig
     from sdsef.model.policy import ModelConfig
 
     model = ModelConfig(
@@ -93,7 +93,7 @@ def _fit_config(args):
 
 
 def _fit_and_save(demos, config, out: str, source: dict, checkpoint: str | None = None):
-    from sdsef.fit import train
+    from sdsef.training import train
     from sdsef.io import save
 
     def write_checkpoint(policy):
@@ -191,7 +191,7 @@ def _print_metrics(evaluation, name: str) -> None:
 
 
 def cmd_evaluate(args) -> int:
-    from sdsef.evaluate import evaluate
+    from sdsef.evaluation import evaluate
     from sdsef.io import load
     from sdsef.modelfile import atomic_write_bytes
 
@@ -219,8 +219,8 @@ def cmd_plot(args) -> int:
 
 
 def cmd_demo(args) -> int:
-    from sdsef.evaluate import evaluate
-    from sdsef.fit import FitConfig
+    from sdsef.evaluation import evaluate
+    from sdsef.training import FitConfig
     from sdsef.plot import plot_policy
 
     out = Path(args.out_dir)
@@ -246,7 +246,7 @@ BENCH_SUITES = ("lasa",)
 
 def cmd_bench(args) -> int:
     from sdsef.bench import run_lasa_bench
-    from sdsef.fit import FitConfig
+    from sdsef.training import FitConfig
     from sdsef.model.policy import ModelConfig
 
     if args.suite not in BENCH_SUITES:
@@ -380,7 +380,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _default(name: str):
-    from sdsef.fit import FitConfig
+    from sdsef.training import FitConfig
 
     value = getattr(FitConfig(), name)
     return 0 if value is None else value  # None (e.g. full batch) is spelled 0 on the command line

@@ -1,6 +1,6 @@
 """Fitting many independent skills: one process, or a pool of worker processes.
 
-Each skill is fitted by :func:`sdsef.fit.train` exactly as if it were fitted on
+Each skill is fitted by :func:`sdsef.training.train` exactly as if it were fitted on
 its own (same configuration, same seed, same result up to float rounding); only
 where the fits run changes:
 
@@ -44,7 +44,7 @@ from sdsef.errors import ConfigError
 
 if TYPE_CHECKING:  # JAX is imported in a worker only after its initializer has run
     from sdsef.data.demos import Demonstrations
-    from sdsef.fit import FitConfig, TrainingResult
+    from sdsef.training import FitConfig, TrainingResult
 
 __all__ = ["DEFAULT_WORKERS", "fit_many", "map_in_workers"]
 
@@ -147,7 +147,7 @@ def _to_device(result: TrainingResult) -> TrainingResult:
 
 
 def _train_in_worker(demos: Demonstrations, config: FitConfig) -> TrainingResult:
-    from sdsef.fit import train
+    from sdsef.training import train
 
     # Numpy arrays travel between processes; JAX arrays are for the process that made them.
     return _to_host(train(demos, config))
@@ -172,7 +172,7 @@ def fit_many(
         ConfigError: ``workers`` < 1, or a list of configs of the wrong length.
         TrainingError: a fit failed (the first one to, with the others abandoned).
     """
-    from sdsef.fit import FitConfig
+    from sdsef.training import FitConfig
 
     demos_list = list(demos_list)
     if config is None or isinstance(config, FitConfig):
@@ -185,7 +185,7 @@ def fit_many(
         raise ConfigError(f"workers must be >= 1, got {workers}")
 
     if workers == 1 or len(demos_list) == 1:
-        from sdsef.fit import train
+        from sdsef.training import train
 
         results = []
         for i, (demos, cfg) in enumerate(zip(demos_list, configs)):

@@ -70,7 +70,7 @@ def save(
     """Write ``policy`` to ``path`` atomically.
 
     Args:
-        config: the :class:`~sdsef.fit.FitConfig` it was fitted with (recorded).
+        config: the :class:`~sdsef.training.FitConfig` it was fitted with (recorded).
         source: where the data came from, e.g. ``{"spec": "lasa:Angle", "dt": None}``.
         extra: any further JSON-able metadata (fit time, loss, ...).
         demos: the training :class:`~sdsef.data.Demonstrations`; their bounding

@@ -29,10 +29,10 @@ from matplotlib.ticker import MaxNLocator
 
 from sdsef.data.demos import Demonstrations
 from sdsef.errors import DataError
-from sdsef.evaluate import reproduce
+from sdsef.evaluation import reproduce
 from sdsef.model.policy import Policy
 from sdsef.modelfile import atomic_write_bytes
-from sdsef.rollout import rollout
+from sdsef.rollouts import rollout
 
 __all__ = [
     "field_on_grid",
@@ -130,7 +130,7 @@ def plot_policy_2d(
     Args:
         ax: the Axes to draw into; None makes a new Figure.
         reproductions: the curves to draw in red, one ``[T, 2]`` per demo;
-            None rolls the policy out from each demo's start (:func:`~sdsef.evaluate.reproduce`).
+            None rolls the policy out from each demo's start (:func:`~sdsef.evaluation.reproduce`).
         resolution: grid points per axis for the potential and the streamlines.
         margin: how far the grid extends beyond the demos' bounding box, as a
             fraction of its span on each axis.

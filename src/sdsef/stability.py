@@ -23,7 +23,7 @@ import numpy as np
 
 from sdsef.data.demos import Demonstrations
 from sdsef.model.policy import Policy
-from sdsef.rollout import rollout
+from sdsef.rollouts import rollout
 
 __all__ = ["StabilityReport", "random_starts", "check_convergence", "MonitoredRollouts", "monitored_rollouts"]
 

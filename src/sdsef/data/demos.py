@@ -16,11 +16,11 @@ import numpy as np
 
 from sdsef.errors import DataError
 
-__all__ = ["Demonstrations", "Normalizer", "blend_onto_goal", "GOAL_SPREAD_LIMIT"]
+__all__ = ["Demonstrations", "Normalizer", "blend_onto_goal", "check_common_goal", "GOAL_SPREAD_LIMIT"]
 
 #: How far (a fraction of the data's largest axis range) a demonstration's final
 #: point may lie from the common goal before :func:`blend_onto_goal` refuses it.
-GOAL_SPREAD_LIMIT = 0.1
+GOAL_SPREAD_LIMIT = 0.05
 
 
 @dataclass(frozen=True)
@@ -153,6 +153,27 @@ class Demonstrations:
         return x.min(axis=0), x.max(axis=0)
 
 
+def check_common_goal(trajectories, labels) -> None:
+    """Refuse demonstrations that do not end at one common goal.
+
+    The policy has one attractor, the mean of the final points; demonstrations
+    ending apart would be bent towards it by an amount nobody chose. Within
+    :data:`GOAL_SPREAD_LIMIT` of the data's largest axis range the spread is
+    taken for recording noise (and :func:`blend_onto_goal` absorbs it); beyond
+    it a :class:`DataError` names the farthest demo (``labels[i]``).
+    """
+    ends = np.stack([t[-1] for t in trajectories])
+    points = np.concatenate(trajectories)
+    limit = GOAL_SPREAD_LIMIT * float(np.max(points.max(axis=0) - points.min(axis=0)))
+    distances = np.linalg.norm(ends - ends.mean(axis=0), axis=1)
+    worst = int(np.argmax(distances))
+    if distances[worst] > limit:
+        raise DataError(
+            f"{labels[worst]}: ends {distances[worst]:.4g} from the mean final point of all demos, more than "
+            f"{GOAL_SPREAD_LIMIT:.0%} of the data's range ({limit:.4g}); demos of one skill must end at one goal"
+        )
+
+
 def blend_onto_goal(trajectories, where: str = "") -> tuple[np.ndarray, ...]:
     """Make demonstrations whose final points differ slightly all end at their mean.
 
@@ -182,18 +203,9 @@ def blend_onto_goal(trajectories, where: str = "") -> tuple[np.ndarray, ...]:
     ends = np.stack([t[-1] for t in trajs])
     if np.all(ends == ends[0]):
         return trajs
-    goal = ends.mean(axis=0)
-    points = np.concatenate(trajs)
-    limit = GOAL_SPREAD_LIMIT * float(np.max(points.max(axis=0) - points.min(axis=0)))
-    offsets = goal - ends
-    distances = np.linalg.norm(offsets, axis=1)
-    worst = int(np.argmax(distances))
-    if distances[worst] > limit:
-        prefix = f"{where}: " if where else ""
-        raise DataError(
-            f"{prefix}demo {worst}: ends {distances[worst]:.4g} from the mean final point of all demos, more than "
-            f"{GOAL_SPREAD_LIMIT:.0%} of the data's range ({limit:.4g}); demos of one skill must end at one goal"
-        )
+    prefix = f"{where}: " if where else ""
+    check_common_goal(trajs, [f"{prefix}demo {i}" for i in range(len(trajs))])
+    offsets = ends.mean(axis=0) - ends
     out = []
     for t, offset in zip(trajs, offsets):
         s = np.linspace(0.0, 1.0, len(t))[:, None]

@@ -57,8 +57,9 @@ Goal
 ----
 The policy's goal is the mean of the demonstrations' end points. Files whose
 demonstrations end farther apart than 5 % of the data's largest range from that
-mean are refused (naming the demonstration), rather than bent towards a goal
-nobody demonstrated.
+mean are refused (naming the demonstration, :func:`sdsef.data.demos.check_common_goal`),
+rather than bent towards a goal nobody demonstrated; a smaller spread is
+blended away at fit time (:func:`sdsef.data.demos.blend_onto_goal`).
 
 Columns
 -------
@@ -79,7 +80,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sdsef.data.demos import Demonstrations
+from sdsef.data.demos import Demonstrations, check_common_goal
 from sdsef.data.lasa import load_lasa
 from sdsef.errors import DataError
 
@@ -94,9 +95,6 @@ _TIME_NAMES = ("t", "time")
 # Loose enough for stamps printed with a few decimals or large epoch offsets,
 # tight enough that real jitter gets resampled.
 _UNIFORM_RTOL = 1e-4
-# End points of the demonstrations may spread this fraction of the data's
-# largest range around their mean, the goal; more is refused.
-END_POINT_TOLERANCE = 0.05
 
 
 @dataclass
@@ -282,28 +280,8 @@ def _assemble(
         _check_positions(d, n_dim)
         n_dim = d.positions.shape[1] if n_dim is None else n_dim
     trajectories, step = _uniform_step(demos, name, step)
-    _check_end_points(demos, trajectories)
+    check_common_goal(trajectories, [d.label for d in demos])
     return Demonstrations(tuple(trajectories), dt=step, name=name)
-
-
-def _check_end_points(demos: list[_RawDemo], trajectories: list[np.ndarray]) -> None:
-    """Refuse demonstrations that do not end at one common goal.
-
-    The policy has one attractor, the mean of the end points; demonstrations
-    ending apart would be bent towards it by an amount nobody chose. Within
-    ``END_POINT_TOLERANCE`` of the data's largest range the spread is taken for
-    recording noise and the mean is used; beyond it the data is refused.
-    """
-    ends = np.stack([t[-1] for t in trajectories])
-    span = np.ptp(np.concatenate(trajectories), axis=0).max()
-    distance = np.linalg.norm(ends - ends.mean(axis=0), axis=-1)
-    worst = int(np.argmax(distance))
-    if span > 0 and distance[worst] > END_POINT_TOLERANCE * span:
-        raise DataError(
-            f"{demos[worst].label}: ends {distance[worst]:.4g} away from the mean end point of all demos "
-            f"({distance[worst] / span:.1%} of the data range; at most {END_POINT_TOLERANCE:.0%} is accepted): "
-            "the demonstrations must end at one common goal"
-        )
 
 
 # ----------------------------------------------------------------------------- npy

@@ -28,7 +28,7 @@ import numpy as np
 from sdsef.data.demos import Demonstrations, Normalizer
 from sdsef.errors import ConfigError
 from sdsef.model.policy import ModelConfig, Policy
-from sdsef.rollout import rollout
+from sdsef.rollouts import rollout
 
 __all__ = ["SyntheticTask", "random_policy", "synthetic_task"]
 

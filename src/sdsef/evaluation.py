@@ -17,7 +17,7 @@ from sdsef.data.demos import Demonstrations
 from sdsef.errors import DataError
 from sdsef.metrics import trajectory_metrics
 from sdsef.model.policy import Policy
-from sdsef.rollout import rollout
+from sdsef.rollouts import rollout
 
 __all__ = ["Evaluation", "evaluate", "reproduce"]
 

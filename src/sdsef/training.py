@@ -27,7 +27,7 @@ from sdsef.errors import ConfigError, TrainingError
 from sdsef.metrics import trajectory_metrics
 from sdsef.model.features import FourierFeatures
 from sdsef.model.policy import ModelConfig, Policy
-from sdsef.rollout import integrator_step
+from sdsef.rollouts import integrator_step
 
 __all__ = ["FitConfig", "TrainingResult", "fit", "train"]
 
@@ -416,6 +416,11 @@ def train(
     ]
     best = min(runs, key=lambda run: run.best_score)
     return replace(best, seconds=time.perf_counter() - start)
+
+
+def fit(demos: Demonstrations, config: FitConfig | None = None) -> Policy:
+    """The policy :func:`train` fits to ``demos`` (its record left out)."""
+    return train(demos, config).policy
 
 
 def _train_once(demos: Demonstrations, config: FitConfig, checkpoint=None, checkpoint_seconds=30.0) -> TrainingResult:
