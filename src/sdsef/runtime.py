@@ -817,28 +817,33 @@ class RuntimePolicy:
             return self._step(x, dt, method)
         return self._monotone_step(x, dt, method, self.potential(x))[0]
 
-    def _monotone_step(self, x: np.ndarray, dt: float, method: str, V0):
-        """:meth:`step` with ``monotone=True`` given V(x); returns the new states and their V."""
+    def _monotone_step(self, x: np.ndarray, h, method: str, V0):
+        """Steps from ``x`` that decrease V (given V0 = V(x)), halving ``h`` (a float, or one per row) until they do.
+
+        Returns the new states, their V and the step lengths used (a state no
+        step of which decreases V within ``MAX_HALVINGS`` halvings stays put).
+        """
         if x.ndim == 1:
             for _ in range(MAX_HALVINGS + 1):
-                new = self._step(x, dt, method)
+                new = self._step(x, h, method)
                 V1 = self.potential(new)
                 if V1 < V0 or np.array_equal(new, x):
-                    return new, V1
-                dt *= 0.5
-            return x.copy(), V0
+                    return new, V1, h
+                h *= 0.5
+            return x.copy(), V0, h
+        h = np.broadcast_to(np.asarray(h, dtype=np.float64), x.shape[:1]).copy()
         out, V_out = x.copy(), np.array(V0, dtype=np.float64)
         todo = np.arange(x.shape[0])
         for _ in range(MAX_HALVINGS + 1):
-            new = self._step(x[todo], dt, method)
+            new = self._step(x[todo], h[todo, None], method)
             V1 = self.potential(new)
             ok = (V1 < V0[todo]) | np.all(new == x[todo], axis=1)
             out[todo[ok]], V_out[todo[ok]] = new[ok], V1[ok]
             todo = todo[~ok]
             if todo.size == 0:
                 break
-            dt *= 0.5
-        return out, V_out
+            h[todo] *= 0.5
+        return out, V_out, h
 
     def _step(self, x: np.ndarray, dt: float, method: str) -> np.ndarray:
         return integrator_step(self.velocity, x, dt, method)
@@ -858,7 +863,9 @@ class RuntimePolicy:
                 goal (data units); None: never stop early.
             method: ``"euler"`` or ``"rk4"``.
             monotone: halve steps that would not decrease V (see :meth:`step`),
-                so that V decreases along the returned path.
+                so that V decreases along the returned path; each start's step
+                length then adapts (halved where needed, doubled back up to
+                ``dt``), so the path's steps need not be ``dt`` apart in time.
         """
         x = self._as_states(x0).copy()
         dt = _positive_finite(dt, "dt")
@@ -876,13 +883,18 @@ class RuntimePolicy:
         goal = self._target
         path = [x.copy()]
         # With monotone steps, V of the accepted states is carried to the next step.
+        # Monotone steps carry V of the accepted states and each start's step
+        # length: halved where V would rise, doubled back (up to dt) after success,
+        # so a stiff stretch costs a few evaluations per step, not a halving cascade.
         V = self.potential(x) if monotone else None
+        h = dt if x.ndim == 1 else np.full(x.shape[0], dt)
         if x.ndim == 1:
             for _ in range(n_steps):
                 if radius is not None and math.dist(x.tolist(), self._target_list) <= radius:
                     break
                 if monotone:
-                    x, V = self._monotone_step(x, dt, method, V)
+                    x, V, h = self._monotone_step(x, h, method, V)
+                    h = min(dt, 2.0 * h)
                 else:
                     x = self._step(x, dt, method)
                 path.append(x)
@@ -895,7 +907,8 @@ class RuntimePolicy:
                     break
             x = x.copy()
             if monotone:
-                x[active], V[active] = self._monotone_step(x[active], dt, method, V[active])
+                x[active], V[active], used = self._monotone_step(x[active], h[active], method, V[active])
+                h[active] = np.minimum(dt, 2.0 * used)
             else:
                 x[active] = self._step(x[active], dt, method)
             path.append(x)
