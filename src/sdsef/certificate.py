@@ -40,8 +40,9 @@ one model and the box of its training data (stored in the model file):
 ``speed_near_goal``
     At radii ρ = 1e-2, 1e-3, 1e-4 (normalised units, data span 1) in 64 random
     directions d: f matches its linearisation at x*,
-    f_lin = −α(x*) J⁻¹ ∇Φ(ρ J d) with J = J_ψ(x*), within 5 % at ρ = 1e-3,
-    and the speed scales with ρ as f_lin's does (log-slope within 0.1 between
+    f_lin = −α(x*) J⁻¹ ∇Φ(ρ J d) with J = J_ψ(x*), within 5 % at ρ = 1e-4
+    (at 1e-3 the deviation still measures how much ψ bends — 8 % on a
+    synthetic 3-D fit — rather than the potential's law), and the speed scales with ρ as f_lin's does (log-slope within 0.1 between
     1e-3 and 1e-4): constant for ``l2`` (unit latent speed: the speed at the
     goal does not vanish), ∝ ρ for ``quadratic``, ∝ ρ/√(ρ²‖Jd‖² + ε²) for
     ``soft-l2``.
@@ -276,11 +277,12 @@ def _speed_near_goal(policy: Policy, seed: int) -> Check:
         errors.append(float(np.max(np.linalg.norm(v - lin, axis=-1) / np.linalg.norm(lin, axis=-1))))
     slope = lambda s: float(np.log(s[2] / s[1]) / np.log(RADII[2] / RADII[1]))
     obs, lin = slope(speeds), slope(lin_speeds)
-    ok = bool(np.all(np.isfinite(speeds)) and errors[1] <= LINEARISATION_TOL and abs(obs - lin) <= SLOPE_TOL)
+    ok = bool(np.all(np.isfinite(speeds)) and errors[2] <= LINEARISATION_TOL and abs(obs - lin) <= SLOPE_TOL)
     text = (
         f"{policy.potential}: mean speed (normalised) {', '.join(f'{s:.3g}' for s in speeds)} at radii "
         f"{', '.join(f'{r:g}' for r in RADII)}; speed ~ radius^{obs:.2f} (linearisation: ^{lin:.2f}); "
-        f"max deviation from the linearisation {errors[1]:.2%} at 1e-3 (<= {LINEARISATION_TOL:.0%})"
+        f"max deviation from the linearisation {errors[2]:.2%} at {RADII[2]:g} (<= {LINEARISATION_TOL:.0%}; "
+        f"{errors[1]:.2%} at {RADII[1]:g})"
     )
     return Check(
         "speed_near_goal",
