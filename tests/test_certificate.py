@@ -74,6 +74,7 @@ def test_a_nan_weight_fails_the_check_with_a_report(fitted, tmp_path, capsys):
     assert doc["passed"] is False
     assert {"convergence", "lyapunov", "jacobian"} <= set(doc["failed"])
     assert "FAIL  convergence" in out
+    assert "rollouts met a non-finite f or V" in out  # not a misleading finite dV/dt
 
 
 def test_a_weight_that_breaks_float32_fails_the_precision_check(fitted, tmp_path, capsys):

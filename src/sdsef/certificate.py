@@ -219,6 +219,9 @@ def _rollout_checks(policy: Policy, region: DataRegion, n_starts: int, n_far: in
         f"single Euler steps raised V at {rises / max(steps, 1):.2%} of {steps} steps "
         f"(worst +{max(worst_rise, 0.0):.2%}; a finite step is not the ODE)"
     )
+    if nonfinite:
+        # dV/dt is then undefined; the maximum above only covers the finite values
+        text = f"{nonfinite} rollouts met a non-finite f or V (dV/dt undefined there); " + text
     values = {
         "max_vdot": vdot,
         "n_nonfinite": nonfinite,
