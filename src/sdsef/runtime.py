@@ -298,8 +298,7 @@ def _with_tables(layers: list[_Layer], speed: _Speed | None, n: int):
     for L in layers:
         if L.n_cond <= 2:
             Za = Z[:, L.a0 : L.a1]
-            W = np.concatenate([L.scale_weights, L.shift_weights])
-            L = L._replace(table=tabulate(W, L.frequencies, L.phases,
+            L = L._replace(table=tabulate(L.weights_t.T, L.frequencies, L.phases,
                                           *_widened(Za.min(axis=0), Za.max(axis=0)), derivatives=True))
         out.append(L)
         Z, _ = _layer_forward(L, Z)
@@ -823,14 +822,9 @@ class RuntimePolicy:
         Returns the new states, their V and the step lengths used (a state no
         step of which decreases V within ``MAX_HALVINGS`` halvings stays put).
         """
-        if x.ndim == 1:
-            for _ in range(MAX_HALVINGS + 1):
-                new = self._step(x, h, method)
-                V1 = self.potential(new)
-                if V1 < V0 or np.array_equal(new, x):
-                    return new, V1, h
-                h *= 0.5
-            return x.copy(), V0, h
+        if x.ndim == 1:  # not a hot path: one state is a batch of one
+            new, V1, used = self._monotone_step(x[None], h, method, np.array([V0]))
+            return new[0], float(V1[0]), float(used[0])
         h = np.broadcast_to(np.asarray(h, dtype=np.float64), x.shape[:1]).copy()
         out, V_out = x.copy(), np.array(V0, dtype=np.float64)
         todo = np.arange(x.shape[0])

@@ -27,7 +27,7 @@ from sdsef.errors import ConfigError, TrainingError
 from sdsef.metrics import trajectory_metrics
 from sdsef.model.features import FourierFeatures
 from sdsef.model.policy import ModelConfig, Policy
-from sdsef.rollouts import integrator_step
+from sdsef.integrators import integrator_step
 
 __all__ = ["FitConfig", "TrainingResult", "fit", "train"]
 
