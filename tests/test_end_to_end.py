@@ -64,7 +64,13 @@ def test_trained_runtime_policy_survives_far_starts_and_pushes(angle):
     # V decreases along the flow at every visited state (the theorem, checked
     # as a one-sided difference along f); single Euler steps may still raise it
     # where the far field turns quickly, which is why only the flow is checked.
+    # The difference moves every state by the same 1e-7 of the data range. Far
+    # out the flow runs almost along V's level sets (880 units away, V̇/‖f‖ is
+    # ~3e-4 per unit), so there a displacement of 1e-6 of the range already
+    # lets V's curvature outweigh its first-order decrease; a fixed fraction of
+    # a time step moved the fastest states (1e4 units/s) by 1e-2 units.
     states = path[::25].reshape(-1, 2)
     states = states[np.linalg.norm(states - policy.goal, axis=1) > radius]
-    eps = 1e-4 * demos.dt
-    assert np.all(policy.potential(states + eps * policy.velocity(states)) < policy.potential(states))
+    f = policy.velocity(states)
+    step = 1e-7 * span.max() / np.linalg.norm(f, axis=1, keepdims=True)
+    assert np.all(policy.potential(states + step * f) < policy.potential(states))
