@@ -28,6 +28,18 @@ def test_training_reduces_the_loss_and_returns_the_best(demos2d):
     assert result.stop_reason == "steps"
 
 
+def test_the_training_step_compiles_once_per_configuration(demos2d):
+    # The initial state must have the types the step returns: a weakly typed
+    # step counter once made every fit compile the whole step twice.
+    from sdsef.training import _compiled, _step_key
+
+    config = _config(steps=60)
+    result = train(demos2d, config)
+    _, step, judge = _compiled(_step_key(config))
+    assert step._cache_size() == 1 and judge._cache_size() == 1
+    assert result.best_step % config.chunk == 0 and 0 <= result.best_step <= result.n_steps
+
+
 def test_minibatch_training_also_learns(demos2d):
     result = train(demos2d, _config(batch_size=32))
     assert result.history[-1] < 0.5 * result.history[0]

@@ -73,6 +73,7 @@ CSV_COLUMNS = (
     "frechet_per_demo",
     "fit_seconds",
     "n_steps",
+    "best_step",
     "stop_reason",
     "best_loss",
     "stability_fraction_reached",
@@ -290,7 +291,7 @@ def bench_task(name: str, source: dict, config, n_starts: int, out: Path) -> dic
         config=config,
         source=source,
         demos=demos,
-        extra={"fit_seconds": result.seconds, "n_steps": result.n_steps, "stop_reason": result.stop_reason},
+        extra={"fit_seconds": result.seconds, "n_steps": result.n_steps, "best_step": result.best_step, "stop_reason": result.stop_reason},
     )
     lo, hi = demos.bounds()
     largest_range = float(np.max(hi - lo))
@@ -301,6 +302,7 @@ def bench_task(name: str, source: dict, config, n_starts: int, out: Path) -> dic
     row.update(
         fit_seconds=result.seconds,
         n_steps=result.n_steps,
+        best_step=result.best_step,
         stop_reason=result.stop_reason,
         best_loss=result.best_loss,
         stability_fraction_reached=stability.fraction_reached,

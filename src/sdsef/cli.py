@@ -114,6 +114,7 @@ def _fit_and_save(demos, config, out: str, source: dict, checkpoint: str | None 
         extra={
             "fit_seconds": result.seconds,
             "n_steps": result.n_steps,
+            "best_step": result.best_step,
             "best_loss": result.best_loss,
             "stop_reason": result.stop_reason,
         },
@@ -132,7 +133,7 @@ def cmd_fit(args) -> int:
     print(
         f"fitted {demos.name}: {demos.n_demos} demos, n={demos.n_dim}, "
         f"{result.n_steps} steps in {result.seconds:.1f} s ({result.stop_reason}), "
-        f"loss {result.best_loss:.4g} -> {args.out}"
+        f"kept step {result.best_step}, loss {result.best_loss:.4g} -> {args.out}"
     )
     if args.no_check:
         return 0

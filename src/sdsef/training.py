@@ -116,6 +116,7 @@ class TrainingResult:
         best_score: its selection score (``FitConfig.select``): the
             :func:`reproduction_score` in data units, or the loss.
         n_steps: optimiser steps taken (by the returned run).
+        best_step: the step at which ``policy`` was taken (0: the untrained policy).
         seconds: wall time of the optimisation (all restarts), compilation included.
         stop_reason: ``"steps"``, ``"plateau"`` or ``"non-finite"``.
         seed: the seed of the returned run.
@@ -126,6 +127,7 @@ class TrainingResult:
     best_loss: float
     best_score: float
     n_steps: int
+    best_step: int
     seconds: float
     stop_reason: str
     seed: int
@@ -194,7 +196,9 @@ def _init_state(trained, optimizer, key) -> _State:
     return _State(
         trained=trained,
         opt_state=optimizer.init(trained),
-        step=jnp.asarray(0),
+        # Strongly typed like the step's output: a weakly typed 0 made the
+        # second call compile the whole step again (~6 s per fit).
+        step=jnp.asarray(0, jnp.int32),
         key=key,
         failed=jnp.asarray(False),
     )
@@ -440,7 +444,7 @@ def _train_once(demos: Demonstrations, config: FitConfig, checkpoint=None, check
             score = loss
         else:
             score = reproduction_score(rollouts, demos, policy.normalizer)
-        best.consider(state.trained, score, loss)
+        best.consider(state.trained, score, loss, int(state.step))
 
     consider(state)
     saved = {"score": float("inf"), "at": time.perf_counter()}
@@ -505,6 +509,7 @@ def _train_once(demos: Demonstrations, config: FitConfig, checkpoint=None, check
         best_loss=best.loss,
         best_score=best.score,
         n_steps=int(state.step),
+        best_step=best.step,
         seconds=seconds,
         stop_reason=stop_reason,
         seed=config.seed,
@@ -515,8 +520,8 @@ class _Best:
     """The best checkpoint seen so far by its selection score."""
 
     def __init__(self, trained):
-        self.trained, self.score, self.loss = trained, float("inf"), float("inf")
+        self.trained, self.score, self.loss, self.step = trained, float("inf"), float("inf"), 0
 
-    def consider(self, trained, score: float, loss: float) -> None:
+    def consider(self, trained, score: float, loss: float, step: int) -> None:
         if np.isfinite(score) and np.isfinite(loss) and score < self.score:
-            self.trained, self.score, self.loss = trained, score, loss
+            self.trained, self.score, self.loss, self.step = trained, score, loss, step
