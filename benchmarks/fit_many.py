@@ -65,7 +65,7 @@ def main() -> None:
     config = FitConfig(steps=args.steps, progress=False)
     jobs = [(d, config) for d in demos]
     print(
-        f"{len(demos)} shapes ({', '.join(args.shapes)}), up to {args.steps} steps, "
+        f"{len(demos)} shapes ({', '.join(args.shapes)}), {args.steps or 'data-sized'} steps, "
         f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} at start"
     )
     walls, results = {}, {}

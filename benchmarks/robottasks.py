@@ -67,15 +67,18 @@ def render(doc: dict) -> str:
         "RMSE, average DTW distance and Fréchet distance between each demonstration and the Euler "
         "rollout from its start, means over the 9 demos. Stability: "
         f"{doc['n_starts']} random starts in a box 3× the data's range, converged = within 1 % of the "
-        "largest range of the goal.",
+        "largest range of the goal. Demo disagreement: how far the demos' velocities differ where they pass "
+        "close to each other, relative to their mean squared speed (sdsef.data.consistency; LASA shapes: "
+        "0.03–0.08), a floor under any single field's error. Kept: the step of the checkpoint returned.",
         "",
-        "| task | fit s | steps | stop | RMSE | avg DTWD | DTWD % of range | Fréchet | largest range | converged | max final dist | acceptance |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| task | demo disagreement | fit s | steps | kept | RMSE | avg DTWD | DTWD % of range | Fréchet | largest range | converged | max final dist | acceptance |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in doc["tasks"]:
         missed = misses(r)
         lines.append(
-            f"| {r['shape']} | {r['fit_seconds']:.1f} | {r['n_steps']} | {r['stop_reason']} | {r['rmse']:.3f} | "
+            f"| {r['shape']} | {r['demo_disagreement']:.3f} | {r['fit_seconds']:.1f} | {r['n_steps']} "
+            f"({r['stop_reason']}{', %d rewinds' % r['rewinds'] if r['rewinds'] else ''}) | {r['best_step']} | {r['rmse']:.3f} | "
             f"{r['dtwd']:.3f} | {r['dtwd_percent_of_range']:.2f} | {r['frechet']:.3f} | {r['largest_range']:.2f} | "
             f"{r['stability_fraction_reached']:.1%} | {r['stability_max_final_distance']:.3g} | "
             f"{'pass' if not missed else '**' + '; '.join(missed) + '**'} |"
@@ -85,7 +88,7 @@ def render(doc: dict) -> str:
         f"Acceptance: fit ≤ {MAX_FIT_SECONDS:.0f} s (compilation included), avg DTWD ≤ {MAX_DTWD_PERCENT:g} % "
         "of the largest axis range, 100 % of the random starts converged.",
         "",
-        f"Fit: up to {cfg['steps']} steps, lr {cfg['learning_rate']}, batch {cfg['batch_size']}, "
+        f"Fit: {bench._steps_text(cfg['steps'])}, lr {cfg['learning_rate']}, batch {cfg['batch_size']}, "
         f"{cfg['model']['n_layers']} layers × {cfg['model']['n_features']} features, length scale "
         f"{cfg['model']['length_scale']}, seed {cfg['seed']}.",
         f"Total wall time {doc['wall_seconds']:.1f} s; CPU {env['cpu']}, {env['cpu_count']} cores, "

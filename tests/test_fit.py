@@ -10,7 +10,7 @@ import pytest
 
 from conftest import synthetic_demos
 from sdsef.errors import ConfigError
-from sdsef.training import FitConfig, train
+from sdsef.training import CHECKPOINTS, MAX_AUTO_STEPS, MIN_STEPS, FitConfig, resolve, train
 from sdsef.model.policy import ModelConfig
 
 SMALL = ModelConfig(n_layers=4, n_features=32)
@@ -38,6 +38,52 @@ def test_the_training_step_compiles_once_per_configuration(demos2d):
     _, step, judge = _compiled(_step_key(config))
     assert step._cache_size() == 1 and judge._cache_size() == 1
     assert result.best_step % config.chunk == 0 and 0 <= result.best_step <= result.n_steps
+
+
+def test_steps_follow_the_data_size_unless_given():
+    # LASA (7 x 235 samples) keeps the 1500 steps the defaults were chosen with;
+    # 9000 robot samples get ~85 passes; very large sets stop at the cap.
+    assert resolve(FitConfig(), 1645).steps == MIN_STEPS
+    assert resolve(FitConfig(), 9000).steps == 2989
+    assert resolve(FitConfig(), 10**6).steps == MAX_AUTO_STEPS
+    assert resolve(FitConfig(batch_size=None), 9000).steps == MIN_STEPS
+    assert resolve(FitConfig(steps=123), 10**6).steps == 123
+    # A fixed number of judged checkpoints, whatever the length of the run.
+    assert resolve(FitConfig(), 1645).chunk == MIN_STEPS // CHECKPOINTS == 50
+    assert resolve(FitConfig(), 9000).chunk == 2989 // CHECKPOINTS
+    assert resolve(FitConfig(steps=10, chunk=7), 100).chunk == 7
+    assert resolve(FitConfig(steps=10), 100).chunk == 1
+
+
+def test_a_diverging_run_is_rewound_at_a_smaller_step(demos2d, capsys):
+    # A constant learning rate of 0.2 blows the loss up within the first chunk
+    # (finite, so the non-finite guard does not see it). Without the rewind
+    # every later checkpoint was worse than the untrained policy.
+    untrained = train(demos2d, _config(steps=1)).history[0]
+    result = train(demos2d, _config(steps=400, learning_rate=0.2, schedule="constant"))
+    assert result.history[0] > 10 * untrained
+    assert result.rewinds >= 1 and result.stop_reason == "steps"
+    assert result.best_step > 0 and result.best_loss < 0.2 * untrained
+    assert "blew up" in capsys.readouterr().err
+
+
+def test_residuals_are_measured_against_the_demos_rms_speed():
+    # A straight line at constant speed: every sample but the resting last one moves
+    # 1/(T-1) of the normalised span per step (span 1 on each axis), i.e. sqrt(2)/((T-1) dt).
+    from sdsef.data.demos import Demonstrations
+    from sdsef.training import initial_policy, training_data
+
+    T, dt = 51, 0.02
+    line = np.linspace([0.0, 0.0], [3.0, 1.0], T)
+    demos = Demonstrations((line, line + [0.0, 1e-3]), dt=dt)
+    data = training_data(demos, initial_policy(demos, FitConfig()).normalizer)
+    moving = np.sqrt(2.0) / ((T - 1) * dt)
+    assert float(data.speed) == pytest.approx(moving * np.sqrt((T - 1) / T), rel=1e-3)
+    # Recorded twice as fast, the same motion has twice the RMS speed.
+    faster = Demonstrations(demos.trajectories, dt=dt / 2)
+    assert float(training_data(faster, initial_policy(faster, FitConfig()).normalizer).speed) == pytest.approx(
+        2 * float(data.speed), rel=1e-6
+    )
 
 
 def test_minibatch_training_also_learns(demos2d):

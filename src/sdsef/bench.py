@@ -65,6 +65,7 @@ REFERENCE_PATH = Path(__file__).resolve().parents[2].parent / "shared" / "refere
 CSV_COLUMNS = (
     "shape",
     "n_demos",
+    "demo_disagreement",
     "rmse",
     "dtwd",
     "frechet",
@@ -74,6 +75,7 @@ CSV_COLUMNS = (
     "fit_seconds",
     "n_steps",
     "best_step",
+    "rewinds",
     "stop_reason",
     "best_loss",
     "stability_fraction_reached",
@@ -270,6 +272,7 @@ def bench_task(name: str, source: dict, config, n_starts: int, out: Path) -> dic
     reproductions.
     """
     from sdsef.data import load_demos
+    from sdsef.data.consistency import disagreement
     from sdsef.evaluation import evaluate
     from sdsef.training import train
     from sdsef.fit_many import _to_host
@@ -296,6 +299,8 @@ def bench_task(name: str, source: dict, config, n_starts: int, out: Path) -> dic
     lo, hi = demos.bounds()
     largest_range = float(np.max(hi - lo))
     row = {"shape": name, "n_demos": demos.n_demos, "n_dim": demos.n_dim, "largest_range": largest_range}
+    # How much the demos contradict each other: a floor under any field's error (sdsef.data.consistency).
+    row["demo_disagreement"] = disagreement(demos).relative
     row.update({m: evaluation.mean(m) for m in METRICS})
     row["dtwd_percent_of_range"] = 100.0 * evaluation.dtwd / largest_range
     row.update({f"{m}_per_demo": [d[m] for d in evaluation.per_demo] for m in METRICS})
@@ -303,6 +308,7 @@ def bench_task(name: str, source: dict, config, n_starts: int, out: Path) -> dic
         fit_seconds=result.seconds,
         n_steps=result.n_steps,
         best_step=result.best_step,
+        rewinds=result.rewinds,
         stop_reason=result.stop_reason,
         best_loss=result.best_loss,
         stability_fraction_reached=stability.fraction_reached,
@@ -312,6 +318,11 @@ def bench_task(name: str, source: dict, config, n_starts: int, out: Path) -> dic
     )
     # The policy travels back as numpy arrays, for the overview figure.
     return {"row": row, "policy": _to_host(result).policy, "reproductions": evaluation.reproductions}
+
+
+def _steps_text(steps) -> str:
+    """How a recorded ``FitConfig.steps`` reads in a results table."""
+    return "steps by data size (sdsef.training.resolve)" if steps is None else f"up to {steps} steps"
 
 
 def run_jobs(jobs: list[tuple], workers: int, progress: bool, desc: str) -> list[dict]:
@@ -473,7 +484,7 @@ def render_markdown(doc: dict) -> str:
         "",
         f"Model: {model['n_layers']} coupling layers, {model['n_features']} features, "
         f"length scale {model['length_scale']}, potential {model['potential']}. "
-        f"Fit: up to {cfg['steps']} steps, lr {cfg['learning_rate']} ({cfg['schedule']}), "
+        f"Fit: {_steps_text(cfg['steps'])}, lr {cfg['learning_rate']} ({cfg['schedule']}), "
         f"{cfg['loss']} loss, weight decay {cfg['weight_decay']:g}, gradient clip {cfg['clip_norm']}, "
         f"batch {cfg['batch_size']}, patience {cfg['patience']}, select by {cfg['select']}, seed {cfg['seed']}.",
         "",

@@ -115,6 +115,7 @@ def _fit_and_save(demos, config, out: str, source: dict, checkpoint: str | None 
             "fit_seconds": result.seconds,
             "n_steps": result.n_steps,
             "best_step": result.best_step,
+            "rewinds": result.rewinds,
             "best_loss": result.best_loss,
             "stop_reason": result.stop_reason,
         },
@@ -303,7 +304,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, metavar="MODEL", help="model file to write (.sdsef)")
     _add_data_options(p)
     g = p.add_argument_group("training (defaults are the library's)")
-    g.add_argument("--steps", type=int, default=_default("steps"), help="maximum optimiser steps")
+    g.add_argument("--steps", type=int, default=_default("steps"), help="optimiser steps (default: by the data's size)")
     g.add_argument("--lr", type=float, default=_default("learning_rate"), help="peak learning rate")
     g.add_argument("--batch-size", type=int, default=_default("batch_size"), help="0 = full batch")
     g.add_argument("--loss", choices=("mse", "smooth-l1"), default=_default("loss"))
@@ -356,7 +357,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("suite", metavar="SUITE", help="the benchmark: lasa (all LASA shapes)")
     p.add_argument("--shapes", nargs="+", metavar="NAME", help="only these shapes (default: all)")
     p.add_argument("--out", default="runs/lasa", metavar="DIR", help="output folder (default runs/lasa)")
-    p.add_argument("--steps", type=int, default=_default("steps"), help="maximum optimiser steps per fit")
+    p.add_argument("--steps", type=int, default=_default("steps"), help="optimiser steps per fit (default: by the data's size)")
     p.add_argument("--seed", type=int, default=_default("seed"))
     p.add_argument("--layers", type=int, default=_default_model("n_layers"), help="coupling layers K")
     p.add_argument("--features", type=int, default=_default_model("n_features"), help="Fourier features m")
@@ -383,8 +384,7 @@ def build_parser() -> argparse.ArgumentParser:
 def _default(name: str):
     from sdsef.training import FitConfig
 
-    value = getattr(FitConfig(), name)
-    return 0 if value is None else value  # None (e.g. full batch) is spelled 0 on the command line
+    return getattr(FitConfig(), name)
 
 
 def _default_model(name: str):

@@ -29,12 +29,25 @@ from sdsef.model.features import FourierFeatures
 from sdsef.model.policy import ModelConfig, Policy
 from sdsef.integrators import integrator_step
 
-__all__ = ["FitConfig", "TrainingResult", "fit", "train"]
+__all__ = ["FitConfig", "TrainingResult", "fit", "resolve", "train"]
 
 LOSSES = ("mse", "smooth-l1")
 SCHEDULES = ("cosine", "constant")
 SELECTIONS = ("reproduction", "loss")
 PLATEAU_GAIN = 1e-3
+#: A chunk whose mean training loss exceeds this multiple of the lowest so far
+#: means the optimisation is diverging (see :func:`train`).
+DIVERGENCE_FACTOR = 10.0
+#: How many times a diverging run is rewound, at half the step size each time, before it is stopped.
+MAX_REWINDS = 3
+#: With ``steps=None``: at least this many steps ...
+MIN_STEPS = 1500
+#: ... and at least this many passes over the samples (mini-batch steps × batch / samples) ...
+MIN_PASSES = 85
+#: ... but not more than this many steps.
+MAX_AUTO_STEPS = 4000
+#: With ``chunk=None``: checkpoints judged over a run (one every ``steps / CHECKPOINTS`` steps).
+CHECKPOINTS = 30
 #: Longest curve the checkpoint score compares sample by sample (see :func:`reproduction_score`).
 SCORE_POINTS = 250
 
@@ -45,15 +58,22 @@ class FitConfig:
 
     Attributes:
         model: the architecture.
-        steps: maximum number of optimiser steps.
+        steps: optimiser steps (the length of the learning-rate schedule).
+            None: by the data's size (:func:`resolve`), 1500 for LASA's 1645
+            samples, 3000 for 9000 samples of robot demonstrations.
         learning_rate: Adam's peak learning rate.
         schedule: ``"cosine"`` (decay to 1% of the peak over ``steps``) or ``"constant"``.
         weight_decay: L2 penalty on the trained weights, added to the loss.
-        loss: ``"mse"`` (mean ‖ẋ − f(x)‖², the paper's) or ``"smooth-l1"`` (the authors' code).
+        loss: ``"mse"`` (mean ‖ẋ − f(x)‖², the paper's) or ``"smooth-l1"`` (the
+            authors' code), of the residuals divided by the demos' RMS speed, so
+            that ``weight_decay`` weighs the same against the fit on fast and
+            slow recordings.
         clip_norm: clip the gradient to this global norm (None: no clipping).
         batch_size: samples per step; None for full batch.
         patience: stop when the training loss (mean over ``chunk`` steps) has not
-            improved by 0.1 % for this many steps (None: never).
+            improved by 0.1 % for this many steps (None: never, the default:
+            under a cosine schedule the loss is flat while the learning rate is
+            high and falls as it decays, so a plateau rule stops too early).
         select: which of the parameters seen (every ``chunk`` steps) are
             returned: ``"reproduction"``, those whose Euler rollouts from the
             demos' starts reproduce the demos best (:func:`reproduction_score`),
@@ -61,27 +81,28 @@ class FitConfig:
         restarts: fit this many times (seeds ``seed``, ``seed + 1``, …) and keep
             the run with the best selection score.
         seed: seeds the random features and the mini-batches: same seed, same model.
-        chunk: steps between progress reports and early-stopping checks.
+        chunk: steps between checkpoints (judged for ``select``), progress
+            reports and early-stopping checks; None: ``steps / 30``.
         progress: show a progress bar with the loss on stderr.
     """
 
     model: ModelConfig = field(default_factory=ModelConfig)
-    steps: int = 1500
+    steps: int | None = None
     learning_rate: float = 5e-3
     schedule: str = "cosine"
-    weight_decay: float = 1e-4
+    weight_decay: float = 1e-3
     loss: str = "mse"
     clip_norm: float | None = 1.0
     batch_size: int | None = 256
-    patience: int | None = 300
+    patience: int | None = None
     select: str = "reproduction"
     seed: int = 0
     restarts: int = 1
-    chunk: int = 50
+    chunk: int | None = None
     progress: bool = True
 
     def __post_init__(self):
-        if self.steps < 1:
+        if self.steps is not None and self.steps < 1:
             raise ConfigError(f"steps must be >= 1, got {self.steps}")
         if not self.learning_rate > 0:
             raise ConfigError(f"learning_rate must be > 0, got {self.learning_rate}")
@@ -101,8 +122,28 @@ class FitConfig:
             raise ConfigError(f"unknown select {self.select!r}; choose {' or '.join(SELECTIONS)}")
         if self.restarts < 1:
             raise ConfigError(f"restarts must be >= 1, got {self.restarts}")
-        if self.chunk < 1:
+        if self.chunk is not None and self.chunk < 1:
             raise ConfigError(f"chunk must be >= 1, got {self.chunk}")
+
+
+def resolve(config: FitConfig, n_samples: int) -> FitConfig:
+    """``config`` with ``steps`` and ``chunk`` filled in for ``n_samples`` training samples.
+
+    ``steps=None`` is ``max(MIN_STEPS, MIN_PASSES passes over the samples)``,
+    at most ``MAX_AUTO_STEPS``. The defaults were chosen on LASA, where 1500
+    steps of 256 samples are ~230 passes over a shape's 1645 samples; robot
+    recordings at 100 Hz have 9000 (RoboTasks), and 1500 steps were only 43
+    passes: every task fitted better with 3000 (average DTWD 2.28 % of the
+    range against 3.10 %, NOTES.md). ``chunk=None`` judges ``CHECKPOINTS``
+    checkpoints per run whatever its length, so that the cost of judging
+    (one rollout of every demonstration) does not grow with the steps.
+    """
+    steps = config.steps
+    if steps is None:
+        batch = min(config.batch_size or n_samples, n_samples)
+        steps = min(MAX_AUTO_STEPS, max(MIN_STEPS, -(-MIN_PASSES * n_samples // batch)))
+    chunk = config.chunk if config.chunk is not None else max(1, steps // CHECKPOINTS)
+    return replace(config, steps=steps, chunk=chunk)
 
 
 @dataclass(frozen=True)
@@ -118,7 +159,9 @@ class TrainingResult:
         n_steps: optimiser steps taken (by the returned run).
         best_step: the step at which ``policy`` was taken (0: the untrained policy).
         seconds: wall time of the optimisation (all restarts), compilation included.
-        stop_reason: ``"steps"``, ``"plateau"`` or ``"non-finite"``.
+        stop_reason: ``"steps"``, ``"plateau"``, ``"non-finite"`` or
+            ``"diverged"`` (still diverging after :data:`MAX_REWINDS` rewinds).
+        rewinds: how often the run diverged and was rewound (see :func:`train`).
         seed: the seed of the returned run.
     """
 
@@ -131,6 +174,7 @@ class TrainingResult:
     seconds: float
     stop_reason: str
     seed: int
+    rewinds: int = 0
 
 
 # -- the pieces of one step -----------------------------------------------
@@ -157,9 +201,13 @@ def _sample_loss(kind: str, residual):
     return jnp.sum(jnp.where(a < 1.0, 0.5 * a**2, a - 0.5), axis=-1)
 
 
-def _loss(trained, fixed, x, v, w, config: FitConfig):
+def _loss(trained, fixed, x, v, w, speed, config: FitConfig):
     policy = combine(trained, fixed)
-    residual = v - policy.velocity_normalized(x)
+    # Residuals relative to the demos' RMS speed: the balance between fit and
+    # weight penalty must not depend on how fast the demos were recorded.
+    # (Robot recordings are ~4x slower in normalised units than LASA; measured
+    # in absolute terms, the same penalty weighed ~20x more on them.)
+    residual = (v - policy.velocity_normalized(x)) / speed
     data = jnp.sum(w * _sample_loss(config.loss, residual)) / jnp.sum(w)
     penalty = sum(jnp.sum(p**2) for p in jax.tree.leaves(trained))
     return data + config.weight_decay * penalty, data
@@ -182,6 +230,7 @@ class _Data(NamedTuple):
     w: jax.Array  # [N] 1 for a sample, 0 for padding
     paths: jax.Array  # [D, T, n] demonstrations, each padded with its last point
     dt: jax.Array  # [] time step
+    speed: jax.Array  # [] RMS speed of the samples (normalised units)
 
 
 class _State(NamedTuple):
@@ -190,6 +239,7 @@ class _State(NamedTuple):
     step: jax.Array
     key: jax.Array
     failed: jax.Array
+    lr_scale: jax.Array  # multiplies the learning rate; halved at every rewind
 
 
 def _init_state(trained, optimizer, key) -> _State:
@@ -201,6 +251,7 @@ def _init_state(trained, optimizer, key) -> _State:
         step=jnp.asarray(0, jnp.int32),
         key=key,
         failed=jnp.asarray(False),
+        lr_scale=jnp.asarray(1.0, jnp.float32),
     )
 
 
@@ -216,12 +267,13 @@ def _make_step(config: FitConfig, optimizer):
         else:
             xb, vb, wb = x, v, w
         (total, _), grads = jax.value_and_grad(_loss, has_aux=True)(
-            state.trained, fixed, xb, vb, wb, config
+            state.trained, fixed, xb, vb, wb, data.speed, config
         )
         ok = jnp.isfinite(total) & jnp.all(
             jnp.stack([jnp.all(jnp.isfinite(g)) for g in jax.tree.leaves(grads)])
         )
         updates, opt_state = optimizer.update(grads, state.opt_state, state.trained)
+        updates = jax.tree.map(lambda u: state.lr_scale * u, updates)
         trained = optax.apply_updates(state.trained, updates)
         # After a non-finite step nothing moves any more: the last good
         # parameters stay, and the loop sees ``failed`` and stops.
@@ -260,7 +312,7 @@ def _make_judge(config: FitConfig):
     """
 
     def judge(trained, fixed, data: _Data):
-        total, _ = _loss(trained, fixed, data.x, data.v, data.w, config)
+        total, _ = _loss(trained, fixed, data.x, data.v, data.w, data.speed, config)
         if config.select == "loss":
             return total, None
         return total, reproduce_normalized(combine(trained, fixed), data.paths, data.dt)
@@ -326,13 +378,17 @@ def training_data(demos: Demonstrations, normalizer: Normalizer) -> _Data:
     paths = np.stack(
         [np.concatenate([t, np.repeat(t[-1:], length - len(t), axis=0)]) for t in demos.trajectories]
     )
+    v = normalizer.normalize_velocity(v)
+    rms_speed = float(np.sqrt(np.mean(np.sum(v[w] ** 2, axis=1))))
     f32 = lambda a: jnp.asarray(a, jnp.float32)
     return _Data(
         x=f32(normalizer.normalize(x)),
-        v=f32(normalizer.normalize_velocity(v)),
+        v=f32(v),
         w=f32(w),
         paths=f32(normalizer.normalize(paths)),
         dt=f32(demos.dt),
+        # Demos that never move have no speed to measure the residuals against.
+        speed=f32(rms_speed if rms_speed > 0 else 1.0),
     )
 
 
@@ -404,6 +460,12 @@ def train(
             (KeyboardInterrupt, which is then re-raised), so that a long fit
             stopped by Ctrl-C keeps what it had learnt.
 
+    A run whose training loss blows up (a chunk's mean loss above
+    :data:`DIVERGENCE_FACTOR` × the lowest so far: too large a step for this
+    data) is rewound to the parameters and optimiser state of its lowest loss
+    and continues with half the learning rate, at most :data:`MAX_REWINDS`
+    times; ``rewinds`` counts them and a line on stderr says so.
+
     Raises:
         TrainingError: the loss was non-finite from the very first step.
         DataError: a demonstration ends far from the others (see :func:`blend_onto_goal`).
@@ -428,6 +490,7 @@ def fit(demos: Demonstrations, config: FitConfig | None = None) -> Policy:
 
 
 def _train_once(demos: Demonstrations, config: FitConfig, checkpoint=None, checkpoint_seconds=30.0) -> TrainingResult:
+    config = resolve(config, sum(demos.lengths))
     policy = initial_policy(demos, config)
     data = training_data(demos, policy.normalizer)
 
@@ -456,6 +519,9 @@ def _train_once(demos: Demonstrations, config: FitConfig, checkpoint=None, check
             saved.update(score=best.score, at=time.perf_counter())
 
     lowest, last_gain = float("inf"), 0
+    # The parameters and optimiser state at the lowest chunk loss so far: where
+    # a diverging run is rewound to. (JAX arrays are immutable: keeping them is free.)
+    safe_loss, safe, rewinds = best.loss, (state.trained, state.opt_state), 0
     history: list[float] = []
     bar = _Progress(config.progress, config.steps, demos.name or "fit")
     stop_reason = "steps"
@@ -475,6 +541,19 @@ def _train_once(demos: Demonstrations, config: FitConfig, checkpoint=None, check
             if bool(state.failed):
                 stop_reason = "non-finite"
                 break
+            if loss > DIVERGENCE_FACTOR * safe_loss:
+                # The loss has blown up (too large a step for this data): such
+                # runs do not recover by themselves, and every later checkpoint
+                # would be worse than the untrained policy. Go back to the best
+                # point and go on at half the step size.
+                if rewinds == MAX_REWINDS:
+                    stop_reason = "diverged"
+                    break
+                rewinds += 1
+                state = state._replace(trained=safe[0], opt_state=safe[1], lr_scale=state.lr_scale / 2)
+                continue
+            if loss < safe_loss:
+                safe_loss, safe = loss, (state.trained, state.opt_state)
             consider(state)
             save_best(force=False)
             # The plateau is judged on the training loss (its mean over a
@@ -503,6 +582,13 @@ def _train_once(demos: Demonstrations, config: FitConfig, checkpoint=None, check
             f"keeping the best parameters so far (loss {best.loss:.4g})",
             file=sys.stderr,
         )
+    if rewinds:
+        print(
+            f"sdsef: {demos.name or 'fit'}: the training loss blew up {rewinds} time(s); each time the fit "
+            f"went back to its best point and on at half the step size"
+            + ("; it still diverged and was stopped" if stop_reason == "diverged" else ""),
+            file=sys.stderr,
+        )
     return TrainingResult(
         policy=combine(best.trained, fixed),
         history=tuple(history),
@@ -513,6 +599,7 @@ def _train_once(demos: Demonstrations, config: FitConfig, checkpoint=None, check
         seconds=seconds,
         stop_reason=stop_reason,
         seed=config.seed,
+        rewinds=rewinds,
     )
 
 

@@ -1,0 +1,69 @@
+"""How much the demonstrations contradict each other: a floor under any fitted field's error.
+
+A policy ẋ = f(x) gives one velocity per state. Where two demonstrations pass
+close to each other with different velocities, no field can follow both; it
+can at best average them. :func:`disagreement` measures this in the space the
+policy is learnt in (every axis scaled to [-0.5, 0.5]): for each sample, the
+samples of the *other* demonstrations within ``radius`` are its neighbours,
+and
+
+    relative = mean over samples with neighbours of ‖v − mean(v_neighbours)‖²
+               ────────────────────────────────────────────────────────────────
+                            mean over all samples of ‖v‖²
+
+with ``fraction`` the share of samples that have neighbours. Identical
+demonstrations give 0 (up to their resting final samples, velocity 0, among
+the neighbours of the last few); one line traversed both ways gives 4 (v
+against −v).
+
+Measured (radius 0.03): LASA shapes 0.03–0.08 (Angle 0.081, CShape 0.039),
+the RoboTasks skills 0.12–0.33 (scoop 0.325), which is why those fit worse
+with the same model; see NOTES.md.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from sdsef.data.demos import Demonstrations, Normalizer
+from sdsef.errors import ConfigError
+
+__all__ = ["Disagreement", "disagreement"]
+
+
+class Disagreement(NamedTuple):
+    """What :func:`disagreement` returns."""
+
+    relative: float  # mean squared velocity disagreement / mean squared speed
+    fraction: float  # share of the samples that have another demo's sample within the radius
+
+
+def disagreement(demos: Demonstrations, radius: float = 0.03) -> Disagreement:
+    """How far the demonstrations' velocities disagree where they pass within ``radius``.
+
+    ``radius`` is in normalised units (the data box spans 1 on every axis).
+    With one demonstration, or none passing close to another, both numbers are 0.
+    """
+    from scipy.spatial import cKDTree
+
+    if not radius > 0:
+        raise ConfigError(f"radius must be > 0, got {radius}")
+    normalizer = Normalizer.fit(np.concatenate(demos.trajectories))
+    x = normalizer.normalize(np.concatenate(demos.trajectories))
+    v = normalizer.normalize_velocity(np.concatenate(demos.velocities))
+    owner = np.concatenate([np.full(n, i) for i, n in enumerate(demos.lengths)])
+    mean_square_speed = float(np.mean(np.sum(v**2, axis=1)))
+    if mean_square_speed == 0.0:
+        return Disagreement(0.0, 0.0)
+
+    squared, with_neighbours = 0.0, 0
+    for i, neighbours in enumerate(cKDTree(x).query_ball_point(x, radius)):
+        others = [j for j in neighbours if owner[j] != owner[i]]
+        if others:
+            squared += float(np.sum((v[i] - v[others].mean(axis=0)) ** 2))
+            with_neighbours += 1
+    if with_neighbours == 0:
+        return Disagreement(0.0, 0.0)
+    return Disagreement(squared / with_neighbours / mean_square_speed, with_neighbours / len(x))
