@@ -69,7 +69,7 @@ def render(doc: dict) -> str:
         f"{doc['n_starts']} random starts in a box 3× the data's range, converged = within 1 % of the "
         "largest range of the goal. Demo disagreement: how far the demos' velocities differ where they pass "
         "close to each other, relative to their mean squared speed (sdsef.data.consistency; LASA shapes: "
-        "0.03–0.08), a floor under any single field's error. Kept: the step of the checkpoint returned.",
+        "median 0.049, 0.022–0.205), a floor under any single field's error. Kept: the step of the checkpoint returned.",
         "",
         "| task | demo disagreement | fit s | steps | kept | RMSE | avg DTWD | DTWD % of range | Fréchet | largest range | converged | max final dist | acceptance |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|",

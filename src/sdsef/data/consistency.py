@@ -16,9 +16,9 @@ demonstrations give 0 (up to their resting final samples, velocity 0, among
 the neighbours of the last few); one line traversed both ways gives 4 (v
 against −v).
 
-Measured (radius 0.03): LASA shapes 0.03–0.08 (Angle 0.081, CShape 0.039),
-the RoboTasks skills 0.12–0.33 (scoop 0.325), which is why those fit worse
-with the same model; see NOTES.md.
+Measured (radius 0.03): the 30 LASA shapes have a median of 0.049 (from 0.022,
+DoubleBendedLine, to 0.205, Saeghe); the four RoboTasks skills 0.114–0.326
+(scoop). It is one reason those fit worse with the same model; see NOTES.md.
 """
 
 from __future__ import annotations
