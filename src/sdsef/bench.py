@@ -294,7 +294,7 @@ def bench_task(name: str, source: dict, config, n_starts: int, out: Path) -> dic
         config=config,
         source=source,
         demos=demos,
-        extra={"fit_seconds": result.seconds, "n_steps": result.n_steps, "best_step": result.best_step, "stop_reason": result.stop_reason},
+        extra=result.record(),
     )
     lo, hi = demos.bounds()
     largest_range = float(np.max(hi - lo))

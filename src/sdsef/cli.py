@@ -111,14 +111,7 @@ def _fit_and_save(demos, config, out: str, source: dict, checkpoint: str | None 
         config=config,
         source=source,
         demos=demos,
-        extra={
-            "fit_seconds": result.seconds,
-            "n_steps": result.n_steps,
-            "best_step": result.best_step,
-            "rewinds": result.rewinds,
-            "best_loss": result.best_loss,
-            "stop_reason": result.stop_reason,
-        },
+        extra=result.record(),
     )
     return result
 

@@ -133,8 +133,8 @@ def resolve(config: FitConfig, n_samples: int) -> FitConfig:
     at most ``MAX_AUTO_STEPS``. The defaults were chosen on LASA, where 1500
     steps of 256 samples are ~230 passes over a shape's 1645 samples; robot
     recordings at 100 Hz have 9000 (RoboTasks), and 1500 steps were only 43
-    passes: every task fitted better with 3000 (average DTWD 2.28 % of the
-    range against 3.10 %, NOTES.md). ``chunk=None`` judges ``CHECKPOINTS``
+    passes: with ~3000 the four tasks' average DTWD over two seeds fell from
+    3.55 % to 2.50 % of the range (NOTES.md). ``chunk=None`` judges ``CHECKPOINTS``
     checkpoints per run whatever its length, so that the cost of judging
     (one rollout of every demonstration) does not grow with the steps.
     """
@@ -175,6 +175,17 @@ class TrainingResult:
     stop_reason: str
     seed: int
     rewinds: int = 0
+
+    def record(self) -> dict:
+        """The training record a model file keeps beside the parameters (``io.save(..., extra=)``)."""
+        return {
+            "fit_seconds": self.seconds,
+            "n_steps": self.n_steps,
+            "best_step": self.best_step,
+            "rewinds": self.rewinds,
+            "best_loss": self.best_loss,
+            "stop_reason": self.stop_reason,
+        }
 
 
 # -- the pieces of one step -----------------------------------------------

@@ -58,12 +58,15 @@ def disagreement(demos: Demonstrations, radius: float = 0.03) -> Disagreement:
     if mean_square_speed == 0.0:
         return Disagreement(0.0, 0.0)
 
-    squared, with_neighbours = 0.0, 0
-    for i, neighbours in enumerate(cKDTree(x).query_ball_point(x, radius)):
-        others = [j for j in neighbours if owner[j] != owner[i]]
-        if others:
-            squared += float(np.sum((v[i] - v[others].mean(axis=0)) ** 2))
-            with_neighbours += 1
-    if with_neighbours == 0:
+    pairs = cKDTree(x).query_pairs(radius, output_type="ndarray")
+    pairs = pairs[owner[pairs[:, 0]] != owner[pairs[:, 1]]]
+    # Each pair makes each of its samples a neighbour of the other.
+    i, j = np.concatenate([pairs[:, 0], pairs[:, 1]]), np.concatenate([pairs[:, 1], pairs[:, 0]])
+    count = np.bincount(i, minlength=len(x))
+    has = count > 0
+    if not has.any():
         return Disagreement(0.0, 0.0)
-    return Disagreement(squared / with_neighbours / mean_square_speed, with_neighbours / len(x))
+    neighbour_sum = np.zeros_like(v)
+    np.add.at(neighbour_sum, i, v[j])
+    squared = np.sum((v[has] - neighbour_sum[has] / count[has, None]) ** 2, axis=1)
+    return Disagreement(float(np.mean(squared)) / mean_square_speed, float(np.mean(has)))
