@@ -177,6 +177,19 @@ def test_help_and_shapes(capsys):
     assert len(shapes) == 30 and "lasa:Angle" in shapes
 
 
+def test_python_dash_m_runs_the_same_command_line():
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    res = subprocess.run([sys.executable, "-m", "sdsef", "shapes"], capture_output=True, text=True, env=env)
+    assert res.returncode == 0, res.stderr
+    assert len(res.stdout.split()) == 30 and "lasa:Angle" in res.stdout
+    res = subprocess.run([sys.executable, "-m", "sdsef", "evaluate", "none.sdsef"], capture_output=True, text=True, env=env)
+    assert res.returncode == 2 and "no such model file" in res.stderr
+
+
 def test_export_writes_c_sources_and_refuses_a_missing_model(tmp_path, capsys):
     from conftest import random_policy
     from sdsef.io import save
