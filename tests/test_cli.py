@@ -154,6 +154,23 @@ def test_fit_evaluate_plot_round_trip(tmp_path, capsys):
     assert figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_potential_and_its_smoothing_radius_reach_the_model_file(tmp_path, capsys):
+    from sdsef.io import load
+
+    data = _write_npy(tmp_path / "demos.npy", _good_array(2, 40, 2))
+    model = tmp_path / "m.sdsef"
+    fit = ["fit", data, "--dt", "0.02", "--steps", "5", "--layers", "2", "--features", "8", "-q", "--no-check"]
+    assert main([*fit, "--out", str(model), "--potential", "soft-l2", "--epsilon", "0.3"]) == 0
+    policy = load(model)
+    assert (policy.potential, policy.epsilon) == ("soft-l2", 0.3)
+    capsys.readouterr()
+    bad = tmp_path / "bad.sdsef"
+    assert main([*fit, "--out", str(bad), "--potential", "soft-l2", "--epsilon", "0"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "epsilon must be > 0" in err, err
+    assert not bad.exists()
+
+
 def test_evaluate_refuses_data_of_another_dimension(tmp_path, capsys):
     model = tmp_path / "m.sdsef"
     data2 = _write_npy(tmp_path / "d2.npy", _good_array(2, 40, 2))

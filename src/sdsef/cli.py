@@ -78,6 +78,7 @@ def _fit_config(args):
         n_features=args.features,
         length_scale=args.length_scale,
         potential=args.potential,
+        epsilon=args.epsilon,
         learn_speed=not args.no_speed,
     )
     return FitConfig(
@@ -308,6 +309,10 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--features", type=int, default=_default_model("n_features"), help="Fourier features m")
     g.add_argument("--length-scale", type=float, default=_default_model("length_scale"))
     g.add_argument("--potential", choices=POTENTIALS, default=_default_model("potential"))
+    g.add_argument(
+        "--epsilon", type=float, default=_default_model("epsilon"),
+        help="smoothing radius of the soft-l2 potential, normalised units",
+    )  # fmt: skip
     g.add_argument("--no-speed", action="store_true", help="do not learn the speed factor")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.add_argument(
