@@ -1,6 +1,7 @@
 """Fit the four RoboTasks skills (real 3-D end-effector demonstrations) with the default settings.
 
     python benchmarks/robottasks.py [--out runs/robottasks] [--tasks openbox ...] [--starts 1000] [--workers 1]
+                                    [--seed 0] [--potential l2] [--epsilon 0.02]
 
 Data: ``../shared/data/robottasks/{openbox,bottle2shelf,pouring,scoop}.npy`` beside the repository
 (override with ``SDSEF_SHARED=/path/to/shared``), float64 ``[9 demos, 1000 steps, 7]``; columns 0–2
@@ -8,8 +9,8 @@ are the position (about centimetres), fitted at dt = 0.01 s. Where the data is a
 says so and exits with status 0 (a user's machine has no ``../shared``).
 
 For each task (:func:`sdsef.bench.bench_task`, the same job as ``sdsef bench lasa``): the fit
-(default :class:`~sdsef.training.FitConfig`; fit time includes compilation, which the first task
-pays), RMSE / average DTWD / Fréchet distance of the Euler reproductions in the data's units,
+(default :class:`~sdsef.training.FitConfig`, or another seed or latent potential where given, to
+compare settings on the same footing; fit time includes compilation, which the first task pays), RMSE / average DTWD / Fréchet distance of the Euler reproductions in the data's units,
 the average DTWD as a percentage of the data's largest axis range, and 1000 random starts in a
 box 3× the data range (:func:`sdsef.stability.check_convergence`). Writes ``results.md`` and
 ``results.json`` (plus each task's figure and model file) to ``--out`` and prints the table.
@@ -29,6 +30,8 @@ from dataclasses import asdict
 from pathlib import Path
 
 from sdsef import bench
+from sdsef.model.policy import ModelConfig
+from sdsef.model.potentials import POTENTIALS
 from sdsef.training import FitConfig
 from sdsef.modelfile import atomic_write_bytes
 
@@ -61,7 +64,7 @@ def render(doc: dict) -> str:
     """The markdown table of ``results.json``."""
     env, cfg = doc["environment"], doc["config"]
     lines = [
-        "# RoboTasks benchmark: 3-D end-effector position, default settings",
+        "# RoboTasks benchmark: 3-D end-effector position",
         "",
         f"Data: {doc['data']} (columns {COLUMNS}, dt {DT} s). Metrics in the data's units (≈ cm): "
         "RMSE, average DTW distance and Fréchet distance between each demonstration and the Euler "
@@ -90,12 +93,18 @@ def render(doc: dict) -> str:
         "",
         f"Fit: {bench._steps_text(cfg['steps'])}, lr {cfg['learning_rate']}, batch {cfg['batch_size']}, "
         f"{cfg['model']['n_layers']} layers × {cfg['model']['n_features']} features, length scale "
-        f"{cfg['model']['length_scale']}, seed {cfg['seed']}.",
+        f"{cfg['model']['length_scale']}, potential {_potential_text(cfg['model'])}, seed {cfg['seed']}.",
         f"Total wall time {doc['wall_seconds']:.1f} s; CPU {env['cpu']}, {env['cpu_count']} cores, "
         f"{env['workers']} process(es); JAX {env['jax']} ({env['backend']}); sdsef {env['sdsef']}.",
         "",
     ]
     return "\n".join(lines)
+
+
+def _potential_text(model: dict) -> str:
+    if model["potential"] == "soft-l2":
+        return f"soft-l2 (ε {model['epsilon']:g})"
+    return model["potential"]
 
 
 def main() -> int:
@@ -104,6 +113,10 @@ def main() -> int:
     parser.add_argument("--tasks", nargs="+", choices=TASKS, default=list(TASKS))
     parser.add_argument("--starts", type=int, default=1000, help="random starts per stability check")
     parser.add_argument("--workers", type=int, default=1, help="processes fitting side by side (default 1: fit times as a user sees them)")
+    defaults = ModelConfig()
+    parser.add_argument("--seed", type=int, default=FitConfig.seed, help="fit seed (default 0)")
+    parser.add_argument("--potential", choices=POTENTIALS, default=defaults.potential, help=f"latent potential (default {defaults.potential})")
+    parser.add_argument("--epsilon", type=float, default=defaults.epsilon, help="smoothing radius of soft-l2, normalised units")
     args = parser.parse_args()
 
     data = shared_dir() / "data" / "robottasks"
@@ -115,7 +128,7 @@ def main() -> int:
 
     start = time.perf_counter()
     out = bench.out_folder(args.out)
-    config = FitConfig(progress=False)
+    config = FitConfig(progress=False, seed=args.seed, model=ModelConfig(potential=args.potential, epsilon=args.epsilon))
     jobs = [(t, {"spec": str(files[t]), "dt": DT, "columns": COLUMNS}, config, args.starts, out) for t in args.tasks]
     rows = [d["row"] for d in bench.run_jobs(jobs, args.workers, progress=True, desc="robottasks")]
     doc = {
