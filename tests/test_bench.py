@@ -149,3 +149,64 @@ def test_bench_errors_are_one_line_and_write_nothing(tmp_path, capsys, argv, mes
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and message in err, err
     assert not out.exists()
+
+
+# -- benchmarks/robottasks.py ----------------------------------------------------
+
+
+def _robottasks_script():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "robottasks.py"
+    spec = importlib.util.spec_from_file_location("robottasks_benchmark", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module, path
+
+
+def _task_row(**kw):
+    row = dict(
+        shape="pouring", demo_disagreement=0.19, fit_seconds=30.0, n_steps=2989, stop_reason="steps",
+        rewinds=0, best_step=1980, rmse=3.1, dtwd=1.27, dtwd_percent_of_range=2.0, frechet=2.8,
+        largest_range=62.28, stability_fraction_reached=1.0, stability_max_final_distance=0.6,
+    )  # fmt: skip
+    return {**row, **kw}
+
+
+def test_robottasks_acceptance_flags_each_miss_and_only_misses():
+    script, _ = _robottasks_script()
+    assert script.misses(_task_row()) == []  # exactly at the bounds passes
+    assert script.misses(_task_row(fit_seconds=60.5)) == ["fit 60.5 s > 60 s"]
+    assert script.misses(_task_row(dtwd_percent_of_range=2.03)) == ["avg DTWD 2.03 % of range > 2 %"]
+    assert script.misses(_task_row(stability_fraction_reached=0.999)) == ["only 99.9% of random starts converged"]
+    assert len(script.misses(_task_row(fit_seconds=61, dtwd_percent_of_range=3, stability_fraction_reached=0.5))) == 3
+
+
+def test_robottasks_table_names_the_setting_and_marks_misses():
+    from dataclasses import asdict
+
+    script, _ = _robottasks_script()
+    config = FitConfig(seed=3, model=ModelConfig(potential="soft-l2", epsilon=0.2))
+    doc = dict(
+        data="/data", n_starts=1000, wall_seconds=1.0, config=asdict(config),
+        environment=dict(cpu="cpu", cpu_count=2, workers=1, jax="0", backend="cpu", sdsef="0"),
+        tasks=[_task_row(shape="openbox"), _task_row(dtwd_percent_of_range=2.11)],
+    )  # fmt: skip
+    table = script.render(doc)
+    assert "potential soft-l2 (ε 0.2), seed 3" in table
+    lines = [l for l in table.splitlines() if l.startswith("| openbox") or l.startswith("| pouring")]
+    assert lines[0].endswith("| pass |") and "**avg DTWD 2.11 % of range > 2 %**" in lines[1]
+
+
+def test_robottasks_skips_cleanly_without_the_data(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    _, path = _robottasks_script()
+    env = {**os.environ, "SDSEF_SHARED": str(tmp_path / "absent"), "PYTHONPATH": os.pathsep.join(sys.path)}
+    res = subprocess.run([sys.executable, str(path), "--out", str(tmp_path / "out")], capture_output=True, text=True, env=env)
+    assert res.returncode == 0, res.stderr
+    assert "robottasks benchmark skipped: data not found" in res.stdout
+    assert not (tmp_path / "out").exists()
