@@ -10,9 +10,10 @@ says so and exits with status 0 (a user's machine has no ``../shared``).
 
 For each task (:func:`sdsef.bench.bench_task`, the same job as ``sdsef bench lasa``): the fit
 (default :class:`~sdsef.training.FitConfig`, or another seed or latent potential where given, to
-compare settings on the same footing; fit time includes compilation, which the first task pays), RMSE / average DTWD / Fréchet distance of the Euler reproductions in the data's units,
-the average DTWD as a percentage of the data's largest axis range, and 1000 random starts in a
-box 3× the data range (:func:`sdsef.stability.check_convergence`). Writes ``results.md`` and
+compare settings on the same footing; fit time includes compilation, which the first task pays),
+RMSE / average DTWD / Fréchet distance of the Euler reproductions in the data's units, the
+average DTWD as a percentage of the data's largest axis range, and 1000 random starts in a box 3×
+the data range (:func:`sdsef.stability.check_convergence`). Writes ``results.md`` and
 ``results.json`` (plus each task's figure and model file) to ``--out`` and prints the table.
 
 Acceptance (issue 5): each fit ≤ 60 s, average DTWD ≤ 2 % of the largest axis range, 100 % of
@@ -93,18 +94,12 @@ def render(doc: dict) -> str:
         "",
         f"Fit: {bench._steps_text(cfg['steps'])}, lr {cfg['learning_rate']}, batch {cfg['batch_size']}, "
         f"{cfg['model']['n_layers']} layers × {cfg['model']['n_features']} features, length scale "
-        f"{cfg['model']['length_scale']}, potential {_potential_text(cfg['model'])}, seed {cfg['seed']}.",
+        f"{cfg['model']['length_scale']}, potential {bench._potential_text(cfg['model'])}, seed {cfg['seed']}.",
         f"Total wall time {doc['wall_seconds']:.1f} s; CPU {env['cpu']}, {env['cpu_count']} cores, "
         f"{env['workers']} process(es); JAX {env['jax']} ({env['backend']}); sdsef {env['sdsef']}.",
         "",
     ]
     return "\n".join(lines)
-
-
-def _potential_text(model: dict) -> str:
-    if model["potential"] == "soft-l2":
-        return f"soft-l2 (ε {model['epsilon']:g})"
-    return model["potential"]
 
 
 def main() -> int:

@@ -325,6 +325,13 @@ def _steps_text(steps) -> str:
     return "steps by data size (sdsef.training.resolve)" if steps is None else f"up to {steps} steps"
 
 
+def _potential_text(model: dict) -> str:
+    """How a recorded ``ModelConfig``'s potential reads in a results table (with ε where it has one)."""
+    if model["potential"] == "soft-l2":
+        return f"soft-l2 (ε {model['epsilon']:g})"
+    return model["potential"]
+
+
 def run_jobs(jobs: list[tuple], workers: int, progress: bool, desc: str) -> list[dict]:
     """:func:`bench_task` on each of ``jobs`` (its arguments), in this process or ``workers`` processes."""
     from sdsef.fit_many import map_in_workers
@@ -483,7 +490,7 @@ def render_markdown(doc: dict) -> str:
         "converged = fraction within 1 % of the data range of the goal.",
         "",
         f"Model: {model['n_layers']} coupling layers, {model['n_features']} features, "
-        f"length scale {model['length_scale']}, potential {model['potential']}. "
+        f"length scale {model['length_scale']}, potential {_potential_text(model)}. "
         f"Fit: {_steps_text(cfg['steps'])}, lr {cfg['learning_rate']} ({cfg['schedule']}), "
         f"{cfg['loss']} loss, weight decay {cfg['weight_decay']:g}, gradient clip {cfg['clip_norm']}, "
         f"batch {cfg['batch_size']}, patience {cfg['patience']}, select by {cfg['select']}, seed {cfg['seed']}.",
