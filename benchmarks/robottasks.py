@@ -1,7 +1,7 @@
 """Fit the four RoboTasks skills (real 3-D end-effector demonstrations) with the default settings.
 
     python benchmarks/robottasks.py [--out runs/robottasks] [--tasks openbox ...] [--starts 1000] [--workers 1]
-                                    [--seed 0] [--potential l2] [--epsilon 0.02]
+                                    [--seeds 0 ...] [--potential l2] [--epsilon 0.02]
 
 Data: ``../shared/data/robottasks/{openbox,bottle2shelf,pouring,scoop}.npy`` beside the repository
 (override with ``SDSEF_SHARED=/path/to/shared``), float64 ``[9 demos, 1000 steps, 7]``; columns 0–2
@@ -16,6 +16,12 @@ average DTWD as a percentage of the data's largest axis range, and 1000 random s
 the data range (:func:`sdsef.stability.check_convergence`). Writes ``results.md`` and
 ``results.json`` (plus each task's figure and model file) to ``--out`` and prints the table.
 
+``--seeds 0 1 2 3`` fits every task once per seed (figures and models in ``--out``/seed<k>/) and
+adds a summary per task: mean, best and worst DTWD over the seeds and how many seeds meet the
+acceptance. One seed is one draw: on these tasks a task's DTWD moves by up to ±0.4 points of the
+range from seed to seed (NOTES.md), as much as most changes of setting do, so compare settings
+over several seeds.
+
 Acceptance (issue 5): each fit ≤ 60 s, average DTWD ≤ 2 % of the largest axis range, 100 % of
 the random starts reach the goal. The exit status is 1 where a task misses one of them.
 """
@@ -27,7 +33,7 @@ import json
 import os
 import sys
 import time
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 
 from sdsef import bench
@@ -75,18 +81,19 @@ def render(doc: dict) -> str:
         "close to each other, relative to their mean squared speed (sdsef.data.consistency; LASA shapes: "
         "median 0.049, 0.022–0.205), a floor under any single field's error. Kept: the step of the checkpoint returned.",
         "",
-        "| task | demo disagreement | fit s | steps | kept | RMSE | avg DTWD | DTWD % of range | Fréchet | largest range | converged | max final dist | acceptance |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| task | seed | demo disagreement | fit s | steps | kept | RMSE | avg DTWD | DTWD % of range | Fréchet | largest range | converged | max final dist | acceptance |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in doc["tasks"]:
         missed = misses(r)
         lines.append(
-            f"| {r['shape']} | {r['demo_disagreement']:.3f} | {r['fit_seconds']:.1f} | {r['n_steps']} "
+            f"| {r['shape']} | {r['seed']} | {r['demo_disagreement']:.3f} | {r['fit_seconds']:.1f} | {r['n_steps']} "
             f"({r['stop_reason']}{', %d rewinds' % r['rewinds'] if r['rewinds'] else ''}) | {r['best_step']} | {r['rmse']:.3f} | "
             f"{r['dtwd']:.3f} | {r['dtwd_percent_of_range']:.2f} | {r['frechet']:.3f} | {r['largest_range']:.2f} | "
             f"{r['stability_fraction_reached']:.1%} | {r['stability_max_final_distance']:.3g} | "
             f"{'pass' if not missed else '**' + '; '.join(missed) + '**'} |"
         )
+    lines += summary_lines(doc["tasks"])
     lines += [
         "",
         f"Acceptance: fit ≤ {MAX_FIT_SECONDS:.0f} s (compilation included), avg DTWD ≤ {MAX_DTWD_PERCENT:g} % "
@@ -94,12 +101,37 @@ def render(doc: dict) -> str:
         "",
         f"Fit: {bench._steps_text(cfg['steps'])}, lr {cfg['learning_rate']}, batch {cfg['batch_size']}, "
         f"{cfg['model']['n_layers']} layers × {cfg['model']['n_features']} features, length scale "
-        f"{cfg['model']['length_scale']}, potential {bench._potential_text(cfg['model'])}, seed {cfg['seed']}.",
+        f"{cfg['model']['length_scale']}, potential {bench._potential_text(cfg['model'])}, seeds {', '.join(map(str, doc['seeds']))}.",
         f"Total wall time {doc['wall_seconds']:.1f} s; CPU {env['cpu']}, {env['cpu_count']} cores, "
         f"{env['workers']} process(es); JAX {env['jax']} ({env['backend']}); sdsef {env['sdsef']}.",
         "",
     ]
     return "\n".join(lines)
+
+
+def summary_lines(rows: list[dict]) -> list[str]:
+    """Per task over its seeds: mean / best / worst DTWD % of range, worst fit time, seeds passing.
+
+    Nothing when every task was fitted with one seed only.
+    """
+    by_task: dict[str, list[dict]] = {}
+    for r in rows:
+        by_task.setdefault(r["shape"], []).append(r)
+    if all(len(runs) == 1 for runs in by_task.values()):
+        return []
+    lines = [
+        "",
+        "| task | seeds | DTWD % of range: mean | best | worst | worst fit s | seeds meeting the acceptance |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for task, runs in by_task.items():
+        pct = [r["dtwd_percent_of_range"] for r in runs]
+        passing = sum(not misses(r) for r in runs)
+        lines.append(
+            f"| {task} | {len(runs)} | {sum(pct) / len(pct):.2f} | {min(pct):.2f} | {max(pct):.2f} | "
+            f"{max(r['fit_seconds'] for r in runs):.1f} | {passing} of {len(runs)} |"
+        )
+    return lines
 
 
 def main() -> int:
@@ -109,7 +141,7 @@ def main() -> int:
     parser.add_argument("--starts", type=int, default=1000, help="random starts per stability check")
     parser.add_argument("--workers", type=int, default=1, help="processes fitting side by side (default 1: fit times as a user sees them)")
     defaults = ModelConfig()
-    parser.add_argument("--seed", type=int, default=FitConfig.seed, help="fit seed (default 0)")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[FitConfig.seed], help="fit each task once per seed (default: 0)")
     parser.add_argument("--potential", choices=POTENTIALS, default=defaults.potential, help=f"latent potential (default {defaults.potential})")
     parser.add_argument("--epsilon", type=float, default=defaults.epsilon, help="smoothing radius of soft-l2, normalised units")
     args = parser.parse_args()
@@ -123,25 +155,37 @@ def main() -> int:
 
     start = time.perf_counter()
     out = bench.out_folder(args.out)
-    config = FitConfig(progress=False, seed=args.seed, model=ModelConfig(potential=args.potential, epsilon=args.epsilon))
-    jobs = [(t, {"spec": str(files[t]), "dt": DT, "columns": COLUMNS}, config, args.starts, out) for t in args.tasks]
-    rows = [d["row"] for d in bench.run_jobs(jobs, args.workers, progress=True, desc="robottasks")]
+    config = FitConfig(progress=False, model=ModelConfig(potential=args.potential, epsilon=args.epsilon))
+    seeds = list(dict.fromkeys(args.seeds))
+    # One seed writes its figures and models to --out itself; several, one folder per seed.
+    folders = {k: out if len(seeds) == 1 else bench.out_folder(out / f"seed{k}") for k in seeds}
+    jobs = [
+        (t, {"spec": str(files[t]), "dt": DT, "columns": COLUMNS}, replace(config, seed=k), args.starts, folders[k])
+        for k in seeds
+        for t in args.tasks
+    ]
+    rows = [
+        {**d["row"], "seed": job[2].seed}
+        for job, d in zip(jobs, bench.run_jobs(jobs, args.workers, progress=True, desc="robottasks"))
+    ]
     doc = {
         "suite": "robottasks",
         "data": str(data),
         "units": "data units (≈ cm)",
         "config": asdict(config),
+        "seeds": seeds,
         "n_starts": args.starts,
         "tasks": rows,
         "wall_seconds": time.perf_counter() - start,
         "environment": bench.environment_info(args.workers),
-        "failed": {r["shape"]: misses(r) for r in rows if misses(r)},
+        "failed": {f"{r['shape']} seed {r['seed']}": misses(r) for r in rows if misses(r)},
     }
     table = render(doc)
     atomic_write_bytes(out / "results.json", (json.dumps(doc, indent=2) + "\n").encode())
     atomic_write_bytes(out / "results.md", table.encode())
     print(table)
-    print(f"wrote {out}/results.md, results.json, shape_<task>.png, model_<task>.sdsef")
+    figures = "" if len(seeds) == 1 else "seed<k>/"
+    print(f"wrote {out}/results.md, results.json, {figures}shape_<task>.png, {figures}model_<task>.sdsef")
     return 1 if doc["failed"] else 0
 
 

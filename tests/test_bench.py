@@ -183,20 +183,41 @@ def test_robottasks_acceptance_flags_each_miss_and_only_misses():
     assert len(script.misses(_task_row(fit_seconds=61, dtwd_percent_of_range=3, stability_fraction_reached=0.5))) == 3
 
 
-def test_robottasks_table_names_the_setting_and_marks_misses():
+def _robottasks_doc(rows, seeds):
     from dataclasses import asdict
 
-    script, _ = _robottasks_script()
-    config = FitConfig(seed=3, model=ModelConfig(potential="soft-l2", epsilon=0.2))
-    doc = dict(
-        data="/data", n_starts=1000, wall_seconds=1.0, config=asdict(config),
+    config = FitConfig(model=ModelConfig(potential="soft-l2", epsilon=0.2))
+    return dict(
+        data="/data", n_starts=1000, wall_seconds=1.0, config=asdict(config), seeds=seeds, tasks=rows,
         environment=dict(cpu="cpu", cpu_count=2, workers=1, jax="0", backend="cpu", sdsef="0"),
-        tasks=[_task_row(shape="openbox"), _task_row(dtwd_percent_of_range=2.11)],
     )  # fmt: skip
-    table = script.render(doc)
-    assert "potential soft-l2 (ε 0.2), seed 3" in table
+
+
+def test_robottasks_table_names_the_setting_and_marks_misses():
+    script, _ = _robottasks_script()
+    rows = [_task_row(shape="openbox", seed=3), _task_row(dtwd_percent_of_range=2.11, seed=3)]
+    table = script.render(_robottasks_doc(rows, seeds=[3]))
+    assert "potential soft-l2 (ε 0.2), seeds 3." in table
     lines = [l for l in table.splitlines() if l.startswith("| openbox") or l.startswith("| pouring")]
-    assert lines[0].endswith("| pass |") and "**avg DTWD 2.11 % of range > 2 %**" in lines[1]
+    assert lines[0].startswith("| openbox | 3 |") and lines[0].endswith("| pass |")
+    assert "**avg DTWD 2.11 % of range > 2 %**" in lines[1]
+    assert len(lines) == 2  # one seed: no summary over seeds
+
+
+def test_robottasks_summary_over_seeds_counts_the_seeds_that_pass():
+    script, _ = _robottasks_script()
+    rows = [
+        _task_row(seed=0, dtwd_percent_of_range=2.0, fit_seconds=31.0),
+        _task_row(seed=1, dtwd_percent_of_range=2.6, fit_seconds=29.0),
+        _task_row(seed=2, dtwd_percent_of_range=1.9, fit_seconds=30.0),
+        _task_row(shape="scoop", seed=0, dtwd_percent_of_range=1.5),
+        _task_row(shape="scoop", seed=1, dtwd_percent_of_range=1.7, stability_fraction_reached=0.99),
+        _task_row(shape="scoop", seed=2, dtwd_percent_of_range=1.6),
+    ]
+    table = script.render(_robottasks_doc(rows, seeds=[0, 1, 2]))
+    assert "seeds 0, 1, 2." in table
+    assert "| pouring | 3 | 2.17 | 1.90 | 2.60 | 31.0 | 2 of 3 |" in table
+    assert "| scoop | 3 | 1.60 | 1.50 | 1.70 | 30.0 | 2 of 3 |" in table  # seed 1 missed on stability
 
 
 def test_robottasks_skips_cleanly_without_the_data(tmp_path):
