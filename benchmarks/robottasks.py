@@ -18,9 +18,9 @@ the data range (:func:`sdsef.stability.check_convergence`). Writes ``results.md`
 
 ``--seeds 0 1 2 3`` fits every task once per seed (figures and models in ``--out``/seed<k>/) and
 adds a summary per task: mean, best and worst DTWD over the seeds and how many seeds meet the
-acceptance. One seed is one draw: on these tasks a task's DTWD moves by up to ±0.4 points of the
-range from seed to seed (NOTES.md), as much as most changes of setting do, so compare settings
-over several seeds.
+acceptance. One seed is one draw: with the defaults, seeds 0–3 gave pouring 2.22–2.93 % and
+bottle2shelf 1.91–2.55 % (NOTES.md), a spread as large as most changes of setting make, so compare
+settings over several seeds.
 
 Acceptance (issue 5): each fit ≤ 60 s, average DTWD ≤ 2 % of the largest axis range, 100 % of
 the random starts reach the goal. The exit status is 1 where a task misses one of them.
