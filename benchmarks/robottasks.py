@@ -159,15 +159,13 @@ def main() -> int:
     seeds = list(dict.fromkeys(args.seeds))
     # One seed writes its figures and models to --out itself; several, one folder per seed.
     folders = {k: out if len(seeds) == 1 else bench.out_folder(out / f"seed{k}") for k in seeds}
+    runs = [(k, t) for k in seeds for t in args.tasks]
     jobs = [
         (t, {"spec": str(files[t]), "dt": DT, "columns": COLUMNS}, replace(config, seed=k), args.starts, folders[k])
-        for k in seeds
-        for t in args.tasks
+        for k, t in runs
     ]
-    rows = [
-        {**d["row"], "seed": job[2].seed}
-        for job, d in zip(jobs, bench.run_jobs(jobs, args.workers, progress=True, desc="robottasks"))
-    ]
+    done = bench.run_jobs(jobs, args.workers, progress=True, desc="robottasks")
+    rows = [{**d["row"], "seed": k} for (k, _), d in zip(runs, done)]
     doc = {
         "suite": "robottasks",
         "data": str(data),
