@@ -63,18 +63,36 @@ def _tampered(model, tmp_path, name, value):
     return path
 
 
-def test_a_nan_weight_fails_the_check_with_a_report(fitted, tmp_path, capsys):
+def test_a_nan_weight_is_refused_by_check_not_certified(fitted, tmp_path, capsys):
     model, _, _ = fitted
     path = _tampered(model, tmp_path, "layer1.scale_weights", np.nan)
     report = tmp_path / "r.json"
-    assert main(["check", str(path), "--starts", "200", "--far", "0", "--json", str(report)]) == 1
-    out = capsys.readouterr().out
-    assert out.splitlines()[0].startswith(f"{path}: FAILED: ")
-    doc = json.loads(report.read_text())
-    assert doc["passed"] is False
-    assert {"convergence", "lyapunov", "jacobian"} <= set(doc["failed"])
-    assert "FAIL  convergence" in out
-    assert "rollouts met a non-finite f or V" in out  # not a misleading finite dV/dt
+    # A broken file is an error (exit 2, one line), never a failed certificate (exit 1).
+    assert main(["check", str(path), "--starts", "200", "--far", "0", "--json", str(report)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"sdsef: error: {path}: array 'layer1.scale_weights' holds non-finite values"
+    assert not report.exists()
+
+
+def test_a_nan_weight_fails_the_certificate_with_a_report(fitted):
+    import dataclasses
+
+    import jax.numpy as jnp
+
+    from sdsef.certificate import DataRegion, certify
+    from sdsef.io import load, read_info
+
+    model, _, _ = fitted
+    policy = load(model)
+    layers = list(policy.flow.layers)
+    layers[1] = dataclasses.replace(layers[1], scale_weights=layers[1].scale_weights.at[0, 0].set(jnp.nan))
+    broken = dataclasses.replace(policy, flow=dataclasses.replace(policy.flow, layers=tuple(layers)))
+    certificate = certify(broken, DataRegion.from_header(read_info(model), str(model)), n_starts=200, n_far=0)
+    assert not certificate.passed
+    assert {"convergence", "lyapunov", "jacobian"} <= {c.name for c in certificate.checks if not c.passed}
+    lines = "\n".join(certificate.lines())
+    assert "FAIL  convergence" in lines
+    assert "rollouts met a non-finite f or V" in lines  # not a misleading finite dV/dt
 
 
 def test_a_weight_that_breaks_float32_fails_the_precision_check(fitted, tmp_path, capsys):

@@ -61,7 +61,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sdsef.errors import ModelFileError
+from sdsef.modelspec import data_record
 from sdsef.model.policy import Policy
 from sdsef.stability import VDOT_EVERY, goal_radius_for, monitored_rollouts, random_starts
 
@@ -92,19 +92,11 @@ class DataRegion:
 
     @classmethod
     def from_header(cls, header: dict, where: str) -> "DataRegion | None":
-        """The region stored by :func:`sdsef.io.save`; None for files written without it."""
-        data = header.get("data")
+        """The region stored by :func:`sdsef.io.save` (checked); None for files written without it."""
+        data = data_record(header, int(header["model"]["n_dim"]), where)
         if data is None:
             return None
-        try:
-            return cls(
-                lo=np.asarray(data["lo"], float),
-                hi=np.asarray(data["hi"], float),
-                dt=float(data["dt"]),
-                max_length=int(data["max_length"]),
-            )
-        except (KeyError, TypeError, ValueError):
-            raise ModelFileError(f"{where}: malformed 'data' record in the model header") from None
+        return cls(lo=np.asarray(data["lo"]), hi=np.asarray(data["hi"]), dt=data["dt"], max_length=data["max_length"])
 
     def to_json(self) -> dict:
         return {"lo": self.lo.tolist(), "hi": self.hi.tolist(), "dt": self.dt, "max_length": self.max_length}

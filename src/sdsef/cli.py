@@ -1,8 +1,12 @@
 """The ``sdsef`` command line: fit, evaluate, plot and the built-in demo.
 
-Every error caused by input (a bad data file, a missing model, a wrong option
-value) is printed as one line, ``sdsef: error: ...``, with exit status 2; no
-output file is left behind.
+Exit status: 0 success; 1 a stability certificate failed (its report is
+printed); 2 any error, printed as one line ``sdsef: error: ...`` (a bad data or
+model file, a wrong option, an output that would overwrite an input, and also
+an unexpected internal error, so that a crash never reads as a failed
+certificate); 130 / 143 interrupted by SIGINT / SIGTERM, with a line that names
+the files that were written. Every output path is checked before the work
+starts, and files are written atomically.
 """
 
 from __future__ import annotations
@@ -10,11 +14,13 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import sys
 import time
 from pathlib import Path
 
 from sdsef.errors import SdsefError
+from sdsef.outputs import check_output, data_inputs
 
 DESCRIPTION = """\
 Learn globally stable motion policies from a few demonstrations
@@ -48,22 +54,27 @@ def _load_data(spec: str, dt: float | None, columns: str | None):
     return load_demos(spec, dt=dt, columns=columns)
 
 
-def _model_data(model_path: str, data: str | None, dt: float | None, columns: str | None):
-    """The data named on the command line, else the data the model was fitted on."""
+def _data_spec(model_path: str, data: str | None, dt: float | None, columns: str | None):
+    """``(spec, dt, columns)``: the data named on the command line, else the data the model was fitted on."""
     from sdsef.io import read_info
+    from sdsef.modelspec import source_record
 
     if data is not None:
-        return _load_data(data, dt, columns)
-    source = read_info(model_path).get("source") or {}
-    if not source.get("spec"):
+        return data, dt, columns
+    source = source_record(read_info(model_path), model_path)
+    if source is None:
         raise SdsefError(f"{model_path}: the model does not record its data; pass DATA")
-    return _load_data(source["spec"], source.get("dt"), source.get("columns"))
+    # The same reader as for any data file (no pickles, bounded sizes): a
+    # recorded path is as untrusted as the model that names it.
+    return source["spec"], source["dt"], source["columns"]
 
 
-def _check_output_path(path: str) -> None:
-    parent = Path(path).resolve().parent
-    if not parent.is_dir():
-        raise SdsefError(f"output folder {parent} does not exist")
+# Files written by this run (path -> what it holds), named in the message if it is interrupted.
+_written: dict[str, str] = {}
+
+
+def _wrote(path, note: str = "") -> None:
+    _written[str(path)] = note
 
 
 # -- commands -------------------------------------------------------------------
@@ -99,13 +110,9 @@ def _fit_and_save(demos, config, out: str, source: dict, checkpoint: str | None 
 
     def write_checkpoint(policy):
         save(policy, checkpoint, config=config, source=source, demos=demos, extra={"checkpoint": True})
+        _wrote(checkpoint, " (the best parameters so far)")
 
-    try:
-        result = train(demos, config, checkpoint=write_checkpoint if checkpoint else None)
-    except KeyboardInterrupt:
-        if checkpoint and Path(checkpoint).exists():
-            raise KeyboardInterrupt(f"the best parameters so far are in {checkpoint}") from None
-        raise
+    result = train(demos, config, checkpoint=write_checkpoint if checkpoint else None)
     save(
         result.policy,
         out,
@@ -114,16 +121,18 @@ def _fit_and_save(demos, config, out: str, source: dict, checkpoint: str | None 
         demos=demos,
         extra=result.record(),
     )
+    _wrote(out)
     return result
 
 
 def cmd_fit(args) -> int:
-    _check_output_path(args.out)
+    inputs = data_inputs(args.data)
+    check_output(args.out, inputs, what="--out")
+    if args.checkpoint:
+        check_output(args.checkpoint, [*inputs, args.out], what="--checkpoint")
     config = _fit_config(args)
     demos = _load_data(args.data, args.dt, args.columns)
     source = {"spec": _spec_for_record(args.data), "dt": args.dt, "columns": args.columns}
-    if args.checkpoint:
-        _check_output_path(args.checkpoint)
     result = _fit_and_save(demos, config, args.out, source, checkpoint=args.checkpoint)
     print(
         f"fitted {demos.name}: {demos.n_demos} demos, n={demos.n_dim}, "
@@ -154,12 +163,13 @@ def cmd_check(args) -> int:
 
     if args.starts < 1 or args.far < 0:
         raise SdsefError(f"--starts must be >= 1 and --far >= 0, got {args.starts} and {args.far}")
-    if args.json:
-        _check_output_path(args.json)
     policy = load(args.model)
     region = None if args.data else DataRegion.from_header(read_info(args.model), args.model)
+    spec = None if region is not None else _data_spec(args.model, args.data, args.dt, args.columns)
+    if args.json:
+        check_output(args.json, [args.model, *(data_inputs(spec[0]) if spec else [])], what="--json")
     if region is None:  # a file written without its data region: read the data
-        demos = _model_data(args.model, args.data, args.dt, args.columns)
+        demos = _load_data(*spec)
         if demos.n_dim != policy.n_dim:
             raise SdsefError(f"{args.model}: the model has dimension {policy.n_dim} but {demos.name} has {demos.n_dim}")
         region = DataRegion.from_demos(demos)
@@ -169,6 +179,7 @@ def cmd_check(args) -> int:
     if args.json:
         doc = {"model": str(args.model), **certificate.to_json()}
         atomic_write_bytes(args.json, (json.dumps(doc, indent=2) + "\n").encode())
+        _wrote(args.json)
     return 0 if certificate.passed else 1
 
 
@@ -191,14 +202,17 @@ def cmd_evaluate(args) -> int:
     from sdsef.io import load
     from sdsef.modelfile import atomic_write_bytes
 
+    spec = _data_spec(args.model, args.data, args.dt, args.columns)
+    if args.json:
+        check_output(args.json, [args.model, *data_inputs(spec[0])], what="--json")
     policy = load(args.model)
-    demos = _model_data(args.model, args.data, args.dt, args.columns)
+    demos = _load_data(*spec)
     evaluation = evaluate(policy, demos)
     _print_metrics(evaluation, demos.name)
     if args.json:
-        _check_output_path(args.json)
         doc = {"model": str(args.model), "data": demos.name, **evaluation.to_json()}
         atomic_write_bytes(args.json, (json.dumps(doc, indent=2) + "\n").encode())
+        _wrote(args.json)
     return 0
 
 
@@ -206,10 +220,12 @@ def cmd_plot(args) -> int:
     from sdsef.io import load
     from sdsef.plot import plot_policy
 
-    _check_output_path(args.out)
+    spec = _data_spec(args.model, args.data, args.dt, args.columns)
+    check_output(args.out, [args.model, *data_inputs(spec[0])], what="--out")
     policy = load(args.model)
-    demos = _model_data(args.model, args.data, args.dt, args.columns)
+    demos = _load_data(*spec)
     plot_policy(policy, demos, args.out)
+    _wrote(args.out)
     print(f"wrote {args.out}")
     return 0
 
@@ -220,10 +236,12 @@ def cmd_demo(args) -> int:
     from sdsef.plot import plot_policy
 
     out = Path(args.out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    if out.exists() and not out.is_dir():
+        raise SdsefError(f"--out-dir {out} is a file, not a folder")
     spec = f"lasa:{args.shape}"
     demos = _load_data(spec, None, None)
-    model_path = out / f"{args.shape}.sdsef"
+    out.mkdir(parents=True, exist_ok=True)
+    model_path = check_output(out / f"{args.shape}.sdsef", what="model")
     start = time.perf_counter()
     result = _fit_and_save(
         demos, FitConfig(progress=not args.quiet), str(model_path), {"spec": spec, "dt": None, "columns": None}
@@ -233,6 +251,7 @@ def cmd_demo(args) -> int:
     _print_metrics(evaluation, spec)
     figure = out / f"{args.shape}.png"
     plot_policy(result.policy, demos, figure, reproductions=evaluation.reproductions)
+    _wrote(figure)
     print(f"wrote {figure}  (total {time.perf_counter() - start:.1f} s)")
     return 0
 
@@ -269,8 +288,15 @@ def cmd_export(args) -> int:
     from sdsef import runtime
     from sdsef.export_c import export_c
 
+    outdir = Path(args.c)
+    if outdir.exists() and not outdir.is_dir():
+        raise SdsefError(f"--c {outdir} is a file, not a folder")
+    if outdir.is_dir():  # else export_c creates it, and nothing in it can be an input
+        for suffix in (".h", ".c"):
+            check_output(outdir / f"{args.name}_model{suffix}", [args.model], what="--c output")
     policy = runtime.load(args.model, tables=not args.exact)
     for path in export_c(policy, args.c, name=args.name, source=Path(args.model).name):
+        _wrote(path)
         print(f"wrote {path}")
     return 0
 
@@ -407,24 +433,64 @@ def _use_compilation_cache() -> None:
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where SIGINT would be, so that both leave the same files (a checkpoint)."""
+
+
+def _raise_terminated(signum, frame):
+    raise Terminated()
+
+
+def _interrupted_message(e: KeyboardInterrupt) -> str:
+    # Files are written whole or not at all (atomic renames), so the list is the truth.
+    if not _written:
+        return "no file was written"
+    return "written before the interruption: " + ", ".join(path + note for path, note in _written.items())
+
+
+def _one_line(text: str) -> str:
+    return " ".join(text.split())
+
+
 def main(argv: list[str] | None = None) -> int:
+    # A path that is not UTF-8 must not turn a message into a UnicodeEncodeError.
+    for stream in (sys.stdout, sys.stderr):
+        if hasattr(stream, "reconfigure"):
+            stream.reconfigure(errors="backslashreplace")
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.command is None:
         parser.print_help()
         return 2
-    if args.command != "shapes":
-        _use_compilation_cache()
+    _written.clear()
+    previous = signal.getsignal(signal.SIGTERM)
     try:
+        signal.signal(signal.SIGTERM, _raise_terminated)
+    except ValueError:  # not the main thread: leave SIGTERM alone
+        previous = None
+    try:
+        if args.command != "shapes":
+            _use_compilation_cache()
         return args.func(args)
     except SdsefError as e:
-        print(f"sdsef: error: {e}", file=sys.stderr)
+        print(f"sdsef: error: {_one_line(str(e))}", file=sys.stderr)
         return 2
     except KeyboardInterrupt as e:
-        # Files are written whole or not at all (atomic renames); a checkpoint
-        # is the one file an interrupted fit leaves, when one was asked for.
-        print(f"sdsef: interrupted; {str(e) or 'no file was written'}", file=sys.stderr)
-        return 130
+        print(f"sdsef: {'terminated' if isinstance(e, Terminated) else 'interrupted'}; {_interrupted_message(e)}",
+              file=sys.stderr)
+        return 143 if isinstance(e, Terminated) else 130
+    except MemoryError:
+        print("sdsef: error: out of memory", file=sys.stderr)
+        return 2
+    except Exception as e:  # a bug, not bad input: still one line and exit 2, never exit 1
+        if os.environ.get("SDSEF_DEBUG"):
+            raise
+        print(f"sdsef: error: internal error ({type(e).__name__}: {_one_line(str(e))[:300]}); "
+              "please report it (SDSEF_DEBUG=1 shows the traceback)", file=sys.stderr)
+        return 2
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

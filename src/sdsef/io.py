@@ -21,6 +21,7 @@ from sdsef.model.flow import Flow
 from sdsef.model.policy import Policy
 from sdsef.model.speed import SpeedScaling
 from sdsef.modelfile import read_model_file, write_model_file
+from sdsef.modelspec import ModelSpec, model_spec
 
 __all__ = ["save", "load", "read_info", "policy_arrays"]
 
@@ -92,56 +93,57 @@ def save(
     write_model_file(path, header, arrays)
 
 
-def _policy_from_arrays(structure: dict, arrays: dict[str, np.ndarray], path) -> Policy:
-    def get(name):
-        if name not in arrays:
-            raise ModelFileError(f"{path}: model file lacks array {name!r}")
-        return jnp.asarray(arrays[name], dtype=jnp.float32)
+def _policy_from_spec(spec: ModelSpec, where) -> Policy:
+    def f32(name: str, a: np.ndarray) -> jnp.ndarray:
+        # Training precision: a finite float64 beyond float32's range would silently become inf.
+        if np.any(np.abs(a) > np.finfo(np.float32).max):
+            raise ModelFileError(f"{where}: array {name!r} holds values beyond float32's range")
+        return jnp.asarray(a, dtype=jnp.float32)
 
     layers = tuple(
         AffineCoupling(
-            FourierFeatures(get(f"layer{k}.frequencies"), get(f"layer{k}.phases")),
-            get(f"layer{k}.scale_weights"),
-            get(f"layer{k}.shift_weights"),
-            split=int(meta["split"]),
-            flip=bool(meta["flip"]),
+            FourierFeatures(f32(f"layer{k}.frequencies", L.frequencies), f32(f"layer{k}.phases", L.phases)),
+            f32(f"layer{k}.scale_weights", L.scale_weights),
+            f32(f"layer{k}.shift_weights", L.shift_weights),
+            split=L.split,
+            flip=L.flip,
         )
-        for k, meta in enumerate(structure["layers"])
+        for k, L in enumerate(spec.layers)
     )
     speed = None
-    if structure["speed"]:
+    if spec.speed is not None:
         speed = SpeedScaling(
-            FourierFeatures(get("speed.frequencies"), get("speed.phases")),
-            get("speed.weights"),
-            get("speed.bias"),
+            FourierFeatures(f32("speed.frequencies", spec.speed.frequencies), f32("speed.phases", spec.speed.phases)),
+            f32("speed.weights", spec.speed.weights),
+            f32("speed.bias", np.asarray(spec.speed.bias)),
         )
     return Policy(
         flow=Flow(layers),
         speed=speed,
-        goal=get("goal"),
-        goal_normalized=get("goal_normalized"),
-        scale=get("scale"),
-        potential=str(structure["potential"]),
-        epsilon=float(structure["epsilon"]),
+        goal=f32("goal", spec.goal),
+        goal_normalized=f32("goal_normalized", spec.goal_normalized),
+        scale=f32("scale", spec.scale),
+        potential=spec.potential,
+        epsilon=spec.epsilon,
     )
 
 
 def read_info(path: str | os.PathLike) -> dict:
-    """The header of a model file: structure, config, data source, extra metadata."""
-    header, _ = read_model_file(path)
+    """The header of a model file: structure, config, data source, extra metadata.
+
+    The file is validated as :func:`load` does, so a header read here belongs
+    to a loadable model.
+    """
+    header, arrays = read_model_file(path)
+    model_spec(header, arrays, path)
     return header
 
 
 def load(path: str | os.PathLike) -> Policy:
-    """Restore a policy saved with :func:`save`; its outputs are identical."""
+    """Restore a policy saved with :func:`save`; its outputs are identical.
+
+    Every file is checked by :func:`sdsef.modelspec.model_spec` first (the same
+    checks as :func:`sdsef.runtime.load`); a bad one raises ModelFileError.
+    """
     header, arrays = read_model_file(path)
-    try:
-        structure = header["model"]
-        policy = _policy_from_arrays(structure, arrays, path)
-    except (KeyError, TypeError, ValueError) as e:
-        if isinstance(e, ModelFileError):
-            raise
-        raise ModelFileError(f"{path}: model file has an unexpected structure ({e})") from None
-    if policy.n_dim != int(structure["n_dim"]):
-        raise ModelFileError(f"{path}: model file is inconsistent (dimension)")
-    return policy
+    return _policy_from_spec(model_spec(header, arrays, path), path)

@@ -11,15 +11,20 @@ Layout (all integers little-endian)::
 The header holds ``format_version``, the model's structure and metadata, and
 ``arrays``: a list of ``{"name", "shape"}``. The trailing checksum makes a
 truncated or bit-flipped file an error at load time instead of a policy that
-silently differs. This module needs numpy only, so that :mod:`sdsef.runtime`
-can read models on machines without JAX.
+silently differs. The reader trusts nothing in the file: sizes are capped
+(``MAX_*`` below) and the declared arrays must account for exactly the bytes
+present before anything is allocated. This module needs numpy only, so that
+:mod:`sdsef.runtime` can read models on machines without JAX.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
+import re
+import stat
 import struct
 import tempfile
 from pathlib import Path
@@ -27,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from sdsef.errors import ModelFileError
+from sdsef.modelspec import MAX_LAYERS
 
 __all__ = ["FORMAT_VERSION", "read_model_file", "write_model_file", "atomic_write_bytes"]
 
@@ -34,21 +40,36 @@ FORMAT_VERSION = 1
 _MAGIC = b"SDSEF\n"
 _DIGEST = 32
 
+# Caps on what a file may declare, checked before anything is allocated for it:
+# together they bound a load by about twice the file's size.
+MAX_FILE_BYTES = 1 << 30
+MAX_HEADER_BYTES = 1 << 20
+MAX_JSON_DEPTH = 32
+MAX_ARRAYS = 4 * MAX_LAYERS + 8  # four per layer, four for the speed, three for the normalisation
+MAX_ARRAY_NDIM = 4
+MAX_ARRAY_ELEMENTS = MAX_FILE_BYTES // 8
+
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
     """Write ``data`` to ``path`` so that ``path`` is either the old file or the whole new one.
 
     The bytes go to a temporary file in the same folder, which is renamed over
     ``path`` only once complete: an interrupted run never leaves half a file.
+    A symlink is written through (its target is replaced, the link kept), and
+    a file that is replaced keeps its permission bits.
     """
-    path = Path(path)
+    path = Path(os.path.realpath(path))
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
-        # mkstemp makes the file owner-only; give it the permissions a plain open() would.
+        mode = stat.S_IMODE(path.stat().st_mode)
+    except FileNotFoundError:
+        # A new file gets the permissions a plain open() would give it.
         umask = os.umask(0)
         os.umask(umask)
-        os.fchmod(fd, 0o666 & ~umask)
+        mode = 0o666 & ~umask
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        os.fchmod(fd, mode)
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()
@@ -70,48 +91,123 @@ def write_model_file(path: str | os.PathLike, header: dict, arrays: dict[str, np
     atomic_write_bytes(path, content + hashlib.sha256(content).digest())
 
 
+def _reject_constant(name: str):
+    raise ValueError(f"{name} is not a number a model file may hold")
+
+
+def _finite_float(text: str) -> float:
+    value = float(text)
+    if not math.isfinite(value):
+        raise ValueError(f"{text} is out of the float range")
+    return value
+
+
+# Strings are blanked before brackets are counted, so that "[" inside a name does not count.
+_JSON_STRING = re.compile(rb'"(?:[^"\\]|\\.)*"')
+
+
+def _json_depth(text: bytes) -> int:
+    codes = np.frombuffer(_JSON_STRING.sub(b'""', text), dtype=np.uint8)
+    opens = (codes == ord("[")) | (codes == ord("{"))
+    closes = (codes == ord("]")) | (codes == ord("}"))
+    return int(np.cumsum(opens.astype(np.int64) - closes).max(initial=0))
+
+
+def _parse_header(text: bytes, where: Path) -> dict:
+    """The JSON header; every number finite, nesting at most MAX_JSON_DEPTH deep."""
+    if _json_depth(text) > MAX_JSON_DEPTH:
+        raise ModelFileError(f"{where}: model header nests deeper than {MAX_JSON_DEPTH} levels")
+    try:
+        header = json.loads(text.decode("utf-8"), parse_constant=_reject_constant, parse_float=_finite_float)
+    except (ValueError, UnicodeDecodeError, RecursionError) as e:
+        raise ModelFileError(f"{where}: malformed model header ({_first_line(e)})") from None
+    if not isinstance(header, dict):
+        raise ModelFileError(f"{where}: malformed model header (not a JSON object)")
+    return header
+
+
+def _first_line(e: BaseException) -> str:
+    text = " ".join(str(e).split())
+    return text if len(text) <= 120 else text[:117] + "..."
+
+
+def _manifest(header: dict, where: Path) -> list[tuple[str, tuple[int, ...]]]:
+    """The ``arrays`` list as ``(name, shape)``, checked before anything is allocated."""
+    version = header.get("format_version")
+    if isinstance(version, bool) or not isinstance(version, int) or version < 1:
+        raise ModelFileError(f"{where}: malformed model header (format_version {version!r})")
+    if version > FORMAT_VERSION:
+        raise ModelFileError(
+            f"{where}: model file format version {version} is newer than this sdsef "
+            f"reads ({FORMAT_VERSION}); upgrade sdsef"
+        )
+    entries = header.get("arrays")
+    if not isinstance(entries, list) or len(entries) > MAX_ARRAYS:
+        raise ModelFileError(f"{where}: malformed model header ('arrays' must be a list of at most {MAX_ARRAYS})")
+    manifest, seen = [], set()
+    for entry in entries:
+        name = entry.get("name") if isinstance(entry, dict) else None
+        shape = entry.get("shape") if isinstance(entry, dict) else None
+        if not isinstance(name, str) or not isinstance(shape, list) or len(shape) > MAX_ARRAY_NDIM:
+            raise ModelFileError(f"{where}: malformed model header (array entry {str(entry)[:60]})")
+        if name in seen:
+            raise ModelFileError(f"{where}: malformed model header (array {name[:60]!r} listed twice)")
+        seen.add(name)
+        for d in shape:
+            if isinstance(d, bool) or not isinstance(d, int) or not 0 <= d <= MAX_ARRAY_ELEMENTS:
+                raise ModelFileError(f"{where}: array {name[:60]!r} has an invalid shape {str(shape)[:60]}")
+        manifest.append((name, tuple(shape)))
+    return manifest
+
+
 def read_model_file(path: str | os.PathLike) -> tuple[dict, dict[str, np.ndarray]]:
-    """``(header, arrays)`` of a model file; ModelFileError names any problem."""
+    """``(header, arrays)`` of a model file; ModelFileError names any problem.
+
+    Only the container is checked here (size caps, checksum, header syntax, the
+    declared array sizes against the bytes present, before any allocation);
+    :func:`sdsef.modelspec.model_spec` checks what the content means.
+    """
     path = Path(path)
     try:
-        raw = path.read_bytes()
+        info = path.stat()
     except FileNotFoundError:
         raise ModelFileError(f"{path}: no such model file") from None
-    except IsADirectoryError:
-        raise ModelFileError(f"{path}: is a folder, not a model file") from None
+    except OSError as e:
+        raise ModelFileError(f"{path}: cannot be read ({e.strerror})") from None
+    if stat.S_ISDIR(info.st_mode):
+        raise ModelFileError(f"{path}: is a folder, not a model file")
+    if not stat.S_ISREG(info.st_mode):
+        raise ModelFileError(f"{path}: not a regular file")
+    if info.st_size > MAX_FILE_BYTES:
+        raise ModelFileError(f"{path}: {info.st_size} bytes, more than a model file may hold ({MAX_FILE_BYTES})")
+    try:
+        with path.open("rb") as f:
+            raw = f.read(MAX_FILE_BYTES + 1)
     except OSError as e:
         raise ModelFileError(f"{path}: cannot be read ({e.strerror})") from None
     if not raw.startswith(_MAGIC):
         raise ModelFileError(f"{path}: not an sdsef model file (no SDSEF header)")
-    if len(raw) < len(_MAGIC) + 8 + _DIGEST:
+    if len(raw) < len(_MAGIC) + 8 + _DIGEST or len(raw) > MAX_FILE_BYTES:
         raise ModelFileError(f"{path}: truncated model file ({len(raw)} bytes)")
-    content, digest = raw[:-_DIGEST], raw[-_DIGEST:]
+    content, digest = memoryview(raw)[:-_DIGEST], raw[-_DIGEST:]
     if hashlib.sha256(content).digest() != digest:
         raise ModelFileError(f"{path}: corrupted or truncated model file (checksum mismatch)")
 
     (head_len,) = struct.unpack_from("<Q", content, len(_MAGIC))
     start = len(_MAGIC) + 8
-    try:
-        header = json.loads(content[start : start + head_len].decode("utf-8"))
-        version = int(header["format_version"])
-        manifest = [(str(a["name"]), tuple(int(d) for d in a["shape"])) for a in header["arrays"]]
-    except (ValueError, KeyError, TypeError, UnicodeDecodeError):
-        raise ModelFileError(f"{path}: malformed model header") from None
-    if version > FORMAT_VERSION:
-        raise ModelFileError(
-            f"{path}: model file format version {version} is newer than this sdsef "
-            f"reads ({FORMAT_VERSION}); upgrade sdsef"
-        )
+    if head_len > min(MAX_HEADER_BYTES, len(content) - start):
+        raise ModelFileError(f"{path}: malformed model header (length {head_len})")
+    header = _parse_header(bytes(content[start : start + head_len]), path)
+    manifest = _manifest(header, path)
 
-    arrays: dict[str, np.ndarray] = {}
     offset = start + head_len
-    for name, shape in manifest:
-        count = int(np.prod(shape, dtype=np.int64))
-        end = offset + 8 * count
-        if end > len(content):
-            raise ModelFileError(f"{path}: array {name!r} runs past the end of the file")
+    counts = [math.prod(shape) for _, shape in manifest]
+    if 8 * sum(counts) != len(content) - offset:
+        raise ModelFileError(
+            f"{path}: the header declares {8 * sum(counts)} bytes of arrays, the file holds {len(content) - offset}"
+        )
+    arrays: dict[str, np.ndarray] = {}
+    for (name, shape), count in zip(manifest, counts):
         arrays[name] = np.frombuffer(content, "<f8", count, offset).reshape(shape).copy()
-        offset = end
-    if offset != len(content):
-        raise ModelFileError(f"{path}: {len(content) - offset} unexpected bytes after the arrays")
+        offset += 8 * count
     return header, arrays

@@ -62,10 +62,9 @@ from sdsef.chebyshev import FeatureTable, evaluate, evaluate_one, tabulate
 from sdsef.errors import ConfigError, ModelFileError
 from sdsef.integrators import METHODS, integrator_step
 from sdsef.modelfile import read_model_file
+from sdsef.modelspec import POTENTIALS, ModelSpec, model_spec
 
 __all__ = ["RuntimePolicy", "load", "POTENTIALS", "METHODS"]
-
-POTENTIALS = ("l2", "soft-l2", "quadratic")
 MAX_HALVINGS = 40  # of a monotone step: 2^-40 dt is ~1e-12 dt
 
 # -- sin and cos together, for whole arrays -----------------------------------
@@ -246,6 +245,7 @@ _CHUNK = 1024  # rows of a batch evaluated together
 TABLE_BOX = 1.5
 TABLE_MARGIN = 0.25
 _TABLE_SAMPLES = 2048
+_TABLE_CHUNK = 256
 
 
 def _exact_conditioner(L: _Layer, Za: np.ndarray) -> np.ndarray:
@@ -301,19 +301,32 @@ def _with_tables(layers: list[_Layer], speed: _Speed | None, n: int):
             L = L._replace(table=tabulate(L.weights_t.T, L.frequencies, L.phases,
                                           *_widened(Za.min(axis=0), Za.max(axis=0)), derivatives=True))
         out.append(L)
-        Z, _ = _layer_forward(L, Z)
+        # In chunks, so that a wide layer's Jacobian terms stay a few MB whatever n is.
+        Z = np.concatenate([_layer_forward(L, Z[i : i + _TABLE_CHUNK])[0] for i in range(0, len(Z), _TABLE_CHUNK)])
     return out, speed
 
 
-def _require(arrays: dict, name: str, shape: tuple, where: str) -> np.ndarray:
-    if name not in arrays:
-        raise ModelFileError(f"{where}model lacks array {name!r}")
-    a = np.asarray(arrays[name], dtype=np.float64)
-    if a.shape != shape:
-        raise ModelFileError(f"{where}array {name!r} has shape {a.shape}, expected {shape}")
-    if not np.all(np.isfinite(a)):
-        raise ModelFileError(f"{where}array {name!r} holds non-finite values")
-    return a
+# What the arrays arranged for evaluation may take in all (a file's own arrays are
+# capped by sdsef.modelspec; the single-state path keeps d-fold copies of them).
+MAX_RUNTIME_BYTES = 1 << 30
+
+
+def _check_runtime_size(spec: ModelSpec, where: str) -> None:
+    """Refuse, before building anything, a model whose evaluation arrays would exceed MAX_RUNTIME_BYTES."""
+    n, total = spec.n_dim, 0
+    for L in spec.layers:
+        m, d = L.phases.shape[0], L.frequencies.shape[1]
+        nb = n - d
+        # A, Aᵀ, angle matrix, weights ×2, contracted ×2, block
+        total += m * (2 * d + 2 * (d + 1) + 2 * 2 * nb + 2 * 2 * nb * d + 2 * (2 * nb + 2 * nb * d))
+    nbytes = 8 * total
+    if nbytes > MAX_RUNTIME_BYTES:
+        raise ModelFileError(f"{where}: evaluating this model would take {nbytes / 2**30:.1f} GiB "
+                             f"(the runtime's limit is {MAX_RUNTIME_BYTES / 2**30:.0f} GiB)")
+
+
+def _overflow(x: list) -> ValueError:
+    return ValueError(f"the policy's velocity at {x} is not finite: the model overflows there")
 
 
 def _positive_finite(value, what: str) -> float:
@@ -342,60 +355,24 @@ class RuntimePolicy:
     )
 
     def __init__(self, header: dict, arrays: dict, *, goal=None, speed_factor: float = 1.0,
-                 max_speed: float | None = None, tables: bool = True, _where: str = ""):
-        where = _where
-        try:
-            model = header["model"]
-            n = int(model["n_dim"])
-            potential = str(model["potential"])
-            epsilon = float(model["epsilon"])
-            layer_meta = [(int(l["split"]), bool(l["flip"])) for l in model["layers"]]
-            has_speed = bool(model["speed"])
-        except (KeyError, TypeError, ValueError) as e:
-            raise ModelFileError(f"{where}model header lacks or garbles the model structure ({e})") from None
-        if n < 1:
-            raise ModelFileError(f"{where}model dimension must be >= 1, got {n}")
-        if potential not in POTENTIALS:
-            raise ModelFileError(f"{where}unknown potential {potential!r}; this sdsef knows {', '.join(POTENTIALS)}")
-        if not layer_meta:
-            raise ModelFileError(f"{where}model has no coupling layers")
+                 max_speed: float | None = None, tables: bool = True, _where: str = "model"):
+        spec = model_spec(header, arrays, _where)
+        n = spec.n_dim
+        _check_runtime_size(spec, _where)
         set_ = object.__setattr__
         set_(self, "_header", header)
         set_(self, "_arrays", arrays)
         set_(self, "_n", n)
-        set_(self, "_potential", potential)
-        set_(self, "_eps2", epsilon * epsilon)
-
-        scale = _require(arrays, "scale", (n,), where)
-        file_goal = _require(arrays, "goal", (n,), where)
-        goal_n = _require(arrays, "goal_normalized", (n,), where)
-        if not np.all(scale != 0):
-            raise ModelFileError(f"{where}array 'scale' has a zero entry")
-
-        layers = []
-        for k, (split, flip) in enumerate(layer_meta):
-            if not 0 < split < n:
-                raise ModelFileError(f"{where}layer {k}: split {split} is outside 1..{n - 1}")
-            d = (n - split) if flip else split
-            if f"layer{k}.phases" not in arrays:
-                raise ModelFileError(f"{where}model lacks array 'layer{k}.phases'")
-            m = int(np.shape(arrays[f"layer{k}.phases"])[0])
-            A = _require(arrays, f"layer{k}.frequencies", (m, d), where)
-            b = _require(arrays, f"layer{k}.phases", (m,), where)
-            Ws = _require(arrays, f"layer{k}.scale_weights", (n - d, m), where)
-            Wt = _require(arrays, f"layer{k}.shift_weights", (n - d, m), where)
-            layers.append(_make_layer(n, split, flip, A, b, Ws, Wt))
-
+        set_(self, "_potential", spec.potential)
+        set_(self, "_eps2", spec.epsilon * spec.epsilon)
+        scale, file_goal, goal_n = spec.scale, spec.goal, spec.goal_normalized
+        layers = [_make_layer(n, L.split, L.flip, L.frequencies, L.phases, L.scale_weights, L.shift_weights)
+                  for L in spec.layers]
         speed = None
-        if has_speed:
-            if "speed.phases" not in arrays:
-                raise ModelFileError(f"{where}model lacks array 'speed.phases'")
-            m = int(np.shape(arrays["speed.phases"])[0])
-            A = _require(arrays, "speed.frequencies", (m, n), where)
-            b = _require(arrays, "speed.phases", (m,), where)
-            w = _require(arrays, "speed.weights", (m,), where) * math.sqrt(2.0 / m)
-            c = float(_require(arrays, "speed.bias", (), where))
-            speed = _Speed(_frozen(A), _frozen(b), _frozen(w), c,
+        if spec.speed is not None:
+            A, b = spec.speed.frequencies, spec.speed.phases
+            w = spec.speed.weights * math.sqrt(2.0 / b.shape[0])
+            speed = _Speed(_frozen(A), _frozen(b), _frozen(w), spec.speed.bias,
                            _frozen(np.concatenate([A, b[:, None]], axis=1)), _frozen(A.T))
         if tables:
             layers, speed = _with_tables(layers, speed, n)
@@ -428,6 +405,8 @@ class RuntimePolicy:
         set_(self, "_target", self._goal)
         set_(self, "_target_list", self._goal_list)
         latent = self._forward1(goal_n.tolist())[0]
+        if not all(map(math.isfinite, latent)):
+            raise ModelFileError(f"{_where}: the model's flow overflows at its own goal (its weights are too large)")
         set_(self, "_latent_list", latent)
         set_(self, "_latent_goal", _frozen(latent))
 
@@ -435,7 +414,7 @@ class RuntimePolicy:
     @classmethod
     def from_file(cls, path: str | os.PathLike, *, tables: bool = True) -> "RuntimePolicy":
         header, arrays = read_model_file(path)
-        return cls(header, arrays, tables=tables, _where=f"{path}: ")
+        return cls(header, arrays, tables=tables, _where=str(path))
 
     def _replace(self, **changes) -> "RuntimePolicy":
         # Shares the (immutable) layers and tables: re-targeting costs nothing.
@@ -474,7 +453,8 @@ class RuntimePolicy:
 
         The paths are the same, traversed ``factor`` times faster.
         """
-        return self._replace(_k=self._k * _positive_finite(factor, "speed factor"))
+        return self._replace(_k=_positive_finite(self._k * _positive_finite(factor, "speed factor"),
+                                                 "the combined speed factor"))
 
     def with_max_speed(self, max_speed: float | None) -> "RuntimePolicy":
         """Clamp ‖ẋ‖ (data units / s) to ``max_speed`` (None: no clamp).
@@ -556,11 +536,22 @@ class RuntimePolicy:
         return a
 
     def _as_states(self, x) -> np.ndarray:
-        x = np.asarray(x, dtype=np.float64)
+        """``x`` as a float64 state ``[n]`` or batch ``[B, n]``; ValueError unless finite."""
+        try:
+            x = np.asarray(x, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"expected a state of {self._n} numbers, got {type(x).__name__}") from None
         n = self._n
         if x.ndim == 1 and x.shape[0] == n:
+            # A NaN from a sensor must stop the loop, not become a NaN command.
+            if not all(map(math.isfinite, x.tolist())):
+                raise ValueError(f"the state {x.tolist()} is not finite (NaN or inf)")
             return x
         if x.ndim == 2 and x.shape[1] == n:
+            bad = ~np.isfinite(x)
+            if bad.any():
+                row = int(np.argwhere(bad)[0, 0])
+                raise ValueError(f"state {row} of the batch, {x[row].tolist()}, is not finite (NaN or inf)")
             return x
         raise ValueError(
             f"expected a state of shape ({n},) or a batch of shape (B, {n}) for this "
@@ -674,6 +665,8 @@ class RuntimePolicy:
         u = self._backward1(g, tape)
         coef = -self._k * self._alpha1(xn)
         v = [coef * ui / si for ui, si in zip(u, self._scale_list)]
+        if not all(map(math.isfinite, v)):
+            raise _overflow(x.tolist())
         if self._max_speed is not None:
             norm = math.sqrt(sum(vi * vi for vi in v))
             if norm > self._max_speed:
@@ -737,6 +730,9 @@ class RuntimePolicy:
         coef = (-self._k) * self._alpha_batch(Z)
         V = coef[:, None] * U / self._scale
         V[~np.any(X != self._target, axis=1)] = 0.0
+        bad = ~np.isfinite(V)
+        if bad.any():
+            raise _overflow(X[np.argwhere(bad)[0, 0]].tolist())
         if self._max_speed is not None:
             norm = np.sqrt(np.einsum("bi,bi->b", V, V))
             over = norm > self._max_speed

@@ -13,9 +13,9 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-__all__ = ["POTENTIALS", "potential_value", "potential_gradient"]
+from sdsef.modelspec import POTENTIALS
 
-POTENTIALS = ("l2", "soft-l2", "quadratic")
+__all__ = ["POTENTIALS", "potential_value", "potential_gradient"]
 
 
 def _safe_norm(r):

@@ -1,0 +1,288 @@
+"""What a model file may hold: one validator for every reader of ``.sdsef`` files.
+
+:func:`model_spec` turns the ``(header, arrays)`` of
+:func:`sdsef.modelfile.read_model_file` into a :class:`ModelSpec` whose every
+field has been checked: JSON types (a bool is a JSON bool, a count a JSON
+integer), the structure's sizes within the caps below, each array present with
+exactly the shape the structure implies, every number finite, the
+normalisation's scale positive. :func:`sdsef.io.load` (JAX), the numpy runtime,
+``sdsef check`` and the C export all build from a ``ModelSpec``, so a file one
+of them refuses is refused by all, with the same one-line
+:class:`~sdsef.errors.ModelFileError`.
+
+Caps (a file that declares more is refused before anything is allocated for it):
+dimension ``n ≤ MAX_DIM``, layers ``K ≤ MAX_LAYERS``, features per layer
+``m ≤ MAX_FEATURES``, ``MAX_PARAMETERS`` numbers in all. Real models are far
+inside them (LASA: n = 2, K = 10, m = 200, 12,000 numbers). This module needs
+numpy only.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from sdsef.errors import ModelFileError
+
+__all__ = [
+    "POTENTIALS",
+    "MAX_DIM",
+    "MAX_LAYERS",
+    "MAX_FEATURES",
+    "MAX_PARAMETERS",
+    "MAX_RECORDED_SAMPLES",
+    "LayerSpec",
+    "SpeedSpec",
+    "ModelSpec",
+    "model_spec",
+    "data_record",
+    "source_record",
+]
+
+POTENTIALS = ("l2", "soft-l2", "quadratic")
+
+MAX_DIM = 64
+MAX_LAYERS = 256
+MAX_FEATURES = 4096
+MAX_PARAMETERS = 10**8
+#: Longest demonstration a model's ``data`` record may declare (the certificate's horizon scales with it).
+MAX_RECORDED_SAMPLES = 10**6
+
+
+@dataclass(frozen=True)
+class LayerSpec:
+    """One coupling layer: z_b ← z_b ⊙ exp(W_s φ(z_a)) + W_t φ(z_a), φ(u) = √(2/m) cos(A u + b)."""
+
+    split: int
+    flip: bool
+    frequencies: np.ndarray  # A [m, d]
+    phases: np.ndarray  # b [m]
+    scale_weights: np.ndarray  # W_s [n_b, m]
+    shift_weights: np.ndarray  # W_t [n_b, m]
+
+
+@dataclass(frozen=True)
+class SpeedSpec:
+    """The speed factor α(x_n) = exp(w·φ(x_n) + c)."""
+
+    frequencies: np.ndarray  # [m, n]
+    phases: np.ndarray  # [m]
+    weights: np.ndarray  # [m]
+    bias: float
+
+
+@dataclass(frozen=True)
+class ModelSpec:
+    """A validated model: structure and float64 arrays, in the file's own terms."""
+
+    n_dim: int
+    potential: str
+    epsilon: float
+    layers: tuple[LayerSpec, ...]
+    speed: SpeedSpec | None
+    goal: np.ndarray
+    goal_normalized: np.ndarray
+    scale: np.ndarray
+
+    @property
+    def n_parameters(self) -> int:
+        sizes = [a.size for L in self.layers for a in (L.frequencies, L.phases, L.scale_weights, L.shift_weights)]
+        if self.speed is not None:
+            sizes += [self.speed.frequencies.size, self.speed.phases.size, self.speed.weights.size, 1]
+        return sum(sizes) + 3 * self.n_dim
+
+
+# -- JSON fields ----------------------------------------------------------------
+
+
+def _int(value, what: str, lo: int, hi: int, where: str) -> int:
+    # bool is an int in Python; in a model file it is not a count.
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ModelFileError(f"{where}: {what} must be an integer, got {_show(value)}")
+    if not lo <= value <= hi:
+        raise ModelFileError(f"{where}: {what} must be in {lo}..{hi}, got {_show(value)}")
+    return value
+
+
+def _bool(value, what: str, where: str) -> bool:
+    if not isinstance(value, bool):
+        raise ModelFileError(f"{where}: {what} must be true or false, got {_show(value)}")
+    return value
+
+
+def _number(value, what: str, where: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ModelFileError(f"{where}: {what} must be a number, got {_show(value)}")
+    try:
+        v = float(value)
+    except OverflowError:  # an integer beyond the float range
+        raise ModelFileError(f"{where}: {what} must be a finite number, got {_show(value)}") from None
+    if not math.isfinite(v):
+        raise ModelFileError(f"{where}: {what} must be a finite number, got {_show(value)}")
+    return v
+
+
+def _dict(value, what: str, where: str) -> dict:
+    if not isinstance(value, dict):
+        raise ModelFileError(f"{where}: {what} must be a JSON object, got {type(value).__name__}")
+    return value
+
+
+def _field(record: dict, key: str, what: str, where: str):
+    if key not in record:
+        raise ModelFileError(f"{where}: {what} lacks {key!r}")
+    return record[key]
+
+
+def _show(value) -> str:
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+# -- arrays ---------------------------------------------------------------------
+
+
+def _array(arrays: dict, name: str, shape: tuple[int, ...], where: str) -> np.ndarray:
+    if name not in arrays:
+        raise ModelFileError(f"{where}: model lacks array {name!r}")
+    a = arrays[name]
+    if not isinstance(a, np.ndarray) or a.dtype.kind not in "iuf":
+        raise ModelFileError(f"{where}: array {name!r} does not hold real numbers")
+    if a.shape != shape:
+        raise ModelFileError(f"{where}: array {name!r} has shape {a.shape}, expected {shape}")
+    a = np.asarray(a, dtype=np.float64)
+    if not np.all(np.isfinite(a)):
+        raise ModelFileError(f"{where}: array {name!r} holds non-finite values")
+    return a
+
+
+def _features(arrays: dict, prefix: str, n_in: int, where: str) -> tuple[np.ndarray, np.ndarray, int]:
+    """A feature basis' ``(frequencies [m, n_in], phases [m], m)``, m read off the phases."""
+    name = f"{prefix}.phases"
+    if name not in arrays:
+        raise ModelFileError(f"{where}: model lacks array {name!r}")
+    shape = np.shape(arrays[name])
+    if len(shape) != 1:
+        raise ModelFileError(f"{where}: array {name!r} has shape {tuple(shape)}, expected (m,)")
+    m = _int(int(shape[0]), f"{prefix}: the number of features", 1, MAX_FEATURES, where)
+    return _array(arrays, f"{prefix}.frequencies", (m, n_in), where), _array(arrays, name, (m,), where), m
+
+
+# -- the model ------------------------------------------------------------------
+
+
+def model_spec(header: dict, arrays: dict, where: str = "model") -> ModelSpec:
+    """Check a model file's content and return it as a :class:`ModelSpec`.
+
+    ``where`` (the file's path) starts every message. Raises
+    :class:`~sdsef.errors.ModelFileError` naming the first problem found.
+    """
+    where = str(where)
+    model = _dict(_field(_dict(header, "the header", where), "model", "the header", where), "'model'", where)
+    n = _int(_field(model, "n_dim", "'model'", where), "n_dim", 2, MAX_DIM, where)
+    potential = _field(model, "potential", "'model'", where)
+    if not isinstance(potential, str) or potential not in POTENTIALS:
+        raise ModelFileError(f"{where}: unknown potential {_show(potential)}; this sdsef knows {', '.join(POTENTIALS)}")
+    epsilon = _number(_field(model, "epsilon", "'model'", where), "epsilon", where)
+    if potential == "soft-l2" and not epsilon > 0:
+        raise ModelFileError(f"{where}: the soft-l2 potential needs epsilon > 0, got {epsilon}")
+    if epsilon < 0:
+        raise ModelFileError(f"{where}: epsilon must be >= 0, got {epsilon}")
+    layer_records = _field(model, "layers", "'model'", where)
+    if not isinstance(layer_records, list):
+        raise ModelFileError(f"{where}: 'layers' must be a list")
+    _int(len(layer_records), "the number of layers", 1, MAX_LAYERS, where)
+    has_speed = _bool(_field(model, "speed", "'model'", where), "'speed'", where)
+
+    _check_parameter_count(arrays, where)
+    expected = {"goal", "goal_normalized", "scale"}
+    layers = []
+    for k, record in enumerate(layer_records):
+        record = _dict(record, f"layer {k}", where)
+        split = _int(_field(record, "split", f"layer {k}", where), f"layer {k}: split", 1, n - 1, where)
+        flip = _bool(_field(record, "flip", f"layer {k}", where), f"layer {k}: flip", where)
+        d = n - split if flip else split
+        prefix = f"layer{k}"
+        A, b, m = _features(arrays, prefix, d, where)
+        layers.append(LayerSpec(
+            split, flip, A, b,
+            _array(arrays, f"{prefix}.scale_weights", (n - d, m), where),
+            _array(arrays, f"{prefix}.shift_weights", (n - d, m), where),
+        ))  # fmt: skip
+        expected |= {f"{prefix}.{part}" for part in ("frequencies", "phases", "scale_weights", "shift_weights")}
+    speed = None
+    if has_speed:
+        A, b, m = _features(arrays, "speed", n, where)
+        weights = _array(arrays, "speed.weights", (m,), where)
+        bias = float(_array(arrays, "speed.bias", (), where))
+        speed = SpeedSpec(A, b, weights, bias)
+        expected |= {"speed.frequencies", "speed.phases", "speed.weights", "speed.bias"}
+    unexpected = sorted(set(arrays) - expected)
+    if unexpected:
+        raise ModelFileError(f"{where}: model file holds arrays its structure does not use: {', '.join(map(repr, unexpected[:3]))}")
+    scale = _array(arrays, "scale", (n,), where)
+    if not np.all(scale > 0):
+        raise ModelFileError(f"{where}: array 'scale' must be > 0 in every entry")
+    return ModelSpec(
+        n_dim=n,
+        potential=potential,
+        epsilon=epsilon,
+        layers=tuple(layers),
+        speed=speed,
+        goal=_array(arrays, "goal", (n,), where),
+        goal_normalized=_array(arrays, "goal_normalized", (n,), where),
+        scale=scale,
+    )
+
+
+def _check_parameter_count(arrays: dict, where: str) -> None:
+    total = sum(math.prod(np.shape(a)) for a in arrays.values())
+    if total > MAX_PARAMETERS:
+        raise ModelFileError(f"{where}: model holds {total} numbers, more than this sdsef loads ({MAX_PARAMETERS})")
+
+
+# -- the other header records -----------------------------------------------------
+
+
+def data_record(header: dict, n_dim: int, where: str) -> dict | None:
+    """The header's ``data`` record (box, time step, longest demo), checked; None if absent."""
+    data = header.get("data")
+    if data is None:
+        return None
+    data = _dict(data, "'data'", where)
+    lo, hi = (_vector(_field(data, key, "'data'", where), f"data.{key}", n_dim, where) for key in ("lo", "hi"))
+    if not all(a <= b for a, b in zip(lo, hi)):
+        raise ModelFileError(f"{where}: 'data' box has lo > hi")
+    dt = _number(_field(data, "dt", "'data'", where), "data.dt", where)
+    if not dt > 0:
+        raise ModelFileError(f"{where}: data.dt must be > 0, got {dt}")
+    length = _int(_field(data, "max_length", "'data'", where), "data.max_length", 2, MAX_RECORDED_SAMPLES, where)
+    return {"lo": lo, "hi": hi, "dt": dt, "max_length": length}
+
+
+def _vector(value, what: str, n: int, where: str) -> list[float]:
+    if not isinstance(value, list) or len(value) != n:
+        raise ModelFileError(f"{where}: {what} must be a list of {n} numbers")
+    return [_number(v, what, where) for v in value]
+
+
+def source_record(header: dict, where: str) -> dict | None:
+    """The header's ``source`` record (data spec, dt, columns), checked; None if absent or empty."""
+    source = header.get("source")
+    if source is None:
+        return None
+    source = _dict(source, "'source'", where)
+    spec = source.get("spec")
+    if spec is None:
+        return None
+    if not isinstance(spec, str) or not spec or len(spec) > 4096 or "\0" in spec:
+        raise ModelFileError(f"{where}: 'source.spec' must be a data path or lasa:NAME, got {_show(spec)}")
+    dt = source.get("dt")
+    if dt is not None:
+        dt = _number(dt, "source.dt", where)
+    columns = source.get("columns")
+    if columns is not None and (not isinstance(columns, str) or len(columns) > 256):
+        raise ModelFileError(f"{where}: 'source.columns' must be a string like 0:3, got {_show(columns)}")
+    return {"spec": spec, "dt": dt, "columns": columns}
