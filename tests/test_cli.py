@@ -222,8 +222,8 @@ def test_export_writes_c_sources_and_refuses_a_missing_model(tmp_path, capsys):
     assert not (tmp_path / "d").exists()
 
 
-def _fit_and_interrupt(tmp_path, *extra):
-    """Run `sdsef fit` in a subprocess, send SIGINT once training has taken steps; (rc, stderr)."""
+def _fit_and_interrupt(tmp_path, *extra, signum=None):
+    """Run `sdsef fit` in a subprocess, send SIGINT (or ``signum``) once training has taken steps; (rc, stderr)."""
     import os
     import re
     import signal
@@ -253,7 +253,7 @@ def _fit_and_interrupt(tmp_path, *extra):
     reader.start()
     try:
         assert started.wait(120), "".join(seen)
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(signal.SIGINT if signum is None else signum)
         rc = proc.wait(60)
     finally:
         if proc.poll() is None:
@@ -270,12 +270,16 @@ def test_ctrl_c_during_fit_leaves_no_file(tmp_path):
 
 
 @pytest.mark.slow
-def test_ctrl_c_with_checkpoint_keeps_the_best_parameters(tmp_path):
+@pytest.mark.parametrize("signame, code, word", [("SIGINT", 130, "interrupted"), ("SIGTERM", 143, "terminated")])
+def test_ctrl_c_or_sigterm_with_checkpoint_keeps_the_best_parameters(tmp_path, signame, code, word):
+    import signal
+
     from sdsef.io import load, read_info
 
     checkpoint = tmp_path / "best.sdsef"
-    rc, last = _fit_and_interrupt(tmp_path, "--checkpoint", str(checkpoint))
-    assert rc == 130 and str(checkpoint) in last, last
+    rc, last = _fit_and_interrupt(tmp_path, "--checkpoint", str(checkpoint), signum=getattr(signal, signame))
+    assert rc == code, last
+    assert last == f"sdsef: {word}; written before the interruption: {checkpoint} (the best parameters so far)"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["best.sdsef", "d.npy"]  # no model, no temporary file
     policy = load(checkpoint)
     assert read_info(checkpoint)["extra"]["checkpoint"] is True

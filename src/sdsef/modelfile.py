@@ -182,7 +182,8 @@ def read_model_file(path: str | os.PathLike) -> tuple[dict, dict[str, np.ndarray
         raise ModelFileError(f"{path}: {info.st_size} bytes, more than a model file may hold ({MAX_FILE_BYTES})")
     try:
         with path.open("rb") as f:
-            raw = f.read(MAX_FILE_BYTES + 1)
+            # One byte more than stat said, so that a file still growing is noticed.
+            raw = f.read(info.st_size + 1)
     except OSError as e:
         raise ModelFileError(f"{path}: cannot be read ({e.strerror})") from None
     if not raw.startswith(_MAGIC):

@@ -282,12 +282,13 @@ def _widened(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return lo - pad, hi + pad
 
 
-def _with_tables(layers: list[_Layer], speed: _Speed | None, n: int):
+def _with_tables(layers: list[_Layer], speed: _Speed | None, n: int, where: str):
     """Tabulate every conditioner of ≤ 2 inputs (and a 2-D speed) over the region a sample visits.
 
     The sample, uniform in the normalised 3× box, is pushed through the layers
     one by one (through the tables just built, which is cheap), so that each
-    table spans the inputs its layer actually receives.
+    table spans the inputs its layer actually receives. A model whose flow
+    overflows on that sample is refused: no table (or field) could be finite there.
     """
     rng = np.random.default_rng(0)
     Z = rng.uniform(-TABLE_BOX, TABLE_BOX, (_TABLE_SAMPLES, n))
@@ -302,7 +303,11 @@ def _with_tables(layers: list[_Layer], speed: _Speed | None, n: int):
                                           *_widened(Za.min(axis=0), Za.max(axis=0)), derivatives=True))
         out.append(L)
         # In chunks, so that a wide layer's Jacobian terms stay a few MB whatever n is.
-        Z = np.concatenate([_layer_forward(L, Z[i : i + _TABLE_CHUNK])[0] for i in range(0, len(Z), _TABLE_CHUNK)])
+        with np.errstate(over="ignore", invalid="ignore"):
+            Z = np.concatenate([_layer_forward(L, Z[i : i + _TABLE_CHUNK])[0] for i in range(0, len(Z), _TABLE_CHUNK)])
+        if not np.all(np.isfinite(Z)):
+            raise ModelFileError(f"{where}: the model's flow overflows within 3x its data box (layer {len(out) - 1}; "
+                                 "its weights are too large)")
     return out, speed
 
 
@@ -375,7 +380,7 @@ class RuntimePolicy:
             speed = _Speed(_frozen(A), _frozen(b), _frozen(w), spec.speed.bias,
                            _frozen(np.concatenate([A, b[:, None]], axis=1)), _frozen(A.T))
         if tables:
-            layers, speed = _with_tables(layers, speed, n)
+            layers, speed = _with_tables(layers, speed, n, _where)
         set_(self, "_layers", tuple(layers))
         set_(self, "_speed", speed)
         # n = 2 with every layer tabulated (the common case): one state's whole
@@ -404,7 +409,10 @@ class RuntimePolicy:
         # with_goal(g, preserve="field").
         set_(self, "_target", self._goal)
         set_(self, "_target_list", self._goal_list)
-        latent = self._forward1(goal_n.tolist())[0]
+        try:
+            latent = self._forward1(goal_n.tolist())[0]
+        except OverflowError:  # math.exp of a huge scale term
+            latent = [math.inf]
         if not all(map(math.isfinite, latent)):
             raise ModelFileError(f"{_where}: the model's flow overflows at its own goal (its weights are too large)")
         set_(self, "_latent_list", latent)
@@ -751,8 +759,12 @@ class RuntimePolicy:
         """ẋ = f(x) for a state ``[n]`` or a batch ``[B, n]`` (data units; result data units / s)."""
         x = self._as_states(x)
         if x.ndim == 1:
-            return self._velocity1(x)
-        return self._batched(self._velocity_chunk, x, x.shape)
+            try:
+                return self._velocity1(x)
+            except OverflowError:  # math.exp on the single-state path
+                raise _overflow(x.tolist()) from None
+        with np.errstate(over="ignore", invalid="ignore"):  # overflow is reported as a ValueError
+            return self._batched(self._velocity_chunk, x, x.shape)
 
     __call__ = velocity
 
@@ -784,7 +796,10 @@ class RuntimePolicy:
             if x.tolist() == self._target_list:
                 return self._potential_at_goal()
             xn = self._normalize1(x)
-            y, _ = self._forward1(xn)
+            try:
+                y, _ = self._forward1(xn)
+            except OverflowError:  # the flow's scale term overflows: V is beyond any float
+                return math.inf
             sq = sum((yi - gi) ** 2 for yi, gi in zip(y, self._latent_list))
             if self._potential == "l2":
                 return math.sqrt(sq)
