@@ -10,6 +10,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import resource
 import stat
 import struct
 import tracemalloc
@@ -219,9 +220,9 @@ def test_weights_that_overflow_are_refused_not_evaluated(tmp_path, base):
     _, header, arrays = base
     changed = {k: v.copy() for k, v in arrays.items()}
     changed["layer0.scale_weights"][:] = 1e300
+    _both_refuse(_write(tmp_path, header, changed), "'layer0.scale_weights' holds values beyond ±1e+12")
+    changed["layer0.scale_weights"][:] = 1e6
     path = _write(tmp_path, header, changed)
-    with pytest.raises(ModelFileError, match="beyond float32's range"):
-        load(path)
     with pytest.raises(ModelFileError, match="flow overflows within 3x its data box"):
         rt.load(path)
     with pytest.raises(ModelFileError, match="flow overflows at its own goal"):
@@ -258,7 +259,13 @@ def _manifests(draw, base_header, base_arrays):
     return header, arrays
 
 
+def _max_rss() -> int:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024  # KiB on Linux
+
+
 def _loads_or_refuses(path):
+    """Either loader returns or raises a one-line SdsefError; traced memory and RSS growth stay < 500 MB."""
+    rss = _max_rss()
     for loader in (load, rt.load):
         tracemalloc.start()
         try:
@@ -269,6 +276,8 @@ def _loads_or_refuses(path):
             peak = tracemalloc.get_traced_memory()[1]
             tracemalloc.stop()
         assert peak < 500 * MB
+    # The high-water mark of the whole process: it moves only if a load went past every earlier peak.
+    assert _max_rss() - rss < 500 * MB
 
 
 @settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])

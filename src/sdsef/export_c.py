@@ -12,6 +12,32 @@ functions are reentrant. It computes the same field as :mod:`sdsef.runtime`
 features; ~1e-11 where only the runtime has a table), with the runtime policy's goal, speed factor and speed
 limit baked in: export ``policy.with_goal(g).with_speed(k)`` to get those.
 
+The C API (``<name>`` is the ``name`` argument, ``<NAME>`` its upper case)::
+
+    int    <name>_velocity(const double *x, double *xdot);  /* xdot = f(x) */
+    double <name>_potential(const double *x);               /* V(x) */
+    int    <name>_step(double *x, double dt);               /* Euler, in place */
+    int    <name>_step_rk4(double *x, double dt);           /* RK4, in place */
+
+The ``int`` functions return 0 on success, ``<NAME>_ERR_NONFINITE`` (1) when a
+component of ``x`` (or ``dt``) is NaN or infinite, and ``<NAME>_ERR_OVERFLOW``
+(2) when ``x`` is finite but the field overflows there (a state far outside
+the model's range). On an error ``<name>_velocity`` sets ``xdot`` to zeros, so
+that a control loop that ignores the code commands no motion, and the steps
+leave ``x`` unchanged. ``<name>_potential`` returns NaN for a non-finite ``x``.
+
+Nothing in the input can inject code into the generated files: the files are
+pure ASCII; free text (the ``source`` and the sdsef version in the header
+comment) passes through :func:`comment_text`, which escapes everything but
+printable ASCII and breaks up comment delimiters; ``name`` must be a C
+identifier of at most 64 characters that is neither a C keyword nor starts
+with ``_``; and every number is a finite ``%.17g`` literal (a model whose
+weights, tables or derived values are not finite is refused with
+:class:`~sdsef.errors.ModelFileError`, a non-finite speed factor or speed
+limit with :class:`~sdsef.errors.ConfigError`). Both files are generated
+before either is written, and written (each atomically) only once the folder
+accepts them.
+
 Layers whose conditioner has one input and a table in the runtime policy (every
 layer of a 2-D model, half of a 3-D one; see :mod:`sdsef.chebyshev`) embed that
 table and evaluate it the way the runtime's single-state path does: a cell
@@ -32,32 +58,103 @@ from __future__ import annotations
 import math
 import os
 import re
+import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from sdsef import __version__
-from sdsef.modelfile import atomic_write_bytes
+from sdsef.errors import ConfigError, ModelFileError, SdsefError
 from sdsef.runtime import SINCOS_LIMIT, RuntimePolicy, _pi_split, load
 
-__all__ = ["export_c"]
+__all__ = ["export_c", "comment_text"]
 
 _IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
+MAX_NAME_LENGTH = 64
+# Keywords of C89 to C23 (those of C11 on start with '_', which names may not anyway).
+C_KEYWORDS = frozenset("""
+    auto break case char const continue default do double else enum extern float for goto if
+    inline int long register restrict return short signed sizeof static struct switch typedef
+    union unsigned void volatile while alignas alignof bool constexpr false nullptr
+    static_assert thread_local true typeof typeof_unqual
+""".split())
+COMMENT_LIMIT = 200  # characters of free text embedded in a comment
 _RINT_MAGIC = "6755399441055744.0"  # 1.5·2^52: (x + M) − M is x rounded to an integer
 
 
-def _num(v: float) -> str:
-    if not math.isfinite(float(v)):
-        raise ValueError(f"cannot export the non-finite value {v}")
-    s = "%.17g" % float(v)
+def comment_text(text: str, limit: int = COMMENT_LIMIT) -> str:
+    """``text`` as printable ASCII that can go anywhere inside a C ``/* ... */`` comment.
+
+    Printable ASCII stays as it is, except what could end, open or splice a
+    comment or look like a directive: a backslash becomes ``\\x5c`` (a
+    trailing one would splice lines), ``#`` ``\\x23`` (so that not even a
+    naive scan sees an ``#include``), a ``/`` after a ``*`` ``\\x2f``, a ``*``
+    after a ``/`` ``\\x2a`` and a ``?`` after a ``?`` ``\\x3f`` (trigraphs);
+    the last three also as the first or last character, so that the result is
+    safe next to any text. Every other character is escaped: ``\\xNN`` below
+    U+0100 (control characters, newlines), ``\\uNNNN`` (lone surrogates too,
+    as from a file name that is not UTF-8) or ``\\UNNNNNNNN``. Longer results
+    are cut to ``limit`` characters, the last three an ellipsis ``...``.
+    """
+    text = str(text)
+    limit = max(int(limit), 3)
+    delims = {"/": "*", "*": "/", "?": "?"}  # escaped after this character (or first, or last)
+    pieces: list[str] = []
+    prev = ""
+    for ch in text:
+        o = ord(ch)
+        if ch in delims and (prev == "" or prev == delims[ch]):
+            piece = f"\\x{o:02x}"
+        elif 0x20 <= o < 0x7F and ch not in "\\#":
+            piece = ch
+        elif o < 0x100:
+            piece = f"\\x{o:02x}"
+        elif o < 0x10000:
+            piece = f"\\u{o:04x}"
+        else:
+            piece = f"\\U{o:08x}"
+        pieces.append(piece)
+        prev = piece[-1]
+        if sum(map(len, pieces)) > limit:  # enough to know it gets cut
+            break
+    if pieces and pieces[-1] in delims:
+        pieces[-1] = f"\\x{ord(pieces[-1]):02x}"
+    if sum(map(len, pieces)) > limit:
+        while pieces and sum(map(len, pieces)) > limit - 3:
+            pieces.pop()
+        pieces.append("...")
+    return "".join(pieces)
+
+
+def _shown(text) -> str:
+    """``text`` for a one-line error message: as it is if printable, else its ASCII repr, cut at 200 characters."""
+    text = os.fsdecode(text) if isinstance(text, (bytes, os.PathLike)) else str(text)
+    if len(text) > 200:
+        text = text[:200] + "..."
+    return text if text.isprintable() else ascii(text)
+
+
+def _reason(e: Exception) -> str:
+    """The one-line reason of an OSError (its strerror) or of another exception."""
+    reason = getattr(e, "strerror", None) or str(e) or type(e).__name__
+    return " ".join(str(reason).split())
+
+
+def _num(v: float, what: str = "a generated constant") -> str:
+    v = float(v)
+    if not math.isfinite(v):
+        raise ModelFileError(f"cannot export: {what} is not finite ({v})")
+    s = "%.17g" % v
     if "e" not in s and "." not in s and "n" not in s:
         s += ".0"
     return s
 
 
-def _array(cname: str, values, per_line: int = 4) -> str:
+def _array(cname: str, values, what: str, per_line: int = 4) -> str:
     flat = np.asarray(values, dtype=np.float64).ravel()
-    items = [_num(v) for v in flat]
+    if not np.all(np.isfinite(flat)):
+        raise ModelFileError(f"cannot export: non-finite values in {what}")
+    items = [_num(v, what) for v in flat]
     lines = [", ".join(items[i : i + per_line]) for i in range(0, len(items), per_line)]
     body = ",\n    ".join(lines)
     return f"static const double {cname}[{len(flat)}] = {{\n    {body}\n}};\n"
@@ -151,7 +248,7 @@ def _layer_functions(p: str, kind: tuple[int, int, int, int, int], degree: int |
 """
     return f"""\
 /* Coupling layer, conditioning z[{a0}..{a0 + da - 1}], updating z[{b0}..{b0 + db - 1}], {m} features.
-   A [{m}][{da}], b [{m}], W [{m}][{2 * db}] = sqrt(2/m)·(scale weights, shift weights){"; T: the table" if degree else ""}.
+   A [{m}][{da}], b [{m}], W [{m}][{2 * db}] = sqrt(2/m) * (scale weights, shift weights){"; T: the table" if degree else ""}.
    Keeps zb = z_b, e = exp(s) and M = -d(s, t)/dz_a for the backward step. */
 static void {p}_forward_{tag}({table_args}const double *restrict A, const double *restrict b,
                               const double *restrict W, double *restrict z,
@@ -213,7 +310,55 @@ def _c_table(L) -> int | None:
     return L.table.degree
 
 
+def _check_finite(policy: RuntimePolicy) -> None:
+    """ModelFileError naming the first array that holds a non-finite value, causes before consequences.
+
+    The runtime refuses non-finite arrays in a model file, but values derived
+    from them can still overflow: weights times sqrt(2/m) (> 1 for m = 1), the
+    Chebyshev tables of huge weights or frequencies, the latent goal.
+    (:func:`_array` checks again, as every literal is written.)
+    """
+    def check(values, what):
+        if not np.all(np.isfinite(np.asarray(values, dtype=np.float64))):
+            raise ModelFileError(f"cannot export: non-finite values in {what}")
+
+    check(policy._scale, "array 'scale'")
+    check(policy._goal_n, "array 'goal_normalized'")
+    check(policy._target, "the goal")
+    check(policy._goal, "the normalisation anchor (the goal, moved)")
+    for i, L in enumerate(policy._layers):
+        check(L.frequencies, f"array 'layer{i}.frequencies'")
+        check(L.phases, f"array 'layer{i}.phases'")
+        check(L.scale_weights, f"layer {i}'s scale weights (array 'layer{i}.scale_weights' times sqrt(2/m))")
+        check(L.shift_weights, f"layer {i}'s shift weights (array 'layer{i}.shift_weights' times sqrt(2/m))")
+        if _c_table(L):
+            t = L.table
+            check([*t.lo, t.inv_width], f"the Chebyshev table of layer {i} (its box)")
+            check(t.monomials, f"the Chebyshev table of layer {i} (its weights or frequencies are too large "
+                               f"to tabulate; export a policy loaded with tables=False, sdsef export --exact)")
+    speed = policy._speed
+    if speed is not None:
+        check(speed.frequencies, "array 'speed.frequencies'")
+        check(speed.phases, "array 'speed.phases'")
+        check(speed.weights, "the speed weights (array 'speed.weights' times sqrt(2/m))")
+        check(speed.bias, "array 'speed.bias'")
+    check(policy._latent_goal, "the latent goal psi(goal_n) (the flow overflows at the goal)")
+
+
+def _finite(value, what: str, error=ModelFileError) -> float:
+    v = float(value)
+    if not math.isfinite(v):
+        raise error(f"cannot export: {what} is not finite ({v})")
+    return v
+
+
 def _generate(policy: RuntimePolicy, name: str, source: str) -> tuple[str, str]:
+    """The texts of ``<name>_model.h`` and ``<name>_model.c`` (pure ASCII).
+
+    ``name`` must have been checked (:func:`_check_name`); ``source`` may be
+    any text. Raises ModelFileError (ConfigError for the speed factor and
+    limit) naming any value that is not finite.
+    """
     p = name
     P = name.upper()
     n = policy.n_dim
@@ -231,20 +376,32 @@ def _generate(policy: RuntimePolicy, name: str, source: str) -> tuple[str, str]:
     stack_bytes = 8 * (2 * K * n + 2 * K * n * n + 8 * n + 3 * M + 8)
 
     goal = policy._target
-    k = policy._k
+    _check_finite(policy)
+    k = _finite(policy._k, "the speed factor", ConfigError)
     vmax = policy._max_speed
-    goal_txt = ", ".join("%.10g" % g for g in goal)
+    if vmax is not None:
+        vmax = _finite(vmax, "the speed limit", ConfigError)
+    eps2 = _finite(policy._eps2, "the soft-l2 epsilon squared") if pot == "soft-l2" else 0.0
+    # Free text in the comments: escaped (see comment_text). The numbers are
+    # finite floats and the potential one of the runtime's names, but they pass
+    # through it too, so that no future change can put raw text there.
+    goal_txt = comment_text(", ".join("%.10g" % g for g in goal))
+    pot_txt = comment_text(pot)
+    version_txt = comment_text(__version__, 40)
+    source_txt = comment_text(source) if source else ""
+    k_txt = comment_text("%g" % k)
+    limit_txt = "no speed limit" if vmax is None else comment_text("speed limit |xdot| <= %g" % vmax)
     header = f"""\
 /* {p}_model.h: a globally stable motion policy (SDS-EF, "Euclideanizing Flows",
- * Rana et al., L4DC 2020), exported by sdsef {__version__}{f" from {source}" if source else ""}.
+ * Rana et al., L4DC 2020), exported by sdsef {version_txt}{f" from {source_txt}" if source_txt else ""}.
  * Generated code: do not edit; export again instead.
  *
  *   f(x) = -k * alpha(x_n) * J_psi(x_n)^-1 grad Phi(psi(x_n) - psi(x*_n)) / scale,
- *   x_n = (x - anchor) * scale + x*_n,   potential '{pot}', {K} layers, {M} features
+ *   x_n = (x - anchor) * scale + x*_n,   potential '{pot_txt}', {K} layers, {M} features
  *   (anchor = goal, unless the goal was moved with preserve="field": then psi(x*_n) is psi(goal_n)).
  *
- * Baked in: goal = ({goal_txt}), speed factor k = {k:g},
- * {"no speed limit" if vmax is None else f"speed limit |xdot| <= {vmax:g}"} (data units / s). Change them on the
+ * Baked in: goal = ({goal_txt}), speed factor k = {k_txt},
+ * {limit_txt} (data units / s). Change them on the
  * sdsef.runtime policy (with_goal / with_speed / with_max_speed) and export again.
  *
  * Build: self-contained C99, needs only <math.h>:
@@ -257,11 +414,20 @@ def _generate(policy: RuntimePolicy, name: str, source: str) -> tuple[str, str]:
  *     double x[{P}_DIM], xdot[{P}_DIM];
  *     for (;;) {{                         // every 1 ms
  *         read_position(x);              // data units (those of the demonstrations)
- *         {p}_velocity(x, xdot);         // desired velocity, data units / s
+ *         if ({p}_velocity(x, xdot) != 0) // desired velocity, data units / s
+ *             report_fault();            // x not finite, or f overflowed: xdot is all 0
  *         command_velocity(xdot);
  *         wait_for_next_tick();
  *     }}
- *   or integrate open loop:  {p}_step(x, 0.001);   // x <- x + 0.001 * f(x)
+ *   or integrate open loop:  if ({p}_step(x, 0.001) != 0) ...;  // x <- x + 0.001 * f(x)
+ *
+ * Errors: {p}_velocity, {p}_step and {p}_step_rk4 return 0 on success, else
+ *   {P}_ERR_NONFINITE  x (or dt) holds a NaN or an infinity,
+ *   {P}_ERR_OVERFLOW   x is finite but f(x) (or the new state) is not: x is far
+ *                      outside the region the model was trained on.
+ *   On an error xdot is all zeros (a loop that ignores the code commands no
+ *   motion) and the steps leave x unchanged. {p}_potential returns NaN for a
+ *   non-finite x.
  *
  * Thread safety: no global or static variable is written; every function is
  * reentrant and may run concurrently in several threads. No heap allocation;
@@ -275,6 +441,10 @@ def _generate(policy: RuntimePolicy, name: str, source: str) -> tuple[str, str]:
 #define {P}_N_FEATURES {M}
 #define {P}_STACK_BYTES {stack_bytes}
 
+/* Return codes of {p}_velocity, {p}_step and {p}_step_rk4 (0: success). */
+#define {P}_ERR_NONFINITE 1 /* x (or dt) holds a NaN or an infinity */
+#define {P}_ERR_OVERFLOW 2  /* x is finite, f(x) or the new state is not */
+
 #ifdef __cplusplus
 extern "C" {{
 #endif
@@ -282,17 +452,21 @@ extern "C" {{
 /* The attractor, data units. */
 extern const double {p}_goal[{P}_DIM];
 
-/* xdot = f(x): x and xdot are arrays of {P}_DIM doubles (they may not overlap). */
-void {p}_velocity(const double *x, double *xdot);
+/* xdot = f(x): x and xdot are arrays of {P}_DIM doubles (they may not overlap).
+   Returns 0, or {P}_ERR_NONFINITE / {P}_ERR_OVERFLOW with xdot all zeros. */
+int {p}_velocity(const double *x, double *xdot);
 
-/* The Lyapunov function V(x) >= 0; it decreases along every path of f. */
+/* The Lyapunov function V(x) >= 0; it decreases along every path of f.
+   NaN if x holds a NaN or an infinity. */
 double {p}_potential(const double *x);
 
-/* One explicit Euler step, in place: x <- x + dt * f(x). */
-void {p}_step(double *x, double dt);
+/* One explicit Euler step, in place: x <- x + dt * f(x).
+   Returns 0, or an error code of {p}_velocity with x unchanged. */
+int {p}_step(double *x, double dt);
 
-/* One classic Runge-Kutta (RK4) step, in place. */
-void {p}_step_rk4(double *x, double dt);
+/* One classic Runge-Kutta (RK4) step, in place.
+   Returns 0, or an error code of {p}_velocity with x unchanged. */
+int {p}_step_rk4(double *x, double dt);
 
 #ifdef __cplusplus
 }}
@@ -308,23 +482,25 @@ void {p}_step_rk4(double *x, double dt);
 
 #include "{p}_model.h"
 
-const double {p}_goal[{P}_DIM] = {{{", ".join(_num(g) for g in goal)}}};
+const double {p}_goal[{P}_DIM] = {{{", ".join(_num(g, "the goal") for g in goal)}}};
 """)
-    out.append(_array(f"{p}_anchor_", policy._goal))  # x_n = (x - anchor) * scale + goal_n
-    out.append(_array(f"{p}_goal_n_", policy._goal_n))
-    out.append(_array(f"{p}_scale_", policy._scale))
-    out.append(_array(f"{p}_latent_goal_", policy._latent_goal))
+    # x_n = (x - anchor) * scale + goal_n
+    out.append(_array(f"{p}_anchor_", policy._goal, "the normalisation anchor (the goal, moved)"))
+    out.append(_array(f"{p}_goal_n_", policy._goal_n, "array 'goal_normalized'"))
+    out.append(_array(f"{p}_scale_", policy._scale, "array 'scale'"))
+    out.append(_array(f"{p}_latent_goal_", policy._latent_goal,
+                      "the latent goal psi(goal_n) (the flow overflows at the goal)"))
     for i, L in enumerate(layers):
         W = np.concatenate([L.scale_weights, L.shift_weights]).T  # [m, 2nb]
-        out.append(_array(f"{p}_l{i}_A_", L.frequencies))
-        out.append(_array(f"{p}_l{i}_b_", L.phases))
-        out.append(_array(f"{p}_l{i}_W_", W))
+        out.append(_array(f"{p}_l{i}_A_", L.frequencies, f"array 'layer{i}.frequencies'"))
+        out.append(_array(f"{p}_l{i}_b_", L.phases, f"array 'layer{i}.phases'"))
+        out.append(_array(f"{p}_l{i}_W_", W, f"layer {i}'s weights"))
         if _c_table(L):
-            out.append(_array(f"{p}_l{i}_T_", L.table.monomials))
+            out.append(_array(f"{p}_l{i}_T_", L.table.monomials, f"the Chebyshev table of layer {i}"))
     if speed is not None:
-        out.append(_array(f"{p}_speed_A_", speed.frequencies))
-        out.append(_array(f"{p}_speed_b_", speed.phases))
-        out.append(_array(f"{p}_speed_w_", speed.weights))
+        out.append(_array(f"{p}_speed_A_", speed.frequencies, "array 'speed.frequencies'"))
+        out.append(_array(f"{p}_speed_b_", speed.phases, "array 'speed.phases'"))
+        out.append(_array(f"{p}_speed_w_", speed.weights, "the speed weights (array 'speed.weights' times sqrt(2/m))"))
     out.append("\n")
     for m in sincos_sizes:
         out.append(_sincos_function(p, m))
@@ -340,7 +516,9 @@ const double {p}_goal[{P}_DIM] = {{{", ".join(_num(g) for g in goal)}}};
         table = ""
         if _c_table(L):
             t = L.table
-            table = f"{p}_l{i}_T_, {_num(t.lo[0])}, {_num(t.inv_width)}, {t.cells[0]}, "
+            where = f"the Chebyshev table of layer {i}"
+            table = (f"{p}_l{i}_T_, {_num(t.lo[0], where + ' (its lower end)')}, "
+                     f"{_num(t.inv_width, where + ' (its cells per unit length)')}, {int(t.cells[0])}, ")
         return (f"    {p}_forward_{_layer_tag(kind(L), _c_table(L))}({table}{p}_l{i}_A_, {p}_l{i}_b_, "
                 f"{p}_l{i}_W_, y, zb[{i}], e[{i}], M[{i}]);")
 
@@ -355,22 +533,21 @@ const double {p}_goal[{P}_DIM] = {{{", ".join(_num(g) for g in goal)}}};
         grad = f"    for (i = 0; i < {P}_DIM; ++i) u[i] = y[i] - {p}_latent_goal_[i];\n"
         value = "0.5 * sq"
     else:
-        eps2 = policy._eps2 if pot == "soft-l2" else 0.0
         grad = f"""\
     sq = {_num(eps2)};
     for (i = 0; i < {P}_DIM; ++i) {{
         u[i] = y[i] - {p}_latent_goal_[i];
         sq += u[i] * u[i];
     }}
-    if (!(sq > 0.0)) {{
-        for (i = 0; i < {P}_DIM; ++i) xdot[i] = 0.0;
-        return;
+    if (!(sq > 0.0) || !isfinite(sq)) {{ /* 0: at the latent goal; inf or NaN: overflow */
+        {p}_zero_(xdot);
+        return sq == 0.0 ? 0 : {P}_ERR_OVERFLOW;
     }}
     norm = sqrt(sq);
     for (i = 0; i < {P}_DIM; ++i) u[i] /= norm;
 """
         value = "sqrt(sq)" if pot == "l2" else f"sqrt(sq + {_num(eps2)})"
-    at_goal = _num(math.sqrt(policy._eps2)) if pot == "soft-l2" else "0.0"  # Φ(0)
+    at_goal = _num(math.sqrt(eps2)) if pot == "soft-l2" else "0.0"  # Phi(0)
 
     if speed is not None:
         ms = speed.phases.shape[0]
@@ -385,7 +562,7 @@ const double {p}_goal[{P}_DIM] = {{{", ".join(_num(g) for g in goal)}}};
         }}
         {p}_sincos_{ms}(th, sns, cs);
         for (j = 0; j < {ms}; ++j) acc += {p}_speed_w_[j] * cs[j];
-        alpha = exp(acc + {_num(speed.bias)});
+        alpha = exp(acc + {_num(speed.bias, "array 'speed.bias'")});
     }}
 """
     else:
@@ -404,6 +581,19 @@ const double {p}_goal[{P}_DIM] = {{{", ".join(_num(g) for g in goal)}}};
 """
 
     out.append(f"""\
+static int {p}_finite_(const double *v)
+{{
+    int i, ok = 1;
+    for (i = 0; i < {P}_DIM; ++i) ok &= isfinite(v[i]) != 0;
+    return ok;
+}}
+
+static void {p}_zero_(double *v)
+{{
+    int i;
+    for (i = 0; i < {P}_DIM; ++i) v[i] = 0.0;
+}}
+
 static int {p}_normalize_(const double *x, double *xn)
 {{
     int i, at_goal = 1;
@@ -414,23 +604,36 @@ static int {p}_normalize_(const double *x, double *xn)
     return at_goal;
 }}
 
-void {p}_velocity(const double *x, double *xdot)
+int {p}_velocity(const double *x, double *xdot)
 {{
     double xn[{P}_DIM], y[{P}_DIM], u[{P}_DIM];
     double zb[{P}_N_LAYERS][{P}_DIM], e[{P}_N_LAYERS][{P}_DIM], M[{P}_N_LAYERS][2 * {P}_DIM * {P}_DIM];
     double sq = 0.0, norm = 1.0, alpha = 1.0, coef;
     int i;
     (void)norm;
+    if (!{p}_finite_(x)) {{
+        {p}_zero_(xdot);
+        return {P}_ERR_NONFINITE;
+    }}
     if ({p}_normalize_(x, xn)) {{
-        for (i = 0; i < {P}_DIM; ++i) xdot[i] = 0.0;
-        return;
+        {p}_zero_(xdot);
+        return 0;
     }}
     for (i = 0; i < {P}_DIM; ++i) y[i] = xn[i];
 {fwd_calls}
+    if (!{p}_finite_(y)) {{
+        {p}_zero_(xdot);
+        return {P}_ERR_OVERFLOW;
+    }}
 {grad}{bwd_calls}
-{alpha}    coef = -{_num(k)} * alpha;
+{alpha}    coef = -{_num(k, "the speed factor")} * alpha;
     for (i = 0; i < {P}_DIM; ++i) xdot[i] = coef * u[i] / {p}_scale_[i];
 {clamp}    (void)sq;
+    if (!{p}_finite_(xdot)) {{
+        {p}_zero_(xdot);
+        return {P}_ERR_OVERFLOW;
+    }}
+    return 0;
 }}
 
 double {p}_potential(const double *x)
@@ -439,6 +642,7 @@ double {p}_potential(const double *x)
     double zb[{P}_N_LAYERS][{P}_DIM], e[{P}_N_LAYERS][{P}_DIM], M[{P}_N_LAYERS][2 * {P}_DIM * {P}_DIM];
     double sq = 0.0;
     int i;
+    if (!{p}_finite_(x)) return NAN;
     if ({p}_normalize_(x, xn)) return {at_goal};
     for (i = 0; i < {P}_DIM; ++i) y[i] = xn[i];
 {fwd_only}
@@ -449,55 +653,160 @@ double {p}_potential(const double *x)
     return {value};
 }}
 
-void {p}_step(double *x, double dt)
+int {p}_step(double *x, double dt)
 {{
-    double f[{P}_DIM];
-    int i;
-    {p}_velocity(x, f);
-    for (i = 0; i < {P}_DIM; ++i) x[i] += dt * f[i];
+    double f[{P}_DIM], t[{P}_DIM];
+    int i, rc;
+    if (!isfinite(dt)) return {P}_ERR_NONFINITE;
+    if ((rc = {p}_velocity(x, f)) != 0) return rc;
+    for (i = 0; i < {P}_DIM; ++i) t[i] = x[i] + dt * f[i];
+    if (!{p}_finite_(t)) return {P}_ERR_OVERFLOW;
+    for (i = 0; i < {P}_DIM; ++i) x[i] = t[i];
+    return 0;
 }}
 
-void {p}_step_rk4(double *x, double dt)
+int {p}_step_rk4(double *x, double dt)
 {{
     double k1[{P}_DIM], k2[{P}_DIM], k3[{P}_DIM], k4[{P}_DIM], t[{P}_DIM];
-    int i;
-    {p}_velocity(x, k1);
+    int i, rc;
+    if (!isfinite(dt)) return {P}_ERR_NONFINITE;
+    if ((rc = {p}_velocity(x, k1)) != 0) return rc;
     for (i = 0; i < {P}_DIM; ++i) t[i] = x[i] + 0.5 * dt * k1[i];
-    {p}_velocity(t, k2);
+    if ((rc = {p}_velocity(t, k2)) != 0) return rc == {P}_ERR_NONFINITE ? {P}_ERR_OVERFLOW : rc;
     for (i = 0; i < {P}_DIM; ++i) t[i] = x[i] + 0.5 * dt * k2[i];
-    {p}_velocity(t, k3);
+    if ((rc = {p}_velocity(t, k3)) != 0) return rc == {P}_ERR_NONFINITE ? {P}_ERR_OVERFLOW : rc;
     for (i = 0; i < {P}_DIM; ++i) t[i] = x[i] + dt * k3[i];
-    {p}_velocity(t, k4);
-    for (i = 0; i < {P}_DIM; ++i) x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+    if ((rc = {p}_velocity(t, k4)) != 0) return rc == {P}_ERR_NONFINITE ? {P}_ERR_OVERFLOW : rc;
+    for (i = 0; i < {P}_DIM; ++i) t[i] = x[i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+    if (!{p}_finite_(t)) return {P}_ERR_OVERFLOW;
+    for (i = 0; i < {P}_DIM; ++i) x[i] = t[i];
+    return 0;
 }}
 """)
     return header, "".join(out)
+
+
+def _check_name(name) -> None:
+    if not isinstance(name, str):
+        raise ConfigError(f"name must be a string (a C identifier), got {type(name).__name__}")
+    if len(name) > MAX_NAME_LENGTH:
+        raise ConfigError(f"name must be at most {MAX_NAME_LENGTH} characters, "
+                          f"got {len(name)}: {_shown(repr(name[:20]))}...")
+    if not _IDENT.match(name):
+        raise ConfigError(f"name must be a C identifier (ASCII letters, digits and _, not starting with a digit), "
+                          f"got {_shown(repr(name))}")
+    if name.startswith("_"):
+        raise ConfigError(f"name must not start with _ (C reserves such identifiers for the compiler "
+                          f"and its library), got {name!r}")
+    if name in C_KEYWORDS:
+        raise ConfigError(f"name must not be a C keyword, got {name!r}")
+
+
+def _write_both(files: list[tuple[Path, bytes]]) -> None:
+    """Write every file to a temporary one in its folder, then rename them all into place.
+
+    Each file is either the old one or the whole new one; and unless a rename
+    fails after the others succeeded (rare: the temporary files are already
+    written beside their targets), either every file is new or none is.
+    """
+    umask = os.umask(0)
+    os.umask(umask)
+    temps: list[str] = []
+    try:
+        for path, data in files:
+            fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+            temps.append(tmp)
+            with os.fdopen(fd, "wb") as f:
+                os.fchmod(f.fileno(), 0o666 & ~umask)  # what a plain open() would give
+                f.write(data)
+                f.flush()
+                os.fsync(f.fileno())
+        for (path, _), tmp in zip(files, list(temps)):
+            os.replace(tmp, path)
+            temps.remove(tmp)
+    finally:
+        for tmp in temps:
+            Path(tmp).unlink(missing_ok=True)
 
 
 def export_c(model: str | os.PathLike | RuntimePolicy, outdir: str | os.PathLike,
              name: str = "sdsef", source: str = "") -> list[Path]:
     """Write ``outdir/<name>_model.h`` and ``outdir/<name>_model.c``; returns their paths.
 
+    The C API and its error codes are in the module docstring (and the
+    header's comment): ``int <name>_velocity(const double *x, double *xdot)``
+    returns 0, ``<NAME>_ERR_NONFINITE`` (x not finite) or
+    ``<NAME>_ERR_OVERFLOW`` (f(x) not finite), with ``xdot`` zero on an error;
+    ``<name>_step`` / ``<name>_step_rk4`` return the same codes and leave x
+    unchanged on an error; ``<name>_potential`` is NaN for a non-finite x.
+
     Args:
         model: a ``.sdsef`` file or a :class:`~sdsef.runtime.RuntimePolicy`
             (whose goal, speed factor and speed limit are exported).
-        outdir: the folder to write to (created if missing). Each file is
-            written atomically: it is either the old one or the whole new one.
+        outdir: the folder to write to (created if missing). Both files are
+            generated first and written only if that succeeds; each is
+            written atomically (either the old one or the whole new one), and
+            both are renamed into place together.
         name: the C prefix of every exported symbol and of the file names
-            (``<name>_velocity``, ``<NAME>_DIM``); a C identifier.
+            (``<name>_velocity``, ``<NAME>_DIM``): a C identifier of at most
+            64 ASCII letters, digits and ``_``, not a C keyword and not
+            starting with ``_``.
         source: where the model came from, for the header comment (default:
-            the file name when ``model`` is a path).
+            the file name when ``model`` is a path). Any text: it is escaped
+            to printable ASCII that cannot end the comment, and cut at 200
+            characters (see :func:`comment_text`).
+
+    Raises:
+        ConfigError: a bad ``name``, ``source`` or ``outdir`` (a file, or a
+            folder that cannot be created or written), or a non-finite speed
+            factor or speed limit.
+        ModelFileError: the model cannot be read, or holds (or its tables or
+            derived values hold) values that are not finite.
     """
-    if not isinstance(name, str) or not _IDENT.match(name):
-        raise ValueError(f"name must be a C identifier (letters, digits, _), got {name!r}")
-    if isinstance(model, RuntimePolicy):
-        policy = model
-    else:
-        policy, source = load(model), source or Path(model).name
-    header, source_c = _generate(policy, name, source)
-    outdir = Path(outdir)
+    _check_name(name)
+    if source is None:
+        source = ""
+    elif isinstance(source, (bytes, os.PathLike)):
+        source = os.fsdecode(source)
+    if not isinstance(source, str):
+        raise ConfigError(f"source must be text, got {type(source).__name__}")
+    try:
+        outdir = Path(outdir)
+    except TypeError:
+        raise ConfigError(f"outdir must be a path, got {type(outdir).__name__}") from None
     h_path = outdir / f"{name}_model.h"
     c_path = outdir / f"{name}_model.c"
-    atomic_write_bytes(h_path, header.encode("utf-8"))
-    atomic_write_bytes(c_path, source_c.encode("utf-8"))
+    try:
+        outdir_is_file = outdir.exists() and not outdir.is_dir()
+        target_is_folder = [path for path in (h_path, c_path) if path.is_dir()]
+    except (OSError, ValueError) as e:  # e.g. a name too long, or a NUL in it
+        raise ConfigError(f"{_shown(outdir)}: cannot be used as the output folder ({_reason(e)})") from None
+    if outdir_is_file:
+        raise ConfigError(f"{_shown(outdir)}: is a file, not a folder")
+    if target_is_folder:
+        raise ConfigError(f"{_shown(target_is_folder[0])}: is a folder, not a file")
+
+    where = ""
+    if isinstance(model, RuntimePolicy):
+        policy = model
+    elif isinstance(model, (str, bytes, os.PathLike)):
+        model_path = os.fsdecode(model)
+        policy, source = load(model_path), source or Path(model_path).name
+        where = f"{_shown(model_path)}: "
+    else:
+        raise ConfigError(f"model must be a model file or a RuntimePolicy, got {type(model).__name__}")
+    try:
+        header, source_c = _generate(policy, name, source)
+    except SdsefError as e:
+        raise type(e)(f"{where}{e}") from None
+    files = [(h_path, header.encode("ascii")), (c_path, source_c.encode("ascii"))]
+
+    try:
+        outdir.mkdir(parents=True, exist_ok=True)
+    except (OSError, ValueError) as e:
+        raise ConfigError(f"{_shown(outdir)}: cannot create the output folder ({_reason(e)})") from None
+    try:
+        _write_both(files)
+    except OSError as e:
+        raise ConfigError(f"{_shown(outdir)}: cannot write the C files there ({_reason(e)})") from None
     return [h_path, c_path]

@@ -12,7 +12,8 @@ of them refuses is refused by all, with the same one-line
 
 Caps (a file that declares more is refused before anything is allocated for it):
 dimension ``n ≤ MAX_DIM``, layers ``K ≤ MAX_LAYERS``, features per layer
-``m ≤ MAX_FEATURES``, ``MAX_PARAMETERS`` numbers in all. Real models are far
+``m ≤ MAX_FEATURES``, ``MAX_PARAMETERS`` numbers in all, each within
+``±MAX_MAGNITUDE``. Real models are far
 inside them (LASA: n = 2, K = 10, m = 200, 12,000 numbers). This module needs
 numpy only.
 """
@@ -32,6 +33,7 @@ __all__ = [
     "MAX_LAYERS",
     "MAX_FEATURES",
     "MAX_PARAMETERS",
+    "MAX_MAGNITUDE",
     "MAX_RECORDED_SAMPLES",
     "LayerSpec",
     "SpeedSpec",
@@ -47,6 +49,9 @@ MAX_DIM = 64
 MAX_LAYERS = 256
 MAX_FEATURES = 4096
 MAX_PARAMETERS = 10**8
+#: Largest magnitude of any number in the arrays: a fitted model's are O(1)–O(10³) (data far
+#: from the origin, tiny units); beyond this, sums of features overflow before they mean anything.
+MAX_MAGNITUDE = 1e12
 #: Longest demonstration a model's ``data`` record may declare (the certificate's horizon scales with it).
 MAX_RECORDED_SAMPLES = 10**6
 
@@ -155,6 +160,8 @@ def _array(arrays: dict, name: str, shape: tuple[int, ...], where: str) -> np.nd
     a = np.asarray(a, dtype=np.float64)
     if not np.all(np.isfinite(a)):
         raise ModelFileError(f"{where}: array {name!r} holds non-finite values")
+    if np.abs(a).max(initial=0.0) > MAX_MAGNITUDE:
+        raise ModelFileError(f"{where}: array {name!r} holds values beyond ±{MAX_MAGNITUDE:g}")
     return a
 
 
@@ -186,6 +193,8 @@ def model_spec(header: dict, arrays: dict, where: str = "model") -> ModelSpec:
     if not isinstance(potential, str) or potential not in POTENTIALS:
         raise ModelFileError(f"{where}: unknown potential {_show(potential)}; this sdsef knows {', '.join(POTENTIALS)}")
     epsilon = _number(_field(model, "epsilon", "'model'", where), "epsilon", where)
+    if abs(epsilon) > MAX_MAGNITUDE:
+        raise ModelFileError(f"{where}: epsilon must be at most {MAX_MAGNITUDE:g}, got {epsilon:g}")
     if potential == "soft-l2" and not epsilon > 0:
         raise ModelFileError(f"{where}: the soft-l2 potential needs epsilon > 0, got {epsilon}")
     if epsilon < 0:
