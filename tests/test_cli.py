@@ -48,8 +48,10 @@ BAD_DATA = {
     "nan": (lambda d: _write_npy(d / "nan.npy", _with(_good_array(), (1, 7, 0), np.nan)), "nan.npy: demo 1: non-finite"),
     "inf": (lambda d: _write_npy(d / "inf.npy", _with(_good_array(), (0, 3, 1), np.inf)), "inf.npy: demo 0: non-finite"),
     "one point": (lambda d: _write_npy(d / "one.npy", _good_array(length=1)), "at least 3"),
-    "two points": (lambda d: _write_npz(d / "two.npz", positions=_ragged(_good_array(1)[0], _good_array(1)[0][-2:]), dt=0.01), "two.npz: demo 1: has 2 point(s)"),
-    "dimensions": (lambda d: _write_npz(d / "dims.npz", positions=_ragged(_good_array(1, 40, 2)[0], _good_array(1, 40, 3)[0]), dt=0.01), "dims.npz: demo 1: has dimension 3"),
+    "two points": (lambda d: _write_npz(d / "two.npz", positions_0=_good_array(1)[0], positions_1=_good_array(1)[0][-2:], dt=0.01), "two.npz: demo 1: has 2 point(s)"),
+    "dimensions": (lambda d: _write_npz(d / "dims.npz", positions_0=_good_array(1, 40, 2)[0], positions_1=_good_array(1, 40, 3)[0], dt=0.01), "dims.npz: demo 1: has dimension 3"),
+    "pickled ragged": (lambda d: _write_npz(d / "old.npz", positions=_ragged(_good_array(1)[0], _good_array(1)[0][:-5]), dt=0.01),
+                       "old.npz: 'positions' is a pickled object array; sdsef never unpickles"),
     "time not increasing": (
         lambda d: _write_npz(d / "t.npz", positions=_good_array(2, 40), time=_with(np.tile(np.linspace(0, 1, 40), (2, 1)), (1, 5), 0.0)),
         "t.npz: demo 1: time stamps not strictly increasing at sample",

@@ -146,11 +146,10 @@ def test_npz_round_trip_ragged_with_uniform_time(tmp_path: Path):
     trajs = [np.random.default_rng(i).normal(size=(20 + 5 * i, 2)) for i in range(3)]
     trajs = [t - t[-1] for t in trajs]  # one common goal
     times = [0.1 * np.arange(len(t)) + i for i, t in enumerate(trajs)]
-    ragged = np.empty(3, dtype=object)
-    ragged[:] = trajs
-    ragged_t = np.empty(3, dtype=object)
-    ragged_t[:] = times
-    np.savez(tmp_path / "r.npz", positions=ragged, time=ragged_t)
+    # One array per demo: positions_0, positions_1, ... and time_0, time_1, ...
+    arrays = {f"positions_{i}": p for i, p in enumerate(trajs)}
+    arrays.update({f"time_{i}": t for i, t in enumerate(times)})
+    np.savez(tmp_path / "r.npz", **arrays)
     demos = load_demos(tmp_path / "r.npz")
     _assert_same(demos, trajs)  # already uniform: no resampling
     assert demos.dt == pytest.approx(0.1)
@@ -284,17 +283,13 @@ def test_nan_in_csv_folder_names_the_csv_file(tmp_path: Path):
 
 
 def test_one_point_demo(tmp_path: Path):
-    ragged = np.empty(2, dtype=object)
-    ragged[:] = [np.zeros((5, 2)), np.zeros((1, 2))]
-    np.savez(tmp_path / "p.npz", positions=ragged)
+    np.savez(tmp_path / "p.npz", positions_0=_curves(1, 5, 2)[0], positions_1=np.zeros((1, 2)))
     with pytest.raises(DataError, match=r"p\.npz: demo 1: has 1 point\(s\); at least 3 are needed"):
         load_demos(tmp_path / "p.npz", dt=0.1)
 
 
 def test_mismatched_dims(tmp_path: Path):
-    ragged = np.empty(2, dtype=object)
-    ragged[:] = [np.zeros((5, 2)), np.zeros((5, 3))]
-    np.savez(tmp_path / "m.npz", positions=ragged)
+    np.savez(tmp_path / "m.npz", positions_0=_curves(1, 5, 2)[0], positions_1=_curves(1, 5, 3)[0])
     with pytest.raises(DataError, match=r"m\.npz: demo 1: has dimension 3 but demo 0 has 2"):
         load_demos(tmp_path / "m.npz", dt=0.1)
 

@@ -36,11 +36,9 @@ def _expected(t: np.ndarray, pose: np.ndarray, step: float) -> np.ndarray:
 
 def test_npz_time_stamped_poses_of_different_lengths_with_columns(tmp_path):
     demos_raw = [_pose_demo(n, seed) for seed, n in enumerate((300, 260, 340))]
-    positions = np.empty(3, dtype=object)
-    positions[:] = [pose for _, pose in demos_raw]
-    times = np.empty(3, dtype=object)
-    times[:] = [t for t, _ in demos_raw]
-    np.savez(tmp_path / "arm.npz", positions=positions, time=times)
+    arrays = {f"positions_{i}": pose for i, (_, pose) in enumerate(demos_raw)}
+    arrays.update({f"time_{i}": t for i, (t, _) in enumerate(demos_raw)})
+    np.savez(tmp_path / "arm.npz", **arrays)
     demos = load_demos(tmp_path / "arm.npz", columns="0:3", dt=0.01)
     assert demos.n_dim == 3 and demos.dt == 0.01
     assert len(set(demos.lengths)) == 3

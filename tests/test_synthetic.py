@@ -77,12 +77,6 @@ def _uneven_time(demo: np.ndarray, dt: float, rng) -> tuple[np.ndarray, np.ndarr
     return np.column_stack([np.interp(stamps, t, axis) for axis in demo.T]), stamps
 
 
-def _ragged(items) -> np.ndarray:
-    out = np.empty(len(items), dtype=object)
-    out[:] = list(items)
-    return out
-
-
 def _relative_velocity_error(policy, task, paths) -> float:
     """mean ‖f̂(x) − f(x)‖ / mean ‖f(x)‖ over the samples of ``paths`` (the goal samples left out)."""
     x = jnp.asarray(np.concatenate([p[:-1] for p in paths]), jnp.float32)
@@ -113,10 +107,11 @@ def test_cli_fit_with_defaults_recovers_the_known_field(tmp_path, capsys, n_dim,
     if timed:
         rng = np.random.default_rng(0)
         pairs = [_uneven_time(d, demos.dt, rng) for d in demos.trajectories]
-        np.savez(path, positions=_ragged([p for p, _ in pairs]), time=_ragged([t for _, t in pairs]))
+        np.savez(path, **{f"positions_{i}": p for i, (p, _) in enumerate(pairs)},
+                 **{f"time_{i}": t for i, (_, t) in enumerate(pairs)})
         dt_args = ["--dt", str(demos.dt)]  # resample onto the task's step
     else:
-        np.savez(path, positions=_ragged(demos.trajectories), dt=demos.dt)
+        np.savez(path, **{f"positions_{i}": p for i, p in enumerate(demos.trajectories)}, dt=demos.dt)
         dt_args = []
     model, report = tmp_path / "m.sdsef", tmp_path / "r.json"
     assert main(["fit", str(path), "--out", str(model), *dt_args, "-q"]) == 0

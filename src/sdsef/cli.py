@@ -36,7 +36,9 @@ Learn globally stable motion policies from a few demonstrations
   sdsef bench lasa --out runs/lasa            fit and score all 30 LASA shapes
 
 DATA is lasa:NAME or a file: .npy [demos, T, n] (needs --dt), .npz with
-`positions` (and optional `time`), a .csv file or a folder of .csv files.
+`positions` [demos, T, n] or positions_0, positions_1, ... (and optional `time`
+or time_0, ...), a .csv file or a folder of .csv files. Files are never
+unpickled; sizes are capped (README, "Security").
 """
 
 
@@ -44,29 +46,35 @@ DATA is lasa:NAME or a file: .npy [demos, T, n] (needs --dt), .npz with
 
 
 def _add_data_options(p: argparse.ArgumentParser) -> None:
+    from sdsef.data.files import MAX_SAMPLES
+
     p.add_argument("--dt", type=float, help="time step in seconds (needed for .npy files)")
     p.add_argument("--columns", help="position columns to use, e.g. 0:3 or 0,1,2")
+    p.add_argument("--max-samples", type=int, metavar="N",
+                   help=f"most samples a demo may have, as read or resampled (default {MAX_SAMPLES:,})")
 
 
-def _load_data(spec: str, dt: float | None, columns: str | None):
+def _load_data(spec: str, dt: float | None, columns: str | None, max_samples: int | None = None):
     from sdsef.data import load_demos
+    from sdsef.data.files import MAX_SAMPLES
 
-    return load_demos(spec, dt=dt, columns=columns)
+    return load_demos(spec, dt=dt, columns=columns, max_samples=MAX_SAMPLES if max_samples is None else max_samples)
 
 
-def _data_spec(model_path: str, data: str | None, dt: float | None, columns: str | None):
-    """``(spec, dt, columns)``: the data named on the command line, else the data the model was fitted on."""
+def _data_spec(args):
+    """``(spec, dt, columns, max_samples)``: the DATA on the command line, else the data the model was fitted on."""
     from sdsef.io import read_info
     from sdsef.modelspec import source_record
 
-    if data is not None:
-        return data, dt, columns
-    source = source_record(read_info(model_path), model_path)
+    if args.data is not None:
+        return args.data, args.dt, args.columns, args.max_samples
+    source = source_record(read_info(args.model), args.model)
     if source is None:
-        raise SdsefError(f"{model_path}: the model does not record its data; pass DATA")
+        raise SdsefError(f"{args.model}: the model does not record its data; pass DATA")
     # The same reader as for any data file (no pickles, bounded sizes): a
-    # recorded path is as untrusted as the model that names it.
-    return source["spec"], source["dt"], source["columns"]
+    # recorded path is as untrusted as the model that names it, and only a
+    # --max-samples given here raises the cap.
+    return source["spec"], source["dt"], source["columns"], args.max_samples
 
 
 # Files written by this run (path -> what it holds), named in the message if it is interrupted.
@@ -131,7 +139,7 @@ def cmd_fit(args) -> int:
     if args.checkpoint:
         check_output(args.checkpoint, [*inputs, args.out], what="--checkpoint")
     config = _fit_config(args)
-    demos = _load_data(args.data, args.dt, args.columns)
+    demos = _load_data(args.data, args.dt, args.columns, args.max_samples)
     source = {"spec": _spec_for_record(args.data), "dt": args.dt, "columns": args.columns}
     result = _fit_and_save(demos, config, args.out, source, checkpoint=args.checkpoint)
     print(
@@ -165,7 +173,7 @@ def cmd_check(args) -> int:
         raise SdsefError(f"--starts must be >= 1 and --far >= 0, got {args.starts} and {args.far}")
     policy = load(args.model)
     region = None if args.data else DataRegion.from_header(read_info(args.model), args.model)
-    spec = None if region is not None else _data_spec(args.model, args.data, args.dt, args.columns)
+    spec = None if region is not None else _data_spec(args)
     if args.json:
         check_output(args.json, [args.model, *(data_inputs(spec[0]) if spec else [])], what="--json")
     if region is None:  # a file written without its data region: read the data
@@ -202,7 +210,7 @@ def cmd_evaluate(args) -> int:
     from sdsef.io import load
     from sdsef.modelfile import atomic_write_bytes
 
-    spec = _data_spec(args.model, args.data, args.dt, args.columns)
+    spec = _data_spec(args)
     if args.json:
         check_output(args.json, [args.model, *data_inputs(spec[0])], what="--json")
     policy = load(args.model)
@@ -220,7 +228,7 @@ def cmd_plot(args) -> int:
     from sdsef.io import load
     from sdsef.plot import plot_policy
 
-    spec = _data_spec(args.model, args.data, args.dt, args.columns)
+    spec = _data_spec(args)
     check_output(args.out, [args.model, *data_inputs(spec[0])], what="--out")
     policy = load(args.model)
     demos = _load_data(*spec)

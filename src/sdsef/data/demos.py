@@ -38,12 +38,22 @@ class Normalizer:
         """The map that sends the bounding box of ``points`` ``[N, n]`` to [-0.5, 0.5]^n."""
         points = np.asarray(points, dtype=np.float64)
         lo, hi = points.min(axis=0), points.max(axis=0)
-        span = hi - lo
-        # A constant axis (a planar motion recorded in 3-D, say) has no range to
-        # scale; leave its scale at 1 rather than divide by zero.
-        span = np.where(span > 0.0, span, 1.0)
-        scale = 1.0 / span
-        offset = -lo * scale - 0.5
+        with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+            span = hi - lo
+            # A constant axis (a planar motion recorded in 3-D, say) has no range to
+            # scale; leave its scale at 1 rather than divide by zero.
+            span = np.where(span > 0.0, span, 1.0)
+            scale = 1.0 / span
+            offset = -lo * scale - 0.5
+        # A range too wide (hi - lo overflows) or too narrow (1 / span
+        # overflows) for float64 would give a scale of 0 or inf: refuse it.
+        bad = np.flatnonzero(~(np.isfinite(scale) & (scale > 0.0) & np.isfinite(offset)))
+        if bad.size:
+            k = int(bad[0])
+            raise DataError(
+                f"axis {k} of the data runs from {lo[k]:g} to {hi[k]:g}, a range sdsef "
+                "cannot normalise in float64; rescale the data (change its units)"
+            )
         return cls(scale=scale, offset=offset)
 
     @classmethod
@@ -115,6 +125,8 @@ class Demonstrations:
             if bad.any():
                 row = int(np.argwhere(bad)[0][0])
                 raise DataError(f"{where}demo {i}: non-finite value (NaN or inf) at sample {row}")
+            if np.all(t == t[0]):
+                raise DataError(f"{where}demo {i} does not move (all {t.shape[0]} samples equal)")
 
     @property
     def n_demos(self) -> int:

@@ -13,17 +13,29 @@ Formats
     time stamps, so ``dt`` must be passed.
 
 ``.npz``
-    ``positions``
-        ``[demos, T, n]``, or an object array (a list) of ``[T_i, n]`` arrays
-        when the lengths differ.
-    ``time`` (optional)
-        time stamps in seconds: ``[demos, T]``, a single ``[T]`` row shared by
-        all demonstrations, or an object array of ``[T_i]`` arrays.
-    ``dt`` (optional)
-        a scalar time step, for files without ``time``.
+    Either all demonstrations of one length:
 
-    Object arrays can only be stored pickled, and unpickling runs code from the
-    file: load only ``.npz`` files you trust.
+    ``positions``
+        ``[demos, T, n]``;
+    ``time`` (optional)
+        time stamps in seconds: ``[demos, T]``, or a single ``[T]`` row shared
+        by all demonstrations;
+
+    or one array per demonstration, when the lengths differ (demo ``i`` is
+    key index ``i``; the indices run 0, 1, ..., N-1 without gaps):
+
+    ``positions_0``, ``positions_1``, ...
+        ``[T_i, n]`` each;
+    ``time_0``, ``time_1``, ... (optional)
+        ``[T_i]`` each;
+
+    and in either layout
+
+    ``dt`` (optional)
+        a scalar time step, for files without time stamps.
+
+    The two layouts cannot be mixed. Other arrays in the file are never read.
+    For example ``np.savez("demos.npz", positions_0=a, positions_1=b, dt=0.01)``.
 
 CSV (comma-separated; header row optional; blank lines and lines starting with ``#`` skipped)
     a. one demonstration per file: pass the file itself, or a folder whose
@@ -43,6 +55,23 @@ CSV (comma-separated; header row optional; blank lines and lines starting with `
         0,0.01,0.9,1.8
         ...
 
+Untrusted files
+---------------
+Data files are read as data only: nothing in them is ever unpickled (an
+unpickled object can run code). A ``.npy`` array or ``.npz`` member holding
+Python objects, such as a ragged list of demonstrations saved as an object
+array, is refused without being read; save such demonstrations as
+``positions_0, positions_1, ...`` instead. Each array's ``.npy`` header is
+checked before any of its data is read: only integer and real dtypes are
+accepted, and the arrays read from one file may take at most
+:data:`MAX_ARRAY_BYTES` as float64; only stored and deflated ``.npz`` members are
+read, and a member's size must agree with its header. A ``.csv`` file (or a
+folder's ``.csv`` files together) may hold at most :data:`MAX_CSV_BYTES`, with
+lines of at most 1 MiB. A demonstration may have at most ``max_samples``
+samples (:data:`MAX_SAMPLES` unless passed), as read or after resampling; the
+count is checked before any resampled array is made, and the resampled
+demonstrations together may take at most :data:`MAX_ARRAY_BYTES`.
+
 Time step
 ---------
 Demonstrations must share one uniform time step. Without time stamps it is
@@ -59,7 +88,8 @@ The policy's goal is the mean of the demonstrations' end points. Files whose
 demonstrations end farther apart than 5 % of the data's largest range from that
 mean are refused (naming the demonstration, :func:`sdsef.data.demos.check_common_goal`),
 rather than bent towards a goal nobody demonstrated; a smaller spread is
-blended away at fit time (:func:`sdsef.data.demos.blend_onto_goal`).
+blended away at fit time (:func:`sdsef.data.demos.blend_onto_goal`). A
+demonstration that never moves (all its samples equal) is refused.
 
 Columns
 -------
@@ -72,9 +102,13 @@ an ``[x, y, z, qw, qx, qy, qz]`` pose array.
 from __future__ import annotations
 
 import csv
+import io
+import math
 import os
+import re
 import zipfile
-from collections.abc import Sequence
+from array import array
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -84,13 +118,44 @@ from sdsef.data.demos import Demonstrations, check_common_goal
 from sdsef.data.lasa import load_lasa
 from sdsef.errors import DataError
 
-__all__ = ["Columns", "load_csv", "load_demos", "load_npy", "load_npz"]
+__all__ = [
+    "Columns",
+    "MAX_ARRAY_BYTES",
+    "MAX_CSV_BYTES",
+    "MAX_SAMPLES",
+    "load_csv",
+    "load_demos",
+    "load_npy",
+    "load_npz",
+]
 
 Columns = slice | Sequence[int] | str | None
 
+#: Most bytes the arrays read from one ``.npy`` / ``.npz`` file may take as
+#: float64 (checked on each array's header, before its data is read); also the
+#: most the resampled demonstrations of one data set may take.
+MAX_ARRAY_BYTES = 1 << 30
+#: Largest ``.csv`` file (or folder of ``.csv`` files, all together) read.
+MAX_CSV_BYTES = 512 << 20
+#: Default ``max_samples``: the most samples one demonstration may have, as
+#: read or after resampling.
+MAX_SAMPLES = 1_000_000
+
 _NPY_MAGIC = b"\x93NUMPY"
+# numpy's own limit on a .npy header (numpy.lib.format reads no longer ones by default).
+_MAX_HEADER_BYTES = 10_000
+# Bytes a .npz member may hold beyond its .npy header and array data.
+_MEMBER_SLACK = 4096
+# Array data is read in chunks of this many bytes.
+_READ_CHUNK = 1 << 20
+_MAX_CSV_LINE = 1 << 20  # characters
 _DEMO_NAMES = ("demo", "demo_id")
 _TIME_NAMES = ("t", "time")
+_RAGGED_KEY = re.compile(r"(positions|time)_([0-9]+)")
+_RAGGED_HINT = (
+    "Save ragged demos as positions_0, positions_1, ... (and time_0, ...): see README 'Security'"
+)
+_MORE_SAMPLES = "pass max_samples=... / --max-samples to allow more"
 # Time stamps whose steps agree to this relative tolerance count as uniform.
 # Loose enough for stamps printed with a few decimals or large epoch offsets,
 # tight enough that real jitter gets resampled.
@@ -122,12 +187,154 @@ def _existing_file(path: str | os.PathLike, kind: str) -> Path:
 
 
 def _one_line(exc: BaseException) -> str:
-    return " ".join(str(exc).split())
+    text = " ".join(str(exc).split())
+    return text or type(exc).__name__
 
 
-def _check_numeric(arr: np.ndarray, where: str) -> None:
-    if arr.dtype.kind not in "iuf":
-        raise DataError(f"{where} holds {arr.dtype} values, not real numbers")
+def _check_max_samples(max_samples: object) -> int:
+    if (
+        isinstance(max_samples, bool)
+        or not isinstance(max_samples, (int, np.integer))
+        or max_samples <= 0
+    ):
+        raise DataError(f"max_samples must be a positive integer, got {max_samples!r}")
+    return int(max_samples)
+
+
+# ---------------------------------------------------------------- .npy, never pickled
+
+
+def _read_exact(f, n: int) -> bytes:
+    """Up to ``n`` bytes of ``f``, fewer only at its end."""
+    parts, left = [], n
+    while left > 0:
+        chunk = f.read(left)
+        if not chunk:
+            break
+        parts.append(chunk)
+        left -= len(chunk)
+    return b"".join(parts)
+
+
+def _read_npy_header(f) -> tuple[tuple[int, ...], bool, np.dtype, int]:
+    """``(shape, fortran_order, dtype, header length)`` of the .npy stream ``f``.
+
+    Reads the header only, and no more of it than :data:`_MAX_HEADER_BYTES`
+    (numpy's own reader would first read whatever length the file declares).
+    Raises ValueError for a malformed header.
+    """
+    prefix = _read_exact(f, len(_NPY_MAGIC) + 2)
+    if len(prefix) < len(_NPY_MAGIC) + 2 or not prefix.startswith(_NPY_MAGIC):
+        raise ValueError("no .npy header")
+    version = (prefix[-2], prefix[-1])
+    if version == (1, 0):
+        read_header, size_len = np.lib.format.read_array_header_1_0, 2
+    elif version == (2, 0):
+        read_header, size_len = np.lib.format.read_array_header_2_0, 4
+    else:
+        raise ValueError(f".npy format version {version[0]}.{version[1]} is not supported")
+    size = _read_exact(f, size_len)
+    header_len = int.from_bytes(size, "little")
+    if len(size) < size_len:
+        raise ValueError("truncated .npy header")
+    if header_len > _MAX_HEADER_BYTES:
+        raise ValueError(f".npy header of {header_len} bytes, more than {_MAX_HEADER_BYTES}")
+    text = _read_exact(f, header_len)
+    if len(text) < header_len:
+        raise ValueError("truncated .npy header")
+    buf = io.BytesIO(prefix + size + text)
+    np.lib.format.read_magic(buf)
+    shape, fortran_order, dtype = read_header(buf)
+    return shape, bool(fortran_order), dtype, buf.tell()
+
+
+class _Budget:
+    """The bytes (as float64) that the arrays read from one file may still take."""
+
+    def __init__(self) -> None:
+        self.used = 0
+
+    def take(self, need: int, shape: tuple[int, ...], where: str) -> None:
+        limit = MAX_ARRAY_BYTES
+        if need > limit:
+            raise DataError(
+                f"{where}: an array of shape {shape} needs {need} bytes as float64, "
+                f"more than the limit of {limit} bytes (MAX_ARRAY_BYTES)"
+            )
+        if self.used + need > limit:
+            raise DataError(
+                f"{where}: with the arrays read before it the file needs {self.used + need} bytes "
+                f"as float64, more than the limit of {limit} bytes (MAX_ARRAY_BYTES)"
+            )
+        self.used += need
+
+
+def _read_array(
+    f,
+    total: int,
+    where: str,
+    invalid,
+    budget: _Budget,
+    pickle_hint: str,
+    member: bool,
+) -> np.ndarray:
+    """The numeric array in the .npy stream ``f`` of ``total`` bytes.
+
+    The header is checked (dtype, shape, size against ``total`` and the
+    budget) before any data is read; the data is read as bytes into a numeric
+    array, so nothing is ever unpickled. ``where`` prefixes content problems,
+    ``invalid(detail)`` makes the message for a malformed stream. A ``member``
+    of a zip must end (give or take :data:`_MEMBER_SLACK`) where its array does,
+    and is read to its end so that zipfile checks its CRC.
+    """
+    try:
+        shape, fortran_order, dtype, header_len = _read_npy_header(f)
+    except Exception as exc:  # any malformed header
+        raise DataError(invalid(_one_line(exc))) from None
+    if dtype.hasobject:
+        raise DataError(
+            f"{where} is a pickled object array; sdsef never unpickles (it can run code). {pickle_hint}"
+        )
+    if dtype.kind not in "iuf" or dtype.fields is not None or dtype.subdtype is not None:
+        raise DataError(f"{where} holds {dtype} values, not real numbers")
+    if any(d < 0 for d in shape):
+        raise DataError(invalid(f"its header declares the shape {shape}"))
+    count = math.prod(shape)  # Python ints: no overflow
+    nbytes = count * dtype.itemsize
+    budget.take(count * max(dtype.itemsize, 8), shape, where)
+    available = total - header_len
+    if nbytes > available:
+        raise DataError(
+            invalid(
+                f"truncated: its header declares {nbytes} bytes of array data, "
+                f"{max(available, 0)} follow"
+            )
+        )
+    if member and available - nbytes > _MEMBER_SLACK:
+        raise DataError(
+            f"{where}: the zip member declares {total} bytes, "
+            f"but its .npy header and array take {header_len + nbytes}"
+        )
+    try:
+        flat = np.empty(count, dtype=dtype)
+        raw = memoryview(flat.view(np.uint8))
+        done = 0
+        while done < nbytes:
+            got = f.readinto(raw[done : done + _READ_CHUNK])
+            if not got:
+                raise ValueError(f"truncated: {done} of {nbytes} bytes of array data")
+            done += got
+        if member:
+            f.read(_MEMBER_SLACK + 1)  # to the end, where zipfile checks the CRC
+    except Exception as exc:  # read, decompression and CRC errors alike
+        raise DataError(invalid(_one_line(exc))) from None
+    if fortran_order:
+        return flat.reshape(shape[::-1]).transpose()
+    return flat.reshape(shape)
+
+
+def _as_float(arr: np.ndarray) -> np.ndarray:
+    return np.asarray(arr, dtype=np.float64)
 
 
 # ------------------------------------------------------------------------- columns
@@ -184,7 +391,7 @@ def _check_dt(dt: object, where: str) -> float:
     return value
 
 
-def _check_positions(demo: _RawDemo, n_dim: int | None) -> None:
+def _check_positions(demo: _RawDemo, n_dim: int | None, max_samples: int) -> None:
     """Checks that Demonstrations also makes, repeated so that the message names
     the file each demonstration came from (in a folder of CSVs, say)."""
     pos = demo.positions
@@ -192,6 +399,10 @@ def _check_positions(demo: _RawDemo, n_dim: int | None) -> None:
         raise DataError(f"{demo.label}: expected an array [T, n], got shape {pos.shape}")
     if pos.shape[0] < 3:
         raise DataError(f"{demo.label}: has {pos.shape[0]} point(s); at least 3 are needed")
+    if pos.shape[0] > max_samples:
+        raise DataError(
+            f"{demo.label}: has {pos.shape[0]} samples (limit {max_samples}; {_MORE_SAMPLES})"
+        )
     if n_dim is not None and pos.shape[1] != n_dim:
         raise DataError(f"{demo.label}: has dimension {pos.shape[1]} but demo 0 has {n_dim}")
     bad = ~np.isfinite(pos)
@@ -200,6 +411,8 @@ def _check_positions(demo: _RawDemo, n_dim: int | None) -> None:
         raise DataError(
             f"{demo.label}: non-finite value (NaN or inf) at sample {row}, column {col}"
         )
+    if np.all(pos == pos[0]):
+        raise DataError(f"{demo.label} does not move (all {pos.shape[0]} samples equal)")
 
 
 def _check_time(demo: _RawDemo) -> None:
@@ -212,7 +425,9 @@ def _check_time(demo: _RawDemo) -> None:
     bad = np.flatnonzero(~np.isfinite(t))
     if bad.size:
         raise DataError(f"{demo.label}: non-finite time stamp at sample {bad[0]}")
-    steps = np.diff(t)
+    with np.errstate(over="ignore"):
+        steps = np.diff(t)
+        span = t[-1] - t[0]
     bad = np.flatnonzero(steps <= 0)
     if bad.size:
         k = int(bad[0]) + 1
@@ -220,21 +435,34 @@ def _check_time(demo: _RawDemo) -> None:
             f"{demo.label}: time stamps not strictly increasing at sample {k} "
             f"(t={t[k]:g} after t={t[k - 1]:g})"
         )
+    bad = np.flatnonzero(~np.isfinite(steps))
+    if bad.size or not np.isfinite(span):
+        k = int(bad[0]) + 1 if bad.size else len(t) - 1
+        raise DataError(
+            f"{demo.label}: time stamps too far apart at sample {k} (t={t[k]:g}, first t={t[0]:g})"
+        )
 
 
-def _resample(positions: np.ndarray, time: np.ndarray, step: float) -> np.ndarray:
-    """``positions`` on the uniform grid ``time[-1] - k * step`` within ``[time[0], time[-1]]``."""
-    span = time[-1] - time[0]
+def _resample_count(span: float, step: float) -> int | None:
+    """Samples on the grid of ``step`` over ``span``; None where too many to count."""
     # The tiny slack keeps the grid from losing its first point to rounding
     # when the span is an exact multiple of the step.
-    count = int(np.floor(span / step * (1 + 1e-9))) + 1
+    ratio = span / step * (1 + 1e-9)
+    return math.floor(ratio) + 1 if math.isfinite(ratio) else None
+
+
+def _resample(positions: np.ndarray, time: np.ndarray, step: float, count: int) -> np.ndarray:
+    """``positions`` on the uniform grid ``time[-1] - k * step``, ``k < count``, within ``[time[0], time[-1]]``."""
     grid = time[-1] - step * np.arange(count - 1, -1, -1)
     grid[0] = max(grid[0], time[0])
-    return np.column_stack([np.interp(grid, time, column) for column in positions.T])
+    out = np.empty((count, positions.shape[1]))
+    for k, column in enumerate(positions.T):
+        out[:, k] = np.interp(grid, time, column)
+    return out
 
 
 def _uniform_step(
-    demos: list[_RawDemo], name: str, dt: float | None
+    demos: list[_RawDemo], name: str, dt: float | None, max_samples: int
 ) -> tuple[list[np.ndarray], float]:
     """The demonstrations' positions at one uniform time step, and that step."""
     timed = [d.time is not None for d in demos]
@@ -253,34 +481,60 @@ def _uniform_step(
     else:
         step = float(np.median(np.concatenate([np.diff(d.time) for d in demos])))
     out = []
+    resampled_bytes = 0
     for d in demos:
         steps = np.diff(d.time)
         if np.allclose(steps, step, rtol=_UNIFORM_RTOL, atol=0.0):
             out.append(d.positions)
-        else:
-            out.append(_resample(d.positions, d.time, step))
+            continue
+        # Counted before anything is allocated: a gap in the time stamps of a
+        # tiny file could otherwise ask for any number of samples.
+        span = float(d.time[-1] - d.time[0])
+        count = _resample_count(span, step)
+        over = f"resampling at step {step:g} s over {span:g} s would make"
+        if count is None or count > max_samples:
+            shown = "over 1e308" if count is None else str(count)
+            raise DataError(
+                f"{d.label}: {over} {shown} samples (limit {max_samples}; {_MORE_SAMPLES})"
+            )
+        resampled_bytes += count * d.positions.shape[1] * 8
+        if resampled_bytes > MAX_ARRAY_BYTES:
+            raise DataError(
+                f"{d.label}: {over} {count} samples, bringing the resampled demos to "
+                f"{resampled_bytes} bytes, more than the limit of {MAX_ARRAY_BYTES} bytes (MAX_ARRAY_BYTES)"
+            )
+        out.append(_resample(d.positions, d.time, step, count))
     return out, step
 
 
 def _assemble(
     name: str,
-    demos: list[_RawDemo],
+    demos: Iterable[_RawDemo],
     dt: float | None,
     columns: Columns,
     file_dt: float | None = None,
+    max_samples: int = MAX_SAMPLES,
 ) -> Demonstrations:
-    """Columns, checks, time step -> Demonstrations. ``dt`` wins over ``file_dt``."""
-    if not demos:
+    """Columns, checks, time step -> Demonstrations. ``dt`` wins over ``file_dt``.
+
+    ``demos`` may be an iterator: each demonstration is checked as it comes, so
+    a bad one stops the reading of those after it.
+    """
+    if isinstance(demos, list) and not demos:
         raise DataError(f"{name} holds no demonstrations")
     step = _check_dt(dt, name) if dt is not None else file_dt
+    checked: list[_RawDemo] = []
     n_dim = None
     for d in demos:
         if d.positions.ndim == 2 and columns is not None:
             d.positions = d.positions[:, _column_indices(columns, d.positions.shape[1], d.label)]
-        _check_positions(d, n_dim)
+        _check_positions(d, n_dim, max_samples)
         n_dim = d.positions.shape[1] if n_dim is None else n_dim
-    trajectories, step = _uniform_step(demos, name, step)
-    check_common_goal(trajectories, [d.label for d in demos])
+        checked.append(d)
+    if not checked:
+        raise DataError(f"{name} holds no demonstrations")
+    trajectories, step = _uniform_step(checked, name, step, max_samples)
+    check_common_goal(trajectories, [d.label for d in checked])
     return Demonstrations(tuple(trajectories), dt=step, name=name)
 
 
@@ -292,19 +546,28 @@ def _read_npy(path: Path) -> np.ndarray:
     with path.open("rb") as f:
         if f.read(len(_NPY_MAGIC)) != _NPY_MAGIC:
             raise DataError(invalid)
-    try:
-        # No pickles: a .npy of demonstrations is plain numbers.
-        arr = np.load(path, allow_pickle=False)
-    except (ValueError, OSError, EOFError) as exc:
-        raise DataError(f"{invalid} ({_one_line(exc)})") from None
-    _check_numeric(arr, path.name)
-    return arr
+        f.seek(0)
+        return _read_array(
+            f,
+            total=os.fstat(f.fileno()).st_size,
+            where=path.name,
+            invalid=lambda detail: f"{invalid} ({detail})",
+            budget=_Budget(),
+            pickle_hint="Save demos as a numeric array [demos, T, n], or ragged ones in a .npz "
+            "as positions_0, positions_1, ...: see README 'Security'",
+            member=False,
+        )
 
 
 def load_npy(
-    path: str | os.PathLike, dt: float | None = None, columns: Columns = None
+    path: str | os.PathLike,
+    dt: float | None = None,
+    columns: Columns = None,
+    *,
+    max_samples: int = MAX_SAMPLES,
 ) -> Demonstrations:
     """Demonstrations from a ``.npy`` array ``[demos, T, n]``; ``dt`` is required."""
+    max_samples = _check_max_samples(max_samples)
     path = _existing_file(path, ".npy")
     arr = _read_npy(path)
     if arr.ndim != 3:
@@ -312,85 +575,199 @@ def load_npy(
             f"{path.name}: expected an array [demos, T, n], got shape {arr.shape} "
             "(save one demonstration as [1, T, n])"
         )
-    demos = [_RawDemo(f"{path.name}: demo {i}", d.astype(np.float64)) for i, d in enumerate(arr)]
-    return _assemble(path.name, demos, dt, columns)
+    demos = [_RawDemo(f"{path.name}: demo {i}", _as_float(d)) for i, d in enumerate(arr)]
+    return _assemble(path.name, demos, dt, columns, max_samples=max_samples)
 
 
 # ----------------------------------------------------------------------------- npz
 
 
-def _per_demo(arr: np.ndarray, what: str, where: str, item_ndim: int) -> list[np.ndarray]:
-    """Split ``arr`` into one float array per demonstration.
+class _Npz:
+    """The arrays of a ``.npz`` file, each read only when asked for, never unpickled."""
 
-    ``arr`` is either numeric with one more axis than an item, or a 1-D object
-    array of items (the only way to store ragged demonstrations).
-    """
-    if arr.dtype == object and arr.ndim == 1:
-        items = []
-        for i, item in enumerate(arr):
-            try:
-                items.append(np.asarray(item, dtype=np.float64))
-            except (TypeError, ValueError):
-                raise DataError(f"{where}: demo {i}: {what} are not numbers") from None
-        return items
-    if arr.dtype == object:
-        # np.array([a, b], dtype=object) of equal-shaped a, b is an object
-        # array of numbers with the full shape, not a list of arrays.
+    def __init__(self, path: Path) -> None:
+        self.name = path.name
+        invalid = f"{path.name} is not a valid .npz file"
+        # Checked first so that a stray file is never handed to zipfile.
+        if not zipfile.is_zipfile(path):
+            raise DataError(invalid)
         try:
-            arr = arr.astype(np.float64)
-        except (TypeError, ValueError):
-            raise DataError(f"{where}: {what} are not numbers") from None
-    _check_numeric(arr, f"{where}: {what}")
-    if arr.ndim != item_ndim + 1:
-        shape = "[demos, T, n]" if item_ndim == 2 else "[demos, T]"
+            self._zip = zipfile.ZipFile(path)
+            infos = self._zip.infolist()
+        except Exception as exc:  # any malformed zip
+            raise DataError(f"{invalid} ({_one_line(exc)})") from None
+        self.members: dict[str, zipfile.ZipInfo] = {}
+        self._repeated: set[str] = set()
+        for info in infos:
+            if info.is_dir():
+                continue
+            # Keys as numpy names them: the member name without its ".npy".
+            name = info.filename
+            key = name[: -len(".npy")] if name.endswith(".npy") else name
+            if key in self.members:
+                self._repeated.add(key)
+            self.members[key] = info
+        self._budget = _Budget()
+
+    def __enter__(self) -> "_Npz":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._zip.close()
+
+    def listing(self) -> str:
+        keys = sorted(self.members)
+        # Member names are the file's: keep odd characters from breaking the line.
+        shown = ", ".join(k if k.isprintable() else repr(k) for k in keys[:10]) or "none"
+        return shown if len(keys) <= 10 else f"{shown}, ... ({len(keys)} in all)"
+
+    def read(self, key: str) -> np.ndarray:
+        where = f"{self.name}: '{key}'"
+        info = self.members[key]
+        if key in self._repeated:
+            raise DataError(f"{self.name} holds more than one '{key}' array")
+        if info.flag_bits & 0x1:
+            raise DataError(f"{where} is encrypted")
+        if info.compress_type not in (zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED):
+            # numpy writes stored (savez) or deflated (savez_compressed) members;
+            # zipfile decompresses other methods without bounding the output.
+            raise DataError(
+                f"{where} uses zip compression method {info.compress_type}; "
+                "only stored and deflated members are read"
+            )
+
+        def invalid(detail: str) -> str:
+            return f"{self.name} is not a valid .npz file ('{key}': {detail})"
+
+        try:
+            with self._zip.open(info) as f:
+                return _read_array(
+                    f,
+                    total=info.file_size,
+                    where=where,
+                    invalid=invalid,
+                    budget=self._budget,
+                    pickle_hint=_RAGGED_HINT,
+                    member=True,
+                )
+        except DataError:
+            raise
+        except Exception as exc:  # opening the member: bad local header and the like
+            raise DataError(invalid(_one_line(exc))) from None
+
+
+def _first(keys: dict[int, str]) -> str:
+    """The key of the lowest index (long indices, stored negative, last)."""
+    return keys[min(keys, key=lambda i: (i < 0, abs(i)))]
+
+
+def _ragged_keys(npz: _Npz) -> tuple[dict[int, str], dict[int, str]]:
+    """``positions_<i>`` and ``time_<i>`` keys by demo index ``i``."""
+    found: dict[str, dict[int, str]] = {"positions": {}, "time": {}}
+    for key in npz.members:
+        m = _RAGGED_KEY.fullmatch(key)
+        if m is None:
+            continue
+        kind, digits = m.groups()
+        if digits != "0" and digits.startswith("0"):
+            raise DataError(
+                f"{npz.name}: '{key}': number the demos {kind}_0, {kind}_1, ... without leading zeros"
+            )
+        # A long index is past any contiguous run; -1 - k keeps such keys distinct.
+        index = int(digits) if len(digits) <= 12 else -1 - len(found[kind])
+        found[kind][index] = key
+    return found["positions"], found["time"]
+
+
+def _npz_regular(npz: _Npz, time_keys: dict[int, str]) -> list[_RawDemo]:
+    name = npz.name
+    if time_keys:
+        first = time_keys[min(time_keys)]
         raise DataError(
-            f"{where}: expected {what} {shape} or a list of demonstrations, got shape {arr.shape}"
+            f"{name} holds '{first}' with 'positions': time stamps for positions [demos, T, n] "
+            "are 'time' [demos, T] or [T]"
         )
-    return list(arr.astype(np.float64))
+    positions = npz.read("positions")
+    if positions.ndim != 3:
+        raise DataError(
+            f"{name}: expected positions [demos, T, n] (or positions_0, positions_1, ... "
+            f"for demos of different lengths), got shape {positions.shape}"
+        )
+    n_demos = positions.shape[0]
+    times: list[np.ndarray | None] = [None] * n_demos
+    if "time" in npz.members:
+        raw = npz.read("time")
+        if raw.ndim == 1:
+            # One row of stamps shared by all demonstrations.
+            times = [_as_float(raw)] * n_demos
+        elif raw.ndim == 2:
+            if raw.shape[0] != n_demos:
+                raise DataError(f"{name}: 'time' has {raw.shape[0]} rows for {n_demos} demonstrations")
+            times = list(_as_float(raw))
+        else:
+            raise DataError(f"{name}: expected time [demos, T] or [T], got shape {raw.shape}")
+    return [
+        _RawDemo(f"{name}: demo {i}", _as_float(p), t) for i, (p, t) in enumerate(zip(positions, times))
+    ]
 
 
-def _read_npz(path: Path) -> dict[str, np.ndarray]:
-    invalid = f"{path.name} is not a valid .npz file"
-    # Checked first so that a stray file is never handed to the unpickler.
-    if not zipfile.is_zipfile(path):
-        raise DataError(invalid)
-    try:
-        with np.load(path, allow_pickle=True) as z:
-            return {key: z[key] for key in z.files}
-    except Exception as exc:  # zip, format and unpickling errors alike mean a bad file
-        raise DataError(f"{invalid} ({_one_line(exc)})") from None
-
-
-def _npz_times(raw: np.ndarray, n_demos: int, where: str) -> list[np.ndarray]:
-    if raw.dtype != object and raw.ndim == 1:
-        # One row of stamps shared by all demonstrations.
-        return [raw.astype(np.float64)] * n_demos
-    times = _per_demo(raw, "time stamps", where, item_ndim=1)
-    if len(times) != n_demos:
-        raise DataError(f"{where}: 'time' has {len(times)} rows for {n_demos} demonstrations")
-    return times
+def _npz_ragged(npz: _Npz, pos_keys: dict[int, str], time_keys: dict[int, str]) -> list[_RawDemo]:
+    name = npz.name
+    if "time" in npz.members:
+        raise DataError(
+            f"{name} holds 'time' with '{_first(pos_keys)}': "
+            "give ragged demos their time stamps as time_0, time_1, ..."
+        )
+    n_demos = len(pos_keys)
+    missing = next((i for i in range(n_demos) if i not in pos_keys), None)
+    if missing is not None:
+        raise DataError(
+            f"{name} has no 'positions_{missing}' (its {n_demos} positions_<i> arrays must be "
+            f"numbered 0 to {n_demos - 1})"
+        )
+    stray = {i: key for i, key in time_keys.items() if i not in pos_keys}
+    if stray:
+        raise DataError(f"{name}: '{_first(stray)}' has no matching positions array")
+    demos = []
+    for i in range(n_demos):
+        positions = _as_float(npz.read(pos_keys[i]))
+        time = _as_float(npz.read(time_keys[i])) if i in time_keys else None
+        demos.append(_RawDemo(f"{name}: demo {i}", positions, time))
+    return demos
 
 
 def load_npz(
-    path: str | os.PathLike, dt: float | None = None, columns: Columns = None
+    path: str | os.PathLike,
+    dt: float | None = None,
+    columns: Columns = None,
+    *,
+    max_samples: int = MAX_SAMPLES,
 ) -> Demonstrations:
-    """Demonstrations from a ``.npz`` with ``positions`` and optional ``time``, ``dt``."""
+    """Demonstrations from a ``.npz``: ``positions`` [demos, T, n] and optional
+    ``time``, or ``positions_0, positions_1, ...`` and optional ``time_0, ...``;
+    optional ``dt`` (see module doc). Other arrays are never read."""
+    max_samples = _check_max_samples(max_samples)
     path = _existing_file(path, ".npz")
-    arrays = _read_npz(path)
-    if "positions" not in arrays:
-        keys = ", ".join(sorted(arrays)) or "none"
-        raise DataError(f"{path.name} has no 'positions' array (its arrays: {keys})")
-    positions = _per_demo(arrays["positions"], "positions", path.name, item_ndim=2)
-    times = (
-        _npz_times(arrays["time"], len(positions), path.name)
-        if "time" in arrays
-        else [None] * len(positions)
-    )
-    file_dt = _check_dt(arrays["dt"], f"{path.name}: 'dt'") if "dt" in arrays else None
-    demos = [
-        _RawDemo(f"{path.name}: demo {i}", p, t) for i, (p, t) in enumerate(zip(positions, times))
-    ]
-    return _assemble(path.name, demos, dt, columns, file_dt=file_dt)
+    with _Npz(path) as npz:
+        pos_keys, time_keys = _ragged_keys(npz)
+        if "positions" in npz.members:
+            if pos_keys:
+                raise DataError(
+                    f"{path.name} holds both 'positions' and '{_first(pos_keys)}': "
+                    "use positions [demos, T, n] or positions_0, positions_1, ..., not both"
+                )
+            demos = _npz_regular(npz, time_keys)
+        elif pos_keys:
+            demos = _npz_ragged(npz, pos_keys, time_keys)
+        else:
+            raise DataError(f"{path.name} has no 'positions' array (its arrays: {npz.listing()})")
+        file_dt = None
+        if "dt" in npz.members:
+            raw_dt = npz.read("dt")
+            if raw_dt.size != 1:
+                raise DataError(f"{path.name}: 'dt' must be one number, got shape {raw_dt.shape}")
+            file_dt = _check_dt(raw_dt, f"{path.name}: 'dt'")
+    return _assemble(path.name, demos, dt, columns, file_dt=file_dt, max_samples=max_samples)
 
 
 # ----------------------------------------------------------------------------- csv
@@ -404,23 +781,18 @@ def _is_number(cell: str) -> bool:
     return True
 
 
-def _read_csv_rows(path: Path, label: str) -> list[tuple[int, list[str]]]:
-    """Non-blank, non-comment rows as ``(line number, stripped cells)``."""
-    kept = []
-    try:
-        with path.open(newline="", encoding="utf-8-sig") as f:
-            reader = csv.reader(f)
-            for row in reader:
-                cells = [c.strip() for c in row]
-                if not any(cells) or cells[0].startswith("#"):
-                    continue
-                # The line the row ended on: the one a user looks for.
-                kept.append((reader.line_num, cells))
-    except (UnicodeDecodeError, csv.Error) as exc:
-        raise DataError(f"{label} is not a valid .csv file ({_one_line(exc)})") from None
-    if not kept:
-        raise DataError(f"{label} is empty")
-    return kept
+def _csv_lines(f, label: str) -> Iterator[str]:
+    """The lines of ``f``, refusing any longer than :data:`_MAX_CSV_LINE` characters
+    before it is split into cells."""
+    number = 0
+    while True:
+        line = f.readline(_MAX_CSV_LINE + 1)
+        if not line:
+            return
+        number += 1
+        if len(line) > _MAX_CSV_LINE:
+            raise DataError(f"{label}: line {number} is longer than {_MAX_CSV_LINE} characters")
+        yield line
 
 
 def _column_roles(header: list[str] | None, where: str) -> tuple[int | None, int | None]:
@@ -439,70 +811,126 @@ def _column_roles(header: list[str] | None, where: str) -> tuple[int | None, int
     return find(_DEMO_NAMES, "demo id"), find(_TIME_NAMES, "time")
 
 
-def _parse_csv(path: Path, label: str) -> list[tuple[np.ndarray, np.ndarray | None]]:
-    """One CSV file -> ``(positions, time or None)`` per demonstration in it."""
-    rows = _read_csv_rows(path, label)
-    header = None
-    if not all(_is_number(c) for c in rows[0][1]):
-        header = rows[0][1]
-        rows = rows[1:]
-        if not rows:
-            raise DataError(f"{label} has a header but no data rows")
-    width = len(header) if header is not None else len(rows[0][1])
-    demo_col, time_col = _column_roles(header, label)
-    value_cols = [j for j in range(width) if j != demo_col]
+def _parse_csv(path: Path, label: str) -> Iterator[tuple[np.ndarray, np.ndarray | None]]:
+    """One CSV file -> ``(positions, time or None)`` per demonstration in it.
 
-    keys, values = [], []
-    for line, cells in rows:
-        if len(cells) != width:
-            raise DataError(f"{label}: line {line} has {len(cells)} values, expected {width}")
-        row = []
-        for j in value_cols:
-            try:
-                row.append(float(cells[j]))
-            except ValueError:
-                raise DataError(
-                    f"{label}: line {line}, column {j + 1}: {cells[j]!r} is not a number"
-                ) from None
-        values.append(row)
-        if demo_col is not None:
-            # Ids compare as numbers where they are numbers, so "1" and "1.0" agree.
-            cell = cells[demo_col]
-            keys.append(float(cell) if _is_number(cell) else cell)
-
-    table = np.asarray(values, dtype=np.float64).reshape(len(values), len(value_cols))
+    The whole file is parsed on the first ``next``; values are kept as packed
+    doubles (8 bytes each) and demo ids as one integer per row.
+    """
+    header: list[str] | None = None
+    width = demo_col = time_col = None
+    value_cols: list[int] | None = None
+    values = array("d")
+    ids = array("q")
+    id_index: dict[object, int] = {}
+    n_rows = 0
+    try:
+        with path.open(newline="", encoding="utf-8-sig") as f:
+            reader = csv.reader(_csv_lines(f, label))
+            for row in reader:
+                cells = [c.strip() for c in row]
+                if not any(cells) or cells[0].startswith("#"):
+                    continue
+                # The line the row ended on: the one a user looks for.
+                line = reader.line_num
+                if width is None:
+                    width = len(cells)
+                    if not all(_is_number(c) for c in cells):
+                        header = cells
+                        continue
+                if value_cols is None:  # the first data row
+                    demo_col, time_col = _column_roles(header, label)
+                    value_cols = [j for j in range(width) if j != demo_col]
+                if len(cells) != width:
+                    raise DataError(f"{label}: line {line} has {len(cells)} values, expected {width}")
+                for j in value_cols:
+                    try:
+                        values.append(float(cells[j]))
+                    except ValueError:
+                        raise DataError(
+                            f"{label}: line {line}, column {j + 1}: {cells[j]!r} is not a number"
+                        ) from None
+                if demo_col is not None:
+                    # Ids compare as numbers where they are numbers, so "1" and "1.0" agree.
+                    cell = cells[demo_col]
+                    key: object = float(cell) if _is_number(cell) else cell
+                    if key != key:  # NaN: one id, not one per row
+                        key = "nan"
+                    ids.append(id_index.setdefault(key, len(id_index)))
+                n_rows += 1
+    except (UnicodeDecodeError, csv.Error) as exc:
+        raise DataError(f"{label} is not a valid .csv file ({_one_line(exc)})") from None
+    if width is None:
+        raise DataError(f"{label} is empty")
+    if n_rows == 0:
+        raise DataError(f"{label} has a header but no data rows")
     t_at = value_cols.index(time_col) if time_col is not None else None
     pos_at = [k for k in range(len(value_cols)) if k != t_at]
+    if not pos_at:
+        only = ", ".join(repr(h) for h in header)
+        raise DataError(f"{label} has no position columns (only {only})")
 
-    groups = [np.arange(len(values))]
+    table = np.frombuffer(values, dtype=np.float64).reshape(n_rows, len(value_cols))
+    del values  # the table holds the buffer
+    bounds = np.array([0, n_rows])
     if demo_col is not None:
-        order = list(dict.fromkeys(keys))  # ids in order of first appearance
-        keys_arr = np.asarray([order.index(k) for k in keys])
-        groups = [np.flatnonzero(keys_arr == g) for g in range(len(order))]
-    return [
-        (table[g][:, pos_at], table[g, t_at] if t_at is not None else None) for g in groups
-    ]
+        keys = np.frombuffer(ids, dtype=np.int64)
+        if np.any(keys[1:] < keys[:-1]):
+            # Rows of a demo apart: gather them, keeping their order.
+            order = np.argsort(keys, kind="stable")
+            table, keys = table[order], keys[order]
+        bounds = np.concatenate([[0], np.flatnonzero(np.diff(keys)) + 1, [n_rows]])
+    for start, stop in zip(bounds[:-1], bounds[1:]):
+        rows = table[start:stop]
+        if t_at is None:
+            yield rows, None
+        else:
+            yield rows[:, pos_at], rows[:, t_at].copy()
 
 
-def load_csv(
-    path: str | os.PathLike, dt: float | None = None, columns: Columns = None
-) -> Demonstrations:
-    """Demonstrations from one CSV file, or from a folder of CSV files (see module doc)."""
-    path = Path(path)
+def _csv_files(path: Path) -> tuple[list[Path], str]:
+    """The CSV files that ``path`` names, and the label prefix of their demos."""
     if path.is_dir():
         files = sorted(p for p in path.iterdir() if p.is_file() and p.suffix.lower() == ".csv")
         if not files:
             raise DataError(f"{path.name} has no .csv files")
-        prefix = f"{path.name}/"
-    else:
-        files = [_existing_file(path, ".csv")]
-        prefix = ""
+        total = sum(p.stat().st_size for p in files)
+        if total > MAX_CSV_BYTES:
+            raise DataError(
+                f"{path.name}: its .csv files hold {total} bytes, more than the limit of "
+                f"{MAX_CSV_BYTES} bytes (MAX_CSV_BYTES)"
+            )
+        return files, f"{path.name}/"
+    path = _existing_file(path, ".csv")
+    size = path.stat().st_size
+    if size > MAX_CSV_BYTES:
+        raise DataError(
+            f"{path.name} holds {size} bytes, more than the limit of {MAX_CSV_BYTES} bytes "
+            "for a .csv file (MAX_CSV_BYTES)"
+        )
+    return [path], ""
 
-    demos: list[_RawDemo] = []
-    for file in files:
-        for pos, t in _parse_csv(file, f"{prefix}{file.name}"):
-            demos.append(_RawDemo(f"{prefix}{file.name}: demo {len(demos)}", pos, t))
-    return _assemble(path.name, demos, dt, columns)
+
+def load_csv(
+    path: str | os.PathLike,
+    dt: float | None = None,
+    columns: Columns = None,
+    *,
+    max_samples: int = MAX_SAMPLES,
+) -> Demonstrations:
+    """Demonstrations from one CSV file, or from a folder of CSV files (see module doc)."""
+    max_samples = _check_max_samples(max_samples)
+    path = Path(path)
+    files, prefix = _csv_files(path)
+
+    def demos() -> Iterator[_RawDemo]:
+        index = 0
+        for file in files:
+            for pos, t in _parse_csv(file, f"{prefix}{file.name}"):
+                yield _RawDemo(f"{prefix}{file.name}: demo {index}", pos, t)
+                index += 1
+
+    return _assemble(path.name, demos(), dt, columns, max_samples=max_samples)
 
 
 # ------------------------------------------------------------------------ dispatch
@@ -511,15 +939,22 @@ _LOADERS = {".npy": load_npy, ".npz": load_npz, ".csv": load_csv}
 
 
 def load_demos(
-    spec: str | os.PathLike, dt: float | None = None, columns: Columns = None
+    spec: str | os.PathLike,
+    dt: float | None = None,
+    columns: Columns = None,
+    *,
+    max_samples: int = MAX_SAMPLES,
 ) -> Demonstrations:
     """Load demonstrations from ``spec``.
 
     ``spec`` is ``"lasa:NAME"`` (a LASA handwriting shape, preprocessed as in
     the paper), a ``.npy``, ``.npz`` or ``.csv`` file, or a folder of ``.csv``
     files (formats in this module's docstring). ``dt`` is the time step for
-    files without time stamps; ``columns`` selects position coordinates.
+    files without time stamps; ``columns`` selects position coordinates;
+    ``max_samples`` is the most samples a demonstration may have, as read or
+    after resampling. Files are read as data only, never unpickled.
     """
+    max_samples = _check_max_samples(max_samples)
     text = os.fspath(spec)
     if isinstance(text, bytes):
         text = os.fsdecode(text)
@@ -531,14 +966,14 @@ def load_demos(
 
     path = Path(text)
     if path.is_dir():
-        return load_csv(path, dt=dt, columns=columns)
+        return load_csv(path, dt=dt, columns=columns, max_samples=max_samples)
     loader = _LOADERS.get(path.suffix.lower())
     if loader is None:
         expected = "expected lasa:NAME, a .npy, .npz or .csv file, or a folder of .csv files"
         if not path.exists():
             raise DataError(f"{text}: not found ({expected})")
         raise DataError(f"cannot read {path.name}: {expected}")
-    return loader(path, dt=dt, columns=columns)
+    return loader(path, dt=dt, columns=columns, max_samples=max_samples)
 
 
 def _select(demos: Demonstrations, columns: Columns) -> Demonstrations:
