@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from sdsef.data import Demonstrations, Normalizer, load_demos
-from sdsef.data import files
+from sdsef.data import files, safe_npy
 from sdsef.data.files import MAX_ARRAY_BYTES, MAX_CSV_BYTES, MAX_SAMPLES, load_csv, load_npy, load_npz
 from sdsef.errors import DataError
 
@@ -208,7 +208,7 @@ def test_declared_shape_under_the_cap_but_beyond_the_file(tmp_path: Path):
 
 
 def test_small_types_count_at_float64_size(tmp_path: Path, monkeypatch):
-    monkeypatch.setattr(files, "MAX_ARRAY_BYTES", 1000)
+    monkeypatch.setattr(safe_npy, "MAX_ARRAY_BYTES", 1000)
     np.save(tmp_path / "i.npy", np.ones((1, 100, 2), dtype=np.int8))  # 200 bytes, 1600 as float64
     _refused(tmp_path / "i.npy", r"needs 1600 bytes as float64, more than the limit of 1000 bytes", dt=0.1)
 
@@ -301,7 +301,7 @@ def test_zip_member_size_disagreeing_with_its_header(tmp_path: Path):
 def test_total_of_all_members_is_capped(tmp_path: Path, monkeypatch):
     arr = _curves(1, 50, 2)[0]  # 800 bytes each
     np.savez(tmp_path / "r.npz", **{f"positions_{i}": arr for i in range(3)}, dt=0.1)
-    monkeypatch.setattr(files, "MAX_ARRAY_BYTES", 2000)
+    monkeypatch.setattr(safe_npy, "MAX_ARRAY_BYTES", 2000)
     _refused(tmp_path / "r.npz", r"^r\.npz: 'positions_2': with the arrays read before it the file needs 2400 bytes")
 
 

@@ -473,7 +473,7 @@ class RuntimePolicy:
         return self._replace(_max_speed=None if max_speed is None else _positive_finite(max_speed, "max_speed"))
 
     def __setattr__(self, name, value):
-        raise AttributeError(f"RuntimePolicy is immutable; use with_goal / with_speed / with_max_speed")
+        raise AttributeError("RuntimePolicy is immutable; use with_goal / with_speed / with_max_speed")
 
     def __repr__(self) -> str:
         extra = f", speed_factor={self._k:g}" if self._k != 1.0 else ""

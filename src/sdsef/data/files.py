@@ -102,11 +102,9 @@ an ``[x, y, z, qw, qx, qy, qz]`` pose array.
 from __future__ import annotations
 
 import csv
-import io
 import math
 import os
 import re
-import zipfile
 from array import array
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
@@ -116,6 +114,7 @@ import numpy as np
 
 from sdsef.data.demos import Demonstrations, check_common_goal
 from sdsef.data.lasa import load_lasa
+from sdsef.data.safe_npy import MAX_ARRAY_BYTES, NpzArchive, one_line, read_npy
 from sdsef.errors import DataError
 
 __all__ = [
@@ -131,23 +130,12 @@ __all__ = [
 
 Columns = slice | Sequence[int] | str | None
 
-#: Most bytes the arrays read from one ``.npy`` / ``.npz`` file may take as
-#: float64 (checked on each array's header, before its data is read); also the
-#: most the resampled demonstrations of one data set may take.
-MAX_ARRAY_BYTES = 1 << 30
 #: Largest ``.csv`` file (or folder of ``.csv`` files, all together) read.
 MAX_CSV_BYTES = 512 << 20
 #: Default ``max_samples``: the most samples one demonstration may have, as
 #: read or after resampling.
 MAX_SAMPLES = 1_000_000
 
-_NPY_MAGIC = b"\x93NUMPY"
-# numpy's own limit on a .npy header (numpy.lib.format reads no longer ones by default).
-_MAX_HEADER_BYTES = 10_000
-# Bytes a .npz member may hold beyond its .npy header and array data.
-_MEMBER_SLACK = 4096
-# Array data is read in chunks of this many bytes.
-_READ_CHUNK = 1 << 20
 _MAX_CSV_LINE = 1 << 20  # characters
 _DEMO_NAMES = ("demo", "demo_id")
 _TIME_NAMES = ("t", "time")
@@ -186,11 +174,6 @@ def _existing_file(path: str | os.PathLike, kind: str) -> Path:
     return path
 
 
-def _one_line(exc: BaseException) -> str:
-    text = " ".join(str(exc).split())
-    return text or type(exc).__name__
-
-
 def _check_max_samples(max_samples: object) -> int:
     if (
         isinstance(max_samples, bool)
@@ -199,138 +182,6 @@ def _check_max_samples(max_samples: object) -> int:
     ):
         raise DataError(f"max_samples must be a positive integer, got {max_samples!r}")
     return int(max_samples)
-
-
-# ---------------------------------------------------------------- .npy, never pickled
-
-
-def _read_exact(f, n: int) -> bytes:
-    """Up to ``n`` bytes of ``f``, fewer only at its end."""
-    parts, left = [], n
-    while left > 0:
-        chunk = f.read(left)
-        if not chunk:
-            break
-        parts.append(chunk)
-        left -= len(chunk)
-    return b"".join(parts)
-
-
-def _read_npy_header(f) -> tuple[tuple[int, ...], bool, np.dtype, int]:
-    """``(shape, fortran_order, dtype, header length)`` of the .npy stream ``f``.
-
-    Reads the header only, and no more of it than :data:`_MAX_HEADER_BYTES`
-    (numpy's own reader would first read whatever length the file declares).
-    Raises ValueError for a malformed header.
-    """
-    prefix = _read_exact(f, len(_NPY_MAGIC) + 2)
-    if len(prefix) < len(_NPY_MAGIC) + 2 or not prefix.startswith(_NPY_MAGIC):
-        raise ValueError("no .npy header")
-    version = (prefix[-2], prefix[-1])
-    if version == (1, 0):
-        read_header, size_len = np.lib.format.read_array_header_1_0, 2
-    elif version == (2, 0):
-        read_header, size_len = np.lib.format.read_array_header_2_0, 4
-    else:
-        raise ValueError(f".npy format version {version[0]}.{version[1]} is not supported")
-    size = _read_exact(f, size_len)
-    header_len = int.from_bytes(size, "little")
-    if len(size) < size_len:
-        raise ValueError("truncated .npy header")
-    if header_len > _MAX_HEADER_BYTES:
-        raise ValueError(f".npy header of {header_len} bytes, more than {_MAX_HEADER_BYTES}")
-    text = _read_exact(f, header_len)
-    if len(text) < header_len:
-        raise ValueError("truncated .npy header")
-    buf = io.BytesIO(prefix + size + text)
-    np.lib.format.read_magic(buf)
-    shape, fortran_order, dtype = read_header(buf)
-    return shape, bool(fortran_order), dtype, buf.tell()
-
-
-class _Budget:
-    """The bytes (as float64) that the arrays read from one file may still take."""
-
-    def __init__(self) -> None:
-        self.used = 0
-
-    def take(self, need: int, shape: tuple[int, ...], where: str) -> None:
-        limit = MAX_ARRAY_BYTES
-        if need > limit:
-            raise DataError(
-                f"{where}: an array of shape {shape} needs {need} bytes as float64, "
-                f"more than the limit of {limit} bytes (MAX_ARRAY_BYTES)"
-            )
-        if self.used + need > limit:
-            raise DataError(
-                f"{where}: with the arrays read before it the file needs {self.used + need} bytes "
-                f"as float64, more than the limit of {limit} bytes (MAX_ARRAY_BYTES)"
-            )
-        self.used += need
-
-
-def _read_array(
-    f,
-    total: int,
-    where: str,
-    invalid,
-    budget: _Budget,
-    pickle_hint: str,
-    member: bool,
-) -> np.ndarray:
-    """The numeric array in the .npy stream ``f`` of ``total`` bytes.
-
-    The header is checked (dtype, shape, size against ``total`` and the
-    budget) before any data is read; the data is read as bytes into a numeric
-    array, so nothing is ever unpickled. ``where`` prefixes content problems,
-    ``invalid(detail)`` makes the message for a malformed stream. A ``member``
-    of a zip must end (give or take :data:`_MEMBER_SLACK`) where its array does,
-    and is read to its end so that zipfile checks its CRC.
-    """
-    try:
-        shape, fortran_order, dtype, header_len = _read_npy_header(f)
-    except Exception as exc:  # any malformed header
-        raise DataError(invalid(_one_line(exc))) from None
-    if dtype.hasobject:
-        raise DataError(
-            f"{where} is a pickled object array; sdsef never unpickles (it can run code). {pickle_hint}"
-        )
-    if dtype.kind not in "iuf" or dtype.fields is not None or dtype.subdtype is not None:
-        raise DataError(f"{where} holds {dtype} values, not real numbers")
-    if any(d < 0 for d in shape):
-        raise DataError(invalid(f"its header declares the shape {shape}"))
-    count = math.prod(shape)  # Python ints: no overflow
-    nbytes = count * dtype.itemsize
-    budget.take(count * max(dtype.itemsize, 8), shape, where)
-    available = total - header_len
-    if nbytes > available:
-        raise DataError(
-            invalid(
-                f"truncated: its header declares {nbytes} bytes of array data, "
-                f"{max(available, 0)} follow"
-            )
-        )
-    if member and available - nbytes > _MEMBER_SLACK:
-        raise DataError(
-            f"{where}: the zip member declares {total} bytes, "
-            f"but its .npy header and array take {header_len + nbytes}"
-        )
-    try:
-        flat = np.empty(count, dtype=dtype)
-        raw = memoryview(flat.view(np.uint8))
-        done = 0
-        while done < nbytes:
-            got = f.readinto(raw[done : done + _READ_CHUNK])
-            if not got:
-                raise ValueError(f"truncated: {done} of {nbytes} bytes of array data")
-            done += got
-        if member:
-            f.read(_MEMBER_SLACK + 1)  # to the end, where zipfile checks the CRC
-    except Exception as exc:  # read, decompression and CRC errors alike
-        raise DataError(invalid(_one_line(exc))) from None
-    if fortran_order:
-        return flat.reshape(shape[::-1]).transpose()
-    return flat.reshape(shape)
 
 
 def _as_float(arr: np.ndarray) -> np.ndarray:
@@ -541,24 +392,6 @@ def _assemble(
 # ----------------------------------------------------------------------------- npy
 
 
-def _read_npy(path: Path) -> np.ndarray:
-    invalid = f"{path.name} is not a valid .npy file"
-    with path.open("rb") as f:
-        if f.read(len(_NPY_MAGIC)) != _NPY_MAGIC:
-            raise DataError(invalid)
-        f.seek(0)
-        return _read_array(
-            f,
-            total=os.fstat(f.fileno()).st_size,
-            where=path.name,
-            invalid=lambda detail: f"{invalid} ({detail})",
-            budget=_Budget(),
-            pickle_hint="Save demos as a numeric array [demos, T, n], or ragged ones in a .npz "
-            "as positions_0, positions_1, ...: see README 'Security'",
-            member=False,
-        )
-
-
 def load_npy(
     path: str | os.PathLike,
     dt: float | None = None,
@@ -569,7 +402,8 @@ def load_npy(
     """Demonstrations from a ``.npy`` array ``[demos, T, n]``; ``dt`` is required."""
     max_samples = _check_max_samples(max_samples)
     path = _existing_file(path, ".npy")
-    arr = _read_npy(path)
+    arr = read_npy(path, pickle_hint="Save demos as a numeric array [demos, T, n], or ragged ones in a .npz "
+                   "as positions_0, positions_1, ...: see README 'Security'")
     if arr.ndim != 3:
         raise DataError(
             f"{path.name}: expected an array [demos, T, n], got shape {arr.shape} "
@@ -582,86 +416,12 @@ def load_npy(
 # ----------------------------------------------------------------------------- npz
 
 
-class _Npz:
-    """The arrays of a ``.npz`` file, each read only when asked for, never unpickled."""
-
-    def __init__(self, path: Path) -> None:
-        self.name = path.name
-        invalid = f"{path.name} is not a valid .npz file"
-        # Checked first so that a stray file is never handed to zipfile.
-        if not zipfile.is_zipfile(path):
-            raise DataError(invalid)
-        try:
-            self._zip = zipfile.ZipFile(path)
-            infos = self._zip.infolist()
-        except Exception as exc:  # any malformed zip
-            raise DataError(f"{invalid} ({_one_line(exc)})") from None
-        self.members: dict[str, zipfile.ZipInfo] = {}
-        self._repeated: set[str] = set()
-        for info in infos:
-            if info.is_dir():
-                continue
-            # Keys as numpy names them: the member name without its ".npy".
-            name = info.filename
-            key = name[: -len(".npy")] if name.endswith(".npy") else name
-            if key in self.members:
-                self._repeated.add(key)
-            self.members[key] = info
-        self._budget = _Budget()
-
-    def __enter__(self) -> "_Npz":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self._zip.close()
-
-    def listing(self) -> str:
-        keys = sorted(self.members)
-        # Member names are the file's: keep odd characters from breaking the line.
-        shown = ", ".join(k if k.isprintable() else repr(k) for k in keys[:10]) or "none"
-        return shown if len(keys) <= 10 else f"{shown}, ... ({len(keys)} in all)"
-
-    def read(self, key: str) -> np.ndarray:
-        where = f"{self.name}: '{key}'"
-        info = self.members[key]
-        if key in self._repeated:
-            raise DataError(f"{self.name} holds more than one '{key}' array")
-        if info.flag_bits & 0x1:
-            raise DataError(f"{where} is encrypted")
-        if info.compress_type not in (zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED):
-            # numpy writes stored (savez) or deflated (savez_compressed) members;
-            # zipfile decompresses other methods without bounding the output.
-            raise DataError(
-                f"{where} uses zip compression method {info.compress_type}; "
-                "only stored and deflated members are read"
-            )
-
-        def invalid(detail: str) -> str:
-            return f"{self.name} is not a valid .npz file ('{key}': {detail})"
-
-        try:
-            with self._zip.open(info) as f:
-                return _read_array(
-                    f,
-                    total=info.file_size,
-                    where=where,
-                    invalid=invalid,
-                    budget=self._budget,
-                    pickle_hint=_RAGGED_HINT,
-                    member=True,
-                )
-        except DataError:
-            raise
-        except Exception as exc:  # opening the member: bad local header and the like
-            raise DataError(invalid(_one_line(exc))) from None
-
-
 def _first(keys: dict[int, str]) -> str:
     """The key of the lowest index (long indices, stored negative, last)."""
     return keys[min(keys, key=lambda i: (i < 0, abs(i)))]
 
 
-def _ragged_keys(npz: _Npz) -> tuple[dict[int, str], dict[int, str]]:
+def _ragged_keys(npz: NpzArchive) -> tuple[dict[int, str], dict[int, str]]:
     """``positions_<i>`` and ``time_<i>`` keys by demo index ``i``."""
     found: dict[str, dict[int, str]] = {"positions": {}, "time": {}}
     for key in npz.members:
@@ -679,7 +439,7 @@ def _ragged_keys(npz: _Npz) -> tuple[dict[int, str], dict[int, str]]:
     return found["positions"], found["time"]
 
 
-def _npz_regular(npz: _Npz, time_keys: dict[int, str]) -> list[_RawDemo]:
+def _npz_regular(npz: NpzArchive, time_keys: dict[int, str]) -> list[_RawDemo]:
     name = npz.name
     if time_keys:
         first = time_keys[min(time_keys)]
@@ -711,7 +471,7 @@ def _npz_regular(npz: _Npz, time_keys: dict[int, str]) -> list[_RawDemo]:
     ]
 
 
-def _npz_ragged(npz: _Npz, pos_keys: dict[int, str], time_keys: dict[int, str]) -> list[_RawDemo]:
+def _npz_ragged(npz: NpzArchive, pos_keys: dict[int, str], time_keys: dict[int, str]) -> list[_RawDemo]:
     name = npz.name
     if "time" in npz.members:
         raise DataError(
@@ -748,7 +508,7 @@ def load_npz(
     optional ``dt`` (see module doc). Other arrays are never read."""
     max_samples = _check_max_samples(max_samples)
     path = _existing_file(path, ".npz")
-    with _Npz(path) as npz:
+    with NpzArchive(path, pickle_hint=_RAGGED_HINT) as npz:
         pos_keys, time_keys = _ragged_keys(npz)
         if "positions" in npz.members:
             if pos_keys:
@@ -859,7 +619,7 @@ def _parse_csv(path: Path, label: str) -> Iterator[tuple[np.ndarray, np.ndarray 
                     ids.append(id_index.setdefault(key, len(id_index)))
                 n_rows += 1
     except (UnicodeDecodeError, csv.Error) as exc:
-        raise DataError(f"{label} is not a valid .csv file ({_one_line(exc)})") from None
+        raise DataError(f"{label} is not a valid .csv file ({one_line(exc)})") from None
     if width is None:
         raise DataError(f"{label} is empty")
     if n_rows == 0:
