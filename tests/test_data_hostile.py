@@ -3,6 +3,7 @@ unpickling anything and without allocating what the file merely declares."""
 
 from __future__ import annotations
 
+import os
 import pathlib
 import time
 import tracemalloc
@@ -604,3 +605,14 @@ def test_normalizer_refuses_a_range_float64_cannot_scale(lo, hi):
 def test_odd_member_names_keep_the_message_on_one_line(tmp_path: Path):
     _zip(tmp_path / "o.npz", {"a\nb.npy": _npy_of(np.ones(3))})
     _refused(tmp_path / "o.npz", r"^o\.npz has no 'positions' array \(its arrays: 'a\\nb'\)$", dt=0.1)
+
+
+def test_fifos_and_device_links_are_refused_not_read_or_skipped(tmp_path: Path):
+    os.mkfifo(tmp_path / "x.csv")
+    _refused(tmp_path / "x.csv", r"^x\.csv is not a regular file$", dt=0.1)  # opening it would block
+    folder = tmp_path / "demos"
+    folder.mkdir()
+    for i in range(2):
+        (folder / f"{i}.csv").write_text("\n".join(f"{1 - k / 9:.3f},{k / 9:.3f}" for k in range(10)))
+    (folder / "2.csv").symlink_to("/dev/zero")
+    _refused(folder, r"^demos/2\.csv is not a regular file$", dt=0.1)

@@ -325,7 +325,7 @@ def cli_files(tmp_path, base):
     (["plot", "{model}", "--out", "{model}"], "--out {model} is the input {model}"),
     (["fit", "{data}", "--dt", "0.02", "--out", "{dir}"], "--out {dir} is a folder"),
     (["fit", "{data}", "--dt", "0.02", "--out", "{dir}/no/such/m.sdsef"], "output folder {dir}/no/such does not exist"),
-    (["fit", "{data}", "--dt", "0.02", "--out", "/proc/m.sdsef"], "/proc is not writable"),
+    (["fit", "{data}", "--dt", "0.02", "--out", "/proc/m.sdsef"], "no file can be created in /proc"),
     (["fit", "{data}", "--dt", "0.02", "--out", "{dir}/x.sdsef", "--checkpoint", "{dir}/x.sdsef"],
      "--checkpoint {dir}/x.sdsef is the input {dir}/x.sdsef"),
     (["export", "{model}", "--c", "{model}"], "--c {model} is a file, not a folder"),
@@ -420,8 +420,11 @@ def test_the_recorded_data_source_is_validated(tmp_path, base, capsys):
     assert main(["evaluate", str(path)]) == 2
     assert "'source.spec' must be a data path" in capsys.readouterr().err
     path = _write(tmp_path, {**header, "data": {"lo": [0, 0], "hi": [1, 1], "dt": 0.01, "max_length": 10**12}}, arrays)
-    assert main(["check", str(path)]) == 2
-    assert "data.max_length must be in 2..1000000" in capsys.readouterr().err
+    for argv in (["check", str(path)], ["evaluate", str(path)], ["export", str(path), "--c", str(tmp_path / "c")]):
+        assert main(argv) == 2
+        assert "data.max_length must be in 2..1000000" in capsys.readouterr().err
+    _both_refuse(_write(tmp_path, {**header, "data": {"lo": [0, 2], "hi": [1, 1], "dt": 0.01, "max_length": 9}}, arrays),
+                 "'data' box has lo > hi")
 
 
 # -- the runtime: non-finite states are an error, factors stay finite -----------------
@@ -444,3 +447,25 @@ def test_the_runtime_refuses_non_finite_states_and_factors(base):
     with pytest.raises(ConfigError, match="combined speed factor"):
         policy.with_speed(1e308).with_speed(1e308)
     assert np.all(np.isfinite(policy.with_speed(1e3).velocity([0.3, 0.1])))
+
+
+def test_fit_refuses_data_no_model_could_hold(tmp_path, capsys):
+    wide = tmp_path / "wide.npy"
+    t = np.linspace(0, 1, 30)[:, None, None]
+    with open(wide, "wb") as f:
+        np.save(f, np.transpose((1 - t) * np.arange(1, 71)[None, None, :], (1, 0, 2)))  # one demo, 70 dimensions
+    out = tmp_path / "m.sdsef"
+    assert main(["fit", str(wide), "--dt", "0.02", "--out", str(out)]) == 2
+    assert capsys.readouterr().err.strip() == "sdsef: error: wide.npy has 70 dimension(s); sdsef fits 2 to 64"
+    assert not out.exists()
+    assert main(["fit", "lasa:Angle", "--out", str(out), "--features", "5000"]) == 2
+    assert "n_features must be in 1..4096, got 5000" in capsys.readouterr().err
+
+
+def test_a_figure_of_data_whose_file_name_is_not_utf8(cli_files, tmp_path, capsys):
+    model, data = cli_files
+    odd = tmp_path / os.fsdecode(b"d\xff.npy")
+    odd.write_bytes(data.read_bytes())
+    figure = tmp_path / "f.png"
+    assert main(["plot", str(model), str(odd), "--dt", "0.02", "--out", str(figure)]) == 0, capsys.readouterr().err
+    assert figure.stat().st_size > 0

@@ -90,6 +90,8 @@ class ModelSpec:
     goal: np.ndarray
     goal_normalized: np.ndarray
     scale: np.ndarray
+    data: dict | None = None  # the training data's box, step and longest demo (:func:`data_record`)
+    source: dict | None = None  # where the training data came from (:func:`source_record`)
 
     @property
     def n_parameters(self) -> int:
@@ -243,6 +245,9 @@ def model_spec(header: dict, arrays: dict, where: str = "model") -> ModelSpec:
         goal=_array(arrays, "goal", (n,), where),
         goal_normalized=_array(arrays, "goal_normalized", (n,), where),
         scale=scale,
+        # The other records are checked here too, so that every reader refuses the same files.
+        data=data_record(header, n, where),
+        source=source_record(header, where),
     )
 
 

@@ -48,7 +48,7 @@ def check_output(path: str | os.PathLike, inputs: Iterable[str | os.PathLike] = 
         with tempfile.TemporaryFile(dir=parent):
             pass
     except OSError as e:
-        raise SdsefError(f"cannot write {what} {path}: {parent} is not writable ({e.strerror})") from None
+        raise SdsefError(f"cannot write {what} {path}: no file can be created in {parent} ({e.strerror})") from None
     return path
 
 

@@ -57,6 +57,11 @@ _STREAMS = dict(color="0.92", linewidth=0.6, arrowsize=0.7, density=1.2)
 _METRIC_NAMES = {"rmse": "RMSE", "dtwd": "average DTWD", "frechet": "Fréchet distance"}
 
 
+def _label(name: str) -> str:
+    """A data set's name as text a figure can draw: a file name that is not UTF-8 is shown escaped."""
+    return os.fsencode(name).decode("utf-8", "backslashreplace")
+
+
 @jax.jit
 def _potential_and_velocity(policy: Policy, points):
     return policy.potential_value(points), policy(points)
@@ -176,7 +181,7 @@ def plot_policy_2d(
     ax.set_ylim(lo[1], hi[1])
     ax.set_xlabel(_axis_label(0, demos.units))
     ax.set_ylabel(_axis_label(1, demos.units))
-    ax.set_title(demos.name if title is None else title)
+    ax.set_title(_label(demos.name) if title is None else title)
     if colorbar:
         ax.figure.colorbar(mesh, ax=ax, label="potential V(x)")
     if legend:
@@ -276,7 +281,7 @@ def plot_policy_nd(
         for axis in (ax3.xaxis, ax3.yaxis, ax3.zaxis):
             axis.set_major_locator(MaxNLocator(4))
         ax3.legend(loc="upper left", fontsize="small")
-    fig.suptitle(demos.name)
+    fig.suptitle(_label(demos.name))
     return fig
 
 

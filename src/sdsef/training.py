@@ -23,11 +23,12 @@ import optax
 
 from sdsef._pytree import combine, partition
 from sdsef.data.demos import Demonstrations, Normalizer, blend_onto_goal
-from sdsef.errors import ConfigError, TrainingError
+from sdsef.errors import ConfigError, DataError, TrainingError
 from sdsef.metrics import trajectory_metrics
 from sdsef.model.features import FourierFeatures
 from sdsef.model.policy import ModelConfig, Policy
 from sdsef.integrators import integrator_step
+from sdsef.modelspec import MAX_DIM
 
 __all__ = ["FitConfig", "TrainingResult", "fit", "resolve", "train"]
 
@@ -482,6 +483,9 @@ def train(
         DataError: a demonstration ends far from the others (see :func:`blend_onto_goal`).
     """
     config = config or FitConfig()
+    if not 2 <= demos.n_dim <= MAX_DIM:
+        # The bound of the model file: a fit must not produce a model nothing can load.
+        raise DataError(f"{demos.name or 'data'} has {demos.n_dim} dimension(s); sdsef fits 2 to {MAX_DIM}")
     start = time.perf_counter()
     # One attractor: recorded demos that end slightly apart are fitted as
     # ending at their mean final point (the goal); evaluation still compares

@@ -167,8 +167,10 @@ def _existing_file(path: str | os.PathLike, kind: str) -> Path:
     path = Path(path)
     if not path.exists():
         raise DataError(f"{path}: file not found")
-    if not path.is_file():
+    if path.is_dir():
         raise DataError(f"{path.name} is a folder, not a {kind} file")
+    if not path.is_file():  # a FIFO or a device would block or never end
+        raise DataError(f"{path.name} is not a regular file")
     if path.stat().st_size == 0:
         raise DataError(f"{path.name} is empty")
     return path
@@ -651,9 +653,12 @@ def _parse_csv(path: Path, label: str) -> Iterator[tuple[np.ndarray, np.ndarray 
 def _csv_files(path: Path) -> tuple[list[Path], str]:
     """The CSV files that ``path`` names, and the label prefix of their demos."""
     if path.is_dir():
-        files = sorted(p for p in path.iterdir() if p.is_file() and p.suffix.lower() == ".csv")
+        files = sorted(p for p in path.iterdir() if p.suffix.lower() == ".csv")
         if not files:
             raise DataError(f"{path.name} has no .csv files")
+        for p in files:  # refused, not skipped: a skipped file would renumber the demos silently
+            if not p.is_file():
+                raise DataError(f"{path.name}/{p.name} is not a regular file")
         total = sum(p.stat().st_size for p in files)
         if total > MAX_CSV_BYTES:
             raise DataError(

@@ -24,6 +24,7 @@ from sdsef.errors import ConfigError
 from sdsef.model.flow import Flow
 from sdsef.model.potentials import POTENTIALS, potential_gradient, potential_value
 from sdsef.model.speed import SpeedScaling
+from sdsef.modelspec import MAX_FEATURES, MAX_LAYERS
 
 __all__ = ["ModelConfig", "Policy"]
 
@@ -49,10 +50,11 @@ class ModelConfig:
     learn_speed: bool = True
 
     def __post_init__(self):
-        if self.n_layers < 1:
-            raise ConfigError(f"n_layers must be >= 1, got {self.n_layers}")
-        if self.n_features < 1:
-            raise ConfigError(f"n_features must be >= 1, got {self.n_features}")
+        # The model file's bounds (sdsef.modelspec): a fit must not produce a model nothing can load.
+        if not 1 <= self.n_layers <= MAX_LAYERS:
+            raise ConfigError(f"n_layers must be in 1..{MAX_LAYERS}, got {self.n_layers}")
+        if not 1 <= self.n_features <= MAX_FEATURES:
+            raise ConfigError(f"n_features must be in 1..{MAX_FEATURES}, got {self.n_features}")
         if not self.length_scale > 0:
             raise ConfigError(f"length_scale must be > 0, got {self.length_scale}")
         if self.potential not in POTENTIALS:
