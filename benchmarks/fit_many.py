@@ -25,8 +25,8 @@ import time
 import numpy as np
 
 from sdsef.data import load_lasa
-from sdsef.training import FitConfig, train
 from sdsef.fit_many import _to_host, map_in_workers
+from sdsef.training import FitConfig, train
 
 # One thread for XLA's CPU operations in each worker (the "pool-single-thread" mode).
 SINGLE_THREAD_FLAGS = "--xla_cpu_multi_thread_eigen=false"

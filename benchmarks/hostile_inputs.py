@@ -69,9 +69,9 @@ import time
 import traceback
 import zipfile
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -1067,22 +1067,48 @@ def _existing_folder(c: Ctx) -> str:
 for _label, _argv, _id in [
     ("fit a.npy --out a.npy", lambda c, a, m: ["fit", a, "--dt", DT, "--out", a, *SMALL_FIT], "out_is_data"),
     ("evaluate m --json m", lambda c, a, m: ["evaluate", m, "--json", m], "evaluate_json_is_model"),
-    ("evaluate m a.npy --json a.npy", lambda c, a, m: ["evaluate", m, a, "--dt", DT, "--json", a], "evaluate_json_is_data"),
-    ("check m --json m", lambda c, a, m: ["check", m, "--starts", "200", "--far", "20", "--json", m], "check_json_is_model"),
+    (
+        "evaluate m a.npy --json a.npy",
+        lambda c, a, m: ["evaluate", m, a, "--dt", DT, "--json", a],
+        "evaluate_json_is_data",
+    ),
+    (
+        "check m --json m",
+        lambda c, a, m: ["check", m, "--starts", "200", "--far", "20", "--json", m],
+        "check_json_is_model",
+    ),
     ("plot m --out m", lambda c, a, m: ["plot", m, "--out", m], "plot_out_is_model"),
     ("plot m a.npy --out a.npy", lambda c, a, m: ["plot", m, a, "--dt", DT, "--out", a], "plot_out_is_data"),
-    ("fit --out LINK, LINK -> a.npy",
-     lambda c, a, m: ["fit", a, "--dt", DT, "--out", _link_to_data(c, a), *SMALL_FIT], "out_is_link_to_data"),
-    ("fit --out an existing folder",
-     lambda c, a, m: ["fit", a, "--dt", DT, "--out", _existing_folder(c), *SMALL_FIT], "out_is_folder"),
-    ("fit --out in a folder that does not exist",
-     lambda c, a, m: ["fit", a, "--dt", DT, "--out", "no/such/x.sdsef", *SMALL_FIT], "out_in_missing_folder"),
-    ("fit --out /proc/x.sdsef", lambda c, a, m: ["fit", a, "--dt", DT, "--out", "/proc/x.sdsef", *SMALL_FIT], "out_in_proc"),
-    ("fit --checkpoint a.npy",
-     lambda c, a, m: ["fit", a, "--dt", DT, "--out", "OUT.sdsef", "--checkpoint", a, *SMALL_FIT], "checkpoint_is_data"),
-    ("fit --checkpoint = --out",
-     lambda c, a, m: ["fit", a, "--dt", DT, "--out", "OUT.sdsef", "--checkpoint", "OUT.sdsef", *SMALL_FIT],
-     "checkpoint_is_out"),
+    (
+        "fit --out LINK, LINK -> a.npy",
+        lambda c, a, m: ["fit", a, "--dt", DT, "--out", _link_to_data(c, a), *SMALL_FIT],
+        "out_is_link_to_data",
+    ),
+    (
+        "fit --out an existing folder",
+        lambda c, a, m: ["fit", a, "--dt", DT, "--out", _existing_folder(c), *SMALL_FIT],
+        "out_is_folder",
+    ),
+    (
+        "fit --out in a folder that does not exist",
+        lambda c, a, m: ["fit", a, "--dt", DT, "--out", "no/such/x.sdsef", *SMALL_FIT],
+        "out_in_missing_folder",
+    ),
+    (
+        "fit --out /proc/x.sdsef",
+        lambda c, a, m: ["fit", a, "--dt", DT, "--out", "/proc/x.sdsef", *SMALL_FIT],
+        "out_in_proc",
+    ),
+    (
+        "fit --checkpoint a.npy",
+        lambda c, a, m: ["fit", a, "--dt", DT, "--out", "OUT.sdsef", "--checkpoint", a, *SMALL_FIT],
+        "checkpoint_is_data",
+    ),
+    (
+        "fit --checkpoint = --out",
+        lambda c, a, m: ["fit", a, "--dt", DT, "--out", "OUT.sdsef", "--checkpoint", "OUT.sdsef", *SMALL_FIT],
+        "checkpoint_is_out",
+    ),
 ]:
     _collision(_label, _argv, _id)
 
@@ -1153,7 +1179,7 @@ def execute(argv: list[str], cwd: Path, log: Path, timeout: float, mem_limit_mb:
         exit = f"signal {-code}"
     else:
         exit = code
-    read = lambda p: p.read_bytes().decode("utf-8", "backslashreplace")  # noqa: E731
+    read = lambda p: p.read_bytes().decode("utf-8", "backslashreplace")
     return Outcome(exit, usage.ru_maxrss, seconds, read(out_path), read(err_path))
 
 
@@ -1276,10 +1302,22 @@ class Runner:
         }
         with self.lock:
             self.done += 1
-            flags = " ".join(f for f, on in [("UNEXPECTED", row["unexpected_exit"]), ("TRACEBACK", row["traceback"]),
-                                             ("CODE-RAN", code_ran), ("INPUT-CHANGED", row["inputs_changed"])] if on)
-            print(f"[{self.done}/{self.total}] {cdef.id}: {run.argv[0]} -> {outcome.exit} "
-                  f"({outcome.seconds:.1f} s, {row['peak_rss_mb']:.0f} MB) {flags}", file=sys.stderr, flush=True)
+            flags = " ".join(
+                f
+                for f, on in [
+                    ("UNEXPECTED", row["unexpected_exit"]),
+                    ("TRACEBACK", row["traceback"]),
+                    ("CODE-RAN", code_ran),
+                    ("INPUT-CHANGED", row["inputs_changed"]),
+                ]
+                if on
+            )
+            print(
+                f"[{self.done}/{self.total}] {cdef.id}: {run.argv[0]} -> {outcome.exit} "
+                f"({outcome.seconds:.1f} s, {row['peak_rss_mb']:.0f} MB) {flags}",
+                file=sys.stderr,
+                flush=True,
+            )
         return row
 
 
@@ -1308,7 +1346,9 @@ def build_base(out: Path, timeout: float, mem_limit_mb: float) -> Base:
     outcome = execute(["fit", str(base.npy), "--dt", DT, "--out", str(base.model), *BASE_FIT], folder, log,
                       timeout, mem_limit_mb)  # fmt: skip
     if outcome.exit != 0:
-        raise SystemExit(f"hostile_inputs: fitting the base model failed (exit {outcome.exit}): {outcome.stderr[-500:]}")
+        raise SystemExit(
+            f"hostile_inputs: fitting the base model failed (exit {outcome.exit}): {outcome.stderr[-500:]}"
+        )
     base.header, base.arrays = read_model_file(base.model)
     return base
 
@@ -1330,14 +1370,16 @@ def table(rows: list[dict]) -> list[str]:
         rss = f"{r['peak_rss_mb']:.0f} MB"
         if r["peak_rss_mb"] > RSS_FLAG_MB:
             rss = f"**{rss}**"
-        lines.append("| " + " | ".join(cell(v) for v in (r["input"], f"`{r['command']}`", exit, message, changes, rss)) + " |")
+        lines.append(
+            "| " + " | ".join(cell(v) for v in (r["input"], f"`{r['command']}`", exit, message, changes, rss)) + " |"
+        )
     return lines
 
 
 def summarize(rows: list[dict], failures: list[dict], n_cases: int, wall: float) -> tuple[list[str], dict]:
     by_exit = Counter(str(r["exit"]) for r in rows)
     worst = max(rows, key=lambda r: r["peak_rss_mb"], default=None)
-    pick = lambda key: [r for r in rows if r[key]]  # noqa: E731
+    pick = lambda key: [r for r in rows if r[key]]
     summary = {
         "cases": n_cases,
         "build_failures": len(failures),
@@ -1384,7 +1426,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, help="output folder (default: a fresh temporary folder)")
     p.add_argument("--jobs", type=int, default=1, help="cases run side by side (default 1)")
     p.add_argument("--limit", type=int, help="only the first N cases (after --only)")
-    p.add_argument("--only", metavar="S", help="only cases whose name or label contains S (comma-separated: any of them)")
+    p.add_argument(
+        "--only", metavar="S", help="only cases whose name or label contains S (comma-separated: any of them)"
+    )
     p.add_argument("--timeout", type=float, default=120.0, help="seconds per command (default 120)")
     p.add_argument("--mem-limit", type=float, default=4096.0, help="MB of RSS at which a command is killed")
     p.add_argument("--list", action="store_true", help="list the cases and exit")
@@ -1412,7 +1456,9 @@ def main(argv: list[str] | None = None) -> int:
         try:
             runs = cdef.build(ctx)
         except Exception as e:  # one broken builder must not stop the corpus
-            failures.append({"case": cdef.id, "input": cdef.label, "error": traceback.format_exception_only(e)[-1].strip()})
+            failures.append(
+                {"case": cdef.id, "input": cdef.label, "error": traceback.format_exception_only(e)[-1].strip()}
+            )
             print(f"hostile_inputs: building {cdef.id} failed: {failures[-1]['error']}", file=sys.stderr)
             continue
         if ctx.marker.exists():  # the payload must only fire when a command reads the file
@@ -1429,10 +1475,14 @@ def main(argv: list[str] | None = None) -> int:
         rows = [row for future in futures for row in future.result()]
 
     summary_lines, summary = summarize(rows, failures, len(chosen), time.monotonic() - started)
-    failure_rows = [f"| {cell(f['input'])} | (build) | build failed | {cell(f['error'])[:100]} | none | - |" for f in failures]
+    failure_rows = [
+        f"| {cell(f['input'])} | (build) | build failed | {cell(f['error'])[:100]} | none | - |" for f in failures
+    ]
     report = ["# sdsef: hostile inputs", "", *table(rows), *failure_rows, "", "## Summary", "", *summary_lines, ""]
     (out / "results.md").write_text("\n".join(report))
-    (out / "results.json").write_text(json.dumps({"summary": summary, "build_failures": failures, "rows": rows}, indent=1))
+    (out / "results.json").write_text(
+        json.dumps({"summary": summary, "build_failures": failures, "rows": rows}, indent=1)
+    )
     print("\n".join(report))
     print(f"hostile_inputs: wrote {out / 'results.md'} and {out / 'results.json'}", file=sys.stderr)
     return 0

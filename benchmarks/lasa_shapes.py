@@ -15,8 +15,8 @@ import time
 
 from sdsef.data import load_lasa
 from sdsef.evaluation import evaluate
-from sdsef.training import FitConfig, train
 from sdsef.stability import check_convergence
+from sdsef.training import FitConfig, train
 
 # ../shared/reference/lasa_reference.md: the authors' code, default settings, this machine type.
 REFERENCE = {

@@ -99,14 +99,13 @@ def default_model(path: Path, seed: int = 0) -> None:
 
     from sdsef import io
     from sdsef.data.demos import Demonstrations
-    from sdsef.training import FitConfig, initial_policy
     from sdsef.model.policy import ModelConfig
+    from sdsef.training import FitConfig, initial_policy
 
     rng = np.random.default_rng(seed)
     t = np.linspace(0.0, 1.0, 100)[:, None]
     trajs = tuple(
-        np.array([-30.0, 10.0]) * (1 - t) ** 2 + rng.uniform(-8, 8, 2) * np.sin(np.pi * t) * (1 - t)
-        for _ in range(7)
+        np.array([-30.0, 10.0]) * (1 - t) ** 2 + rng.uniform(-8, 8, 2) * np.sin(np.pi * t) * (1 - t) for _ in range(7)
     )
     demos = Demonstrations(trajs, dt=0.02, name="synthetic")
     config = FitConfig(model=ModelConfig(n_layers=10, n_features=200), progress=False, seed=seed)
@@ -116,8 +115,8 @@ def default_model(path: Path, seed: int = 0) -> None:
         return jnp.asarray(s * rng.standard_normal(np.shape(a)), jnp.float32)
 
     layers = tuple(
-        dataclasses.replace(l, scale_weights=rand(l.scale_weights), shift_weights=rand(l.shift_weights))
-        for l in policy.flow.layers
+        dataclasses.replace(layer, scale_weights=rand(layer.scale_weights), shift_weights=rand(layer.shift_weights))
+        for layer in policy.flow.layers
     )
     speed = dataclasses.replace(policy.speed, weights=rand(policy.speed.weights))
     policy = dataclasses.replace(policy, flow=dataclasses.replace(policy.flow, layers=layers), speed=speed)
@@ -166,12 +165,25 @@ def bench_c(model: Path, xb: np.ndarray, repeats: int, flags: list[str]) -> tupl
         (tmp / "timing.c").write_text(TIMING_DRIVER)
         np.savetxt(tmp / "points.txt", xb, fmt="%.17g")
         exe = tmp / "timing"
-        subprocess.run([cc, *flags, "-std=c99", f"-I{tmp}", str(tmp / "timing.c"),
-                        str(tmp / "sdsef_model.c"), "-o", str(exe), "-lm"], check=True)
+        subprocess.run(
+            [
+                cc,
+                *flags,
+                "-std=c99",
+                f"-I{tmp}",
+                str(tmp / "timing.c"),
+                str(tmp / "sdsef_model.c"),
+                "-o",
+                str(exe),
+                "-lm",
+            ],
+            check=True,
+        )
 
         def timed(per: int, reps: int) -> float:
-            out = subprocess.run([str(exe), str(per), str(reps), str(tmp / "points.txt")],
-                                 check=True, capture_output=True, text=True).stdout
+            out = subprocess.run(
+                [str(exe), str(per), str(reps), str(tmp / "points.txt")], check=True, capture_output=True, text=True
+            ).stdout
             return float(out)
 
         single = timed(2000, max(repeats, 5))
@@ -213,16 +225,20 @@ def main(argv=None) -> int:
                 rows.append((f"C export (cc {' '.join(flags)})", *res))
 
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    print(f"model: {model.name if args.model else 'random weights'}, n = {rp.n_dim}, "
-          f"K = {rp.n_layers}, m = {rp._layers[0].n_features}, speed = {rp._speed is not None}")
+    print(
+        f"model: {model.name if args.model else 'random weights'}, n = {rp.n_dim}, "
+        f"K = {rp.n_layers}, m = {rp._layers[0].n_features}, speed = {rp._speed is not None}"
+    )
     print(f"machine: {os.cpu_count()} CPUs, load average {load:.2f}")
     print()
     head = f"{'implementation':34s} {'single query':>14s} {'vs 8.3 ms':>10s} {'10,000 batch':>14s} {'vs 0.62 s':>10s}"
     print(head)
     print("-" * len(head))
     for name, single, batch in rows:
-        print(f"{name:34s} {single * 1e6:11.1f} us {AUTHORS_SINGLE_S / single:9.1f}x "
-              f"{batch * 1e3:11.2f} ms {AUTHORS_BATCH_S / batch:9.1f}x")
+        print(
+            f"{name:34s} {single * 1e6:11.1f} us {AUTHORS_SINGLE_S / single:9.1f}x "
+            f"{batch * 1e3:11.2f} ms {AUTHORS_BATCH_S / batch:9.1f}x"
+        )
     return 0
 
 

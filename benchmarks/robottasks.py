@@ -39,8 +39,8 @@ from pathlib import Path
 from sdsef import bench
 from sdsef.model.policy import ModelConfig
 from sdsef.model.potentials import POTENTIALS
-from sdsef.training import FitConfig
 from sdsef.modelfile import atomic_write_bytes
+from sdsef.training import FitConfig
 
 TASKS = ("openbox", "bottle2shelf", "pouring", "scoop")
 DT = 0.01
@@ -139,11 +139,25 @@ def main() -> int:
     parser.add_argument("--out", default="runs/robottasks", help="output folder (default runs/robottasks)")
     parser.add_argument("--tasks", nargs="+", choices=TASKS, default=list(TASKS))
     parser.add_argument("--starts", type=int, default=1000, help="random starts per stability check")
-    parser.add_argument("--workers", type=int, default=1, help="processes fitting side by side (default 1: fit times as a user sees them)")
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        help="processes fitting side by side (default 1: fit times as a user sees them)",
+    )
     defaults = ModelConfig()
-    parser.add_argument("--seeds", type=int, nargs="+", default=[FitConfig.seed], help="fit each task once per seed (default: 0)")
-    parser.add_argument("--potential", choices=POTENTIALS, default=defaults.potential, help=f"latent potential (default {defaults.potential})")
-    parser.add_argument("--epsilon", type=float, default=defaults.epsilon, help="smoothing radius of soft-l2, normalised units")
+    parser.add_argument(
+        "--seeds", type=int, nargs="+", default=[FitConfig.seed], help="fit each task once per seed (default: 0)"
+    )
+    parser.add_argument(
+        "--potential",
+        choices=POTENTIALS,
+        default=defaults.potential,
+        help=f"latent potential (default {defaults.potential})",
+    )
+    parser.add_argument(
+        "--epsilon", type=float, default=defaults.epsilon, help="smoothing radius of soft-l2, normalised units"
+    )
     args = parser.parse_args()
 
     data = shared_dir() / "data" / "robottasks"

@@ -25,9 +25,7 @@ def random_policy(
     Normalisation is the identity and the goal a random point, so that the
     tests exercise every term of the field.
     """
-    config = ModelConfig(
-        n_layers=n_layers, n_features=n_features, potential=potential, learn_speed=learn_speed
-    )
+    config = ModelConfig(n_layers=n_layers, n_features=n_features, potential=potential, learn_speed=learn_speed)
     return synthetic.random_policy(n_dim, config, weight_scale=weight_scale, seed=seed)
 
 

@@ -12,9 +12,9 @@ import pytest
 from conftest import synthetic_demos
 from sdsef import bench
 from sdsef.cli import _use_compilation_cache, main
-from sdsef.training import FitConfig, train
 from sdsef.fit_many import fit_many
 from sdsef.model.policy import ModelConfig
+from sdsef.training import FitConfig, train
 
 TINY = ModelConfig(n_layers=2, n_features=16)
 SHAPES = ["Angle", "Leaf_2"]
@@ -198,7 +198,7 @@ def test_robottasks_table_names_the_setting_and_marks_misses():
     rows = [_task_row(shape="openbox", seed=3), _task_row(dtwd_percent_of_range=2.11, seed=3)]
     table = script.render(_robottasks_doc(rows, seeds=[3]))
     assert "potential soft-l2 (ε 0.2), seeds 3." in table
-    lines = [l for l in table.splitlines() if l.startswith("| openbox") or l.startswith("| pouring")]
+    lines = [line for line in table.splitlines() if line.startswith(("| openbox", "| pouring"))]
     assert lines[0].startswith("| openbox | 3 |") and lines[0].endswith("| pass |")
     assert "**avg DTWD 2.11 % of range > 2 %**" in lines[1]
     assert len(lines) == 2  # one seed: no summary over seeds
@@ -227,7 +227,9 @@ def test_robottasks_skips_cleanly_without_the_data(tmp_path):
 
     _, path = _robottasks_script()
     env = {**os.environ, "SDSEF_SHARED": str(tmp_path / "absent"), "PYTHONPATH": os.pathsep.join(sys.path)}
-    res = subprocess.run([sys.executable, str(path), "--out", str(tmp_path / "out")], capture_output=True, text=True, env=env)
+    res = subprocess.run(
+        [sys.executable, str(path), "--out", str(tmp_path / "out")], capture_output=True, text=True, env=env
+    )
     assert res.returncode == 0, res.stderr
     assert "robottasks benchmark skipped: data not found" in res.stdout
     assert not (tmp_path / "out").exists()

@@ -16,7 +16,9 @@ def fitted(tmp_path_factory):
     """A small model fitted through the CLI, with the quick check at its end: (path, fit output)."""
     folder = tmp_path_factory.mktemp("cert")
     t = np.linspace(0, 1, 50)[:, None]
-    demos = np.stack([(1 - t) ** 2 * np.array([1.0 + i, 0.5 - i]) + 0.2 * np.sin(np.pi * t) * (1 - t) for i in range(3)])
+    demos = np.stack(
+        [(1 - t) ** 2 * np.array([1.0 + i, 0.5 - i]) + 0.2 * np.sin(np.pi * t) * (1 - t) for i in range(3)]
+    )
     np.save(folder / "d.npy", demos)
     model = folder / "m.sdsef"
     # A module-scoped fixture cannot use capsys: capture stdout directly.
@@ -25,8 +27,23 @@ def fitted(tmp_path_factory):
 
     out = io.StringIO()
     with contextlib.redirect_stdout(out):
-        code = main(["fit", str(folder / "d.npy"), "--dt", "0.02", "--out", str(model), "--steps", "100",
-                     "--layers", "3", "--features", "16", "-q"])
+        code = main(
+            [
+                "fit",
+                str(folder / "d.npy"),
+                "--dt",
+                "0.02",
+                "--out",
+                str(model),
+                "--steps",
+                "100",
+                "--layers",
+                "3",
+                "--features",
+                "16",
+                "-q",
+            ]
+        )
     return model, code, out.getvalue()
 
 

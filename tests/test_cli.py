@@ -45,19 +45,40 @@ def _ragged(*demos):
 
 # (make data in a folder, the words the one-line message must contain)
 BAD_DATA = {
-    "nan": (lambda d: _write_npy(d / "nan.npy", _with(_good_array(), (1, 7, 0), np.nan)), "nan.npy: demo 1: non-finite"),
-    "inf": (lambda d: _write_npy(d / "inf.npy", _with(_good_array(), (0, 3, 1), np.inf)), "inf.npy: demo 0: non-finite"),
+    "nan": (
+        lambda d: _write_npy(d / "nan.npy", _with(_good_array(), (1, 7, 0), np.nan)),
+        "nan.npy: demo 1: non-finite",
+    ),
+    "inf": (
+        lambda d: _write_npy(d / "inf.npy", _with(_good_array(), (0, 3, 1), np.inf)),
+        "inf.npy: demo 0: non-finite",
+    ),
     "one point": (lambda d: _write_npy(d / "one.npy", _good_array(length=1)), "at least 3"),
-    "two points": (lambda d: _write_npz(d / "two.npz", positions_0=_good_array(1)[0], positions_1=_good_array(1)[0][-2:], dt=0.01), "two.npz: demo 1: has 2 point(s)"),
-    "dimensions": (lambda d: _write_npz(d / "dims.npz", positions_0=_good_array(1, 40, 2)[0], positions_1=_good_array(1, 40, 3)[0], dt=0.01), "dims.npz: demo 1: has dimension 3"),
-    "pickled ragged": (lambda d: _write_npz(d / "old.npz", positions=_ragged(_good_array(1)[0], _good_array(1)[0][:-5]), dt=0.01),
-                       "old.npz: 'positions' is a pickled object array; sdsef never unpickles"),
+    "two points": (
+        lambda d: _write_npz(d / "two.npz", positions_0=_good_array(1)[0], positions_1=_good_array(1)[0][-2:], dt=0.01),
+        "two.npz: demo 1: has 2 point(s)",
+    ),
+    "dimensions": (
+        lambda d: _write_npz(
+            d / "dims.npz", positions_0=_good_array(1, 40, 2)[0], positions_1=_good_array(1, 40, 3)[0], dt=0.01
+        ),
+        "dims.npz: demo 1: has dimension 3",
+    ),
+    "pickled ragged": (
+        lambda d: _write_npz(d / "old.npz", positions=_ragged(_good_array(1)[0], _good_array(1)[0][:-5]), dt=0.01),
+        "old.npz: 'positions' is a pickled object array; sdsef never unpickles",
+    ),
     "time not increasing": (
-        lambda d: _write_npz(d / "t.npz", positions=_good_array(2, 40), time=_with(np.tile(np.linspace(0, 1, 40), (2, 1)), (1, 5), 0.0)),
+        lambda d: _write_npz(
+            d / "t.npz", positions=_good_array(2, 40), time=_with(np.tile(np.linspace(0, 1, 40), (2, 1)), (1, 5), 0.0)
+        ),
         "t.npz: demo 1: time stamps not strictly increasing at sample",
     ),
     "text in .npy": (lambda d: _write_bytes(d / "text.npy", b"1,2\n3,4\n"), "text.npy is not a valid .npy file"),
-    "binary in .csv": (lambda d: _write_bytes(d / "bin.csv", bytes(range(256)) * 4), "bin.csv is not a valid .csv file"),
+    "binary in .csv": (
+        lambda d: _write_bytes(d / "bin.csv", bytes(range(256)) * 4),
+        "bin.csv is not a valid .csv file",
+    ),
     "npy in .npz": (lambda d: _write_npy(d / "fake.npz", _good_array()), "fake.npz is not a valid .npz file"),
     "empty": (lambda d: _write_bytes(d / "empty.csv", b""), "empty.csv is empty"),
     "end points disagree": (
@@ -87,7 +108,27 @@ def small_model(tmp_path_factory):
     folder = tmp_path_factory.mktemp("model")
     data = _write_npy(folder / "d2.npy", _good_array(2, 40, 2))
     model = folder / "m.sdsef"
-    assert main(["fit", data, "--out", str(model), "--dt", "0.02", "--steps", "5", "--layers", "2", "--features", "8", "-q", "--no-check"]) == 0
+    assert (
+        main(
+            [
+                "fit",
+                data,
+                "--out",
+                str(model),
+                "--dt",
+                "0.02",
+                "--steps",
+                "5",
+                "--layers",
+                "2",
+                "--features",
+                "8",
+                "-q",
+                "--no-check",
+            ]
+        )
+        == 0
+    )
     return model
 
 
@@ -116,8 +157,12 @@ def _newer(model, d):
 
 @pytest.mark.parametrize(
     "make, message",
-    [(_truncated, "checksum"), (_flipped, "checksum"), (_newer, "newer than this sdsef"),
-     (lambda m, d: _write_bytes(d / "empty.sdsef", b""), "not an sdsef model file")],
+    [
+        (_truncated, "checksum"),
+        (_flipped, "checksum"),
+        (_newer, "newer than this sdsef"),
+        (lambda m, d: _write_bytes(d / "empty.sdsef", b""), "not an sdsef model file"),
+    ],
     ids=["truncated", "corrupted", "newer format", "empty"],
 )
 @pytest.mark.parametrize("command", ["evaluate", "check"])
@@ -143,9 +188,32 @@ def test_mismatched_dimensions_fail_clearly(tmp_path, capsys):
 
 
 def test_fit_evaluate_plot_round_trip(tmp_path, capsys):
-    data = _write_npy(tmp_path / "demos.npy", _good_array(3, 50, 2) + np.array([0.0, 0.3]) * np.sin(np.linspace(0, 3, 50))[None, :, None])
+    data = _write_npy(
+        tmp_path / "demos.npy",
+        _good_array(3, 50, 2) + np.array([0.0, 0.3]) * np.sin(np.linspace(0, 3, 50))[None, :, None],
+    )
     model = tmp_path / "m.sdsef"
-    assert main(["fit", data, "--out", str(model), "--dt", "0.02", "--steps", "60", "--layers", "2", "--features", "16", "-q", "--no-check"]) == 0
+    assert (
+        main(
+            [
+                "fit",
+                data,
+                "--out",
+                str(model),
+                "--dt",
+                "0.02",
+                "--steps",
+                "60",
+                "--layers",
+                "2",
+                "--features",
+                "16",
+                "-q",
+                "--no-check",
+            ]
+        )
+        == 0
+    )
     report = tmp_path / "r.json"
     assert main(["evaluate", str(model), "--json", str(report)]) == 0  # data found from the model file
     doc = json.loads(report.read_text())
@@ -177,7 +245,27 @@ def test_evaluate_refuses_data_of_another_dimension(tmp_path, capsys):
     model = tmp_path / "m.sdsef"
     data2 = _write_npy(tmp_path / "d2.npy", _good_array(2, 40, 2))
     data3 = _write_npy(tmp_path / "d3.npy", _good_array(2, 40, 3))
-    assert main(["fit", data2, "--out", str(model), "--dt", "0.02", "--steps", "5", "--layers", "2", "--features", "8", "-q", "--no-check"]) == 0
+    assert (
+        main(
+            [
+                "fit",
+                data2,
+                "--out",
+                str(model),
+                "--dt",
+                "0.02",
+                "--steps",
+                "5",
+                "--layers",
+                "2",
+                "--features",
+                "8",
+                "-q",
+                "--no-check",
+            ]
+        )
+        == 0
+    )
     capsys.readouterr()
     report = tmp_path / "r.json"
     assert main(["evaluate", str(model), data3, "--dt", "0.02", "--json", str(report)]) == 2
@@ -205,7 +293,9 @@ def test_python_dash_m_runs_the_same_command_line():
     res = subprocess.run([sys.executable, "-m", "sdsef", "shapes"], capture_output=True, text=True, env=env)
     assert res.returncode == 0, res.stderr
     assert len(res.stdout.split()) == 30 and "lasa:Angle" in res.stdout
-    res = subprocess.run([sys.executable, "-m", "sdsef", "evaluate", "none.sdsef"], capture_output=True, text=True, env=env)
+    res = subprocess.run(
+        [sys.executable, "-m", "sdsef", "evaluate", "none.sdsef"], capture_output=True, text=True, env=env
+    )
     assert res.returncode == 2 and "no such model file" in res.stderr
 
 
@@ -236,10 +326,26 @@ def _fit_and_interrupt(tmp_path, *extra, signum=None):
     data = _write_npy(tmp_path / "d.npy", _good_array(3, 60, 2))
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
     proc = subprocess.Popen(
-        [sys.executable, "-c", "import sys; from sdsef.cli import main; sys.exit(main(sys.argv[1:]))",
-         "fit", data, "--dt", "0.02", "--out", str(tmp_path / "m.sdsef"), "--steps", "100000",
-         "--layers", "2", "--features", "16", *extra],
-        stderr=subprocess.PIPE, env=env,
+        [
+            sys.executable,
+            "-c",
+            "import sys; from sdsef.cli import main; sys.exit(main(sys.argv[1:]))",
+            "fit",
+            data,
+            "--dt",
+            "0.02",
+            "--out",
+            str(tmp_path / "m.sdsef"),
+            "--steps",
+            "100000",
+            "--layers",
+            "2",
+            "--features",
+            "16",
+            *extra,
+        ],
+        stderr=subprocess.PIPE,
+        env=env,
     )
     seen = []
     started = threading.Event()

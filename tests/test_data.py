@@ -128,7 +128,7 @@ def test_npy_needs_dt(tmp_path: Path):
 
 def test_npy_rejects_bad_dt(tmp_path: Path):
     np.save(tmp_path / "demos.npy", _curves())
-    with pytest.raises(DataError, match="demos.npy: time step dt must be a positive number"):
+    with pytest.raises(DataError, match=r"demos.npy: time step dt must be a positive number"):
         load_demos(tmp_path / "demos.npy", dt=-0.1)
 
 
@@ -164,7 +164,7 @@ def test_npz_without_positions(tmp_path: Path):
 
 def test_npz_time_row_count_mismatch(tmp_path: Path):
     np.savez(tmp_path / "d.npz", positions=_curves(3, 10), time=np.tile(np.arange(10.0), (2, 1)))
-    with pytest.raises(DataError, match="d.npz: 'time' has 2 rows for 3 demonstrations"):
+    with pytest.raises(DataError, match=r"d.npz: 'time' has 2 rows for 3 demonstrations"):
         load_demos(tmp_path / "d.npz")
 
 
@@ -345,7 +345,7 @@ def test_binary_csv(tmp_path: Path):
 
 
 def test_missing_file_and_unknown_kind(tmp_path: Path):
-    with pytest.raises(DataError, match="nope.npy: file not found"):
+    with pytest.raises(DataError, match=r"nope.npy: file not found"):
         load_demos(tmp_path / "nope.npy", dt=0.1)
     (tmp_path / "d.txt").write_text("1,2\n")
     with pytest.raises(DataError, match=r"cannot read d\.txt: expected lasa:NAME"):

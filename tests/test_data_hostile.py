@@ -14,8 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sdsef.data import Demonstrations, Normalizer, load_demos
-from sdsef.data import files, safe_npy
+from sdsef.data import Demonstrations, Normalizer, files, load_demos, safe_npy
 from sdsef.data.files import MAX_ARRAY_BYTES, MAX_CSV_BYTES, MAX_SAMPLES, load_csv, load_npy, load_npz
 from sdsef.errors import DataError
 
@@ -283,7 +282,9 @@ def test_zip_bomb_declaring_gigabytes(tmp_path: Path):
     path = _bomb(tmp_path / "bomb.npz", shape, declared_size=4_800_000_128)
     assert path.stat().st_size < 100_000
     assert zipfile.ZipFile(path).infolist()[0].file_size == 4_800_000_128
-    message = _refused_lean(path, r"^bomb\.npz: 'positions': an array of shape \(1, 200000000, 3\) needs 4800000000 bytes")
+    message = _refused_lean(
+        path, r"^bomb\.npz: 'positions': an array of shape \(1, 200000000, 3\) needs 4800000000 bytes"
+    )
     assert "MAX_ARRAY_BYTES" in message
 
 
@@ -292,7 +293,8 @@ def test_zip_member_size_disagreeing_with_its_header(tmp_path: Path):
     header = _npy(_header((1, 3, 2)))
     path = _bomb(tmp_path / "big.npz", (1, 3, 2), declared_size=4_800_000_000, zeros=48)
     _refused_lean(
-        path, rf"^big\.npz: 'positions': the zip member declares 4800000000 bytes, but its \.npy header and array take {len(header) + 48}$"
+        path,
+        rf"^big\.npz: 'positions': the zip member declares 4800000000 bytes, but its \.npy header and array take {len(header) + 48}$",
     )
     # Claiming fewer bytes than it holds: zipfile stops there, and the CRC disagrees.
     path = _bomb(tmp_path / "small.npz", (1, 3, 2), declared_size=len(header) + 8, zeros=48)
@@ -309,7 +311,9 @@ def test_total_of_all_members_is_capped(tmp_path: Path, monkeypatch):
 def test_unusual_compression_duplicates_and_encryption(tmp_path: Path):
     member = _npy_of(_curves())
     _zip(tmp_path / "b.npz", {"positions.npy": member}, method=zipfile.ZIP_BZIP2)
-    _refused(tmp_path / "b.npz", r"^b\.npz: 'positions' uses zip compression method 12; only stored and deflated", dt=0.1)
+    _refused(
+        tmp_path / "b.npz", r"^b\.npz: 'positions' uses zip compression method 12; only stored and deflated", dt=0.1
+    )
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # zipfile warns of the duplicate name
@@ -328,7 +332,11 @@ def test_unusual_compression_duplicates_and_encryption(tmp_path: Path):
 
 def test_regular_layout_shapes(tmp_path: Path):
     np.savez(tmp_path / "p.npz", positions=np.ones((10, 2)))
-    _refused(tmp_path / "p.npz", r"^p\.npz: expected positions \[demos, T, n\] \(or positions_0, .*got shape \(10, 2\)$", dt=0.1)
+    _refused(
+        tmp_path / "p.npz",
+        r"^p\.npz: expected positions \[demos, T, n\] \(or positions_0, .*got shape \(10, 2\)$",
+        dt=0.1,
+    )
     np.savez(tmp_path / "t.npz", positions=_curves(2, 10), time=np.ones((2, 10, 1)))
     _refused(tmp_path / "t.npz", r"^t\.npz: expected time \[demos, T\] or \[T\], got shape \(2, 10, 1\)$")
     np.savez(tmp_path / "d.npz", positions=_curves(2, 10), dt=np.ones(3))
@@ -377,14 +385,26 @@ def test_ragged_with_file_dt_and_no_time(tmp_path: Path):
 @pytest.mark.parametrize(
     "keys, match",
     [
-        (("positions_0", "positions_2"), r"^r\.npz has no 'positions_1' \(its 2 positions_<i> arrays must be numbered 0 to 1\)$"),
+        (
+            ("positions_0", "positions_2"),
+            r"^r\.npz has no 'positions_1' \(its 2 positions_<i> arrays must be numbered 0 to 1\)$",
+        ),
         (("positions_1",), r"^r\.npz has no 'positions_0'"),
         (("positions_0", "positions_99999999999999999999"), r"^r\.npz has no 'positions_1'"),
-        (("positions", "positions_0"), r"^r\.npz holds both 'positions' and 'positions_0': use positions \[demos, T, n\] or"),
-        (("positions_0", "time"), r"^r\.npz holds 'time' with 'positions_0': give ragged demos their time stamps as time_0"),
+        (
+            ("positions", "positions_0"),
+            r"^r\.npz holds both 'positions' and 'positions_0': use positions \[demos, T, n\] or",
+        ),
+        (
+            ("positions_0", "time"),
+            r"^r\.npz holds 'time' with 'positions_0': give ragged demos their time stamps as time_0",
+        ),
         (("positions", "time_0"), r"^r\.npz holds 'time_0' with 'positions'"),
         (("positions_0", "time_0", "time_3"), r"^r\.npz: 'time_3' has no matching positions array$"),
-        (("positions_0", "positions_01"), r"^r\.npz: 'positions_01': number the demos positions_0, positions_1, \.\.\. without leading zeros$"),
+        (
+            ("positions_0", "positions_01"),
+            r"^r\.npz: 'positions_01': number the demos positions_0, positions_1, \.\.\. without leading zeros$",
+        ),
         (("positions_0", "positions_1", "time_0"), r"^r\.npz: demo 1: has no time stamps but other demonstrations do$"),
     ],
 )
@@ -430,7 +450,9 @@ def test_uncountable_resampling_is_refused(tmp_path: Path):
     t = np.array([0.0, 1.0, 2.0, 1e308])
     pos = np.column_stack([np.linspace(1, 0, 4), np.linspace(2, 0, 4)])
     np.savez(tmp_path / "u.npz", positions=pos[None], time=t[None])
-    _refused_lean(tmp_path / "u.npz", r"^u\.npz: demo 0: resampling at step 1e-300 s .* would make over 1e308 samples", dt=1e-300)
+    _refused_lean(
+        tmp_path / "u.npz", r"^u\.npz: demo 0: resampling at step 1e-300 s .* would make over 1e308 samples", dt=1e-300
+    )
 
 
 def test_time_stamps_too_far_apart(tmp_path: Path):
@@ -463,7 +485,9 @@ def test_max_samples_bounds_demos_as_read(tmp_path: Path):
 def test_resampled_bytes_are_capped(tmp_path: Path, monkeypatch):
     monkeypatch.setattr(files, "MAX_ARRAY_BYTES", 10_000)
     path = _gap_file(tmp_path / "a.npz", 10.0)  # 1004 samples of 2 coordinates
-    _refused(path, r"^a\.npz: demo 0: resampling .* would make 1004 samples, bringing the resampled demos to 16064 bytes")
+    _refused(
+        path, r"^a\.npz: demo 0: resampling .* would make 1004 samples, bringing the resampled demos to 16064 bytes"
+    )
 
 
 @pytest.mark.parametrize("bad", [0, -5, 1.5, True, "100", None])
@@ -483,7 +507,14 @@ def test_max_samples_must_be_a_positive_int(tmp_path: Path, bad):
 
 @pytest.mark.parametrize(
     "header, only",
-    [("t", "'t'"), ("Time", "'Time'"), ("demo", "'demo'"), ("demo_id", "'demo_id'"), ("demo,t", "'demo', 't'"), ("time,demo_id", "'time', 'demo_id'")],
+    [
+        ("t", "'t'"),
+        ("Time", "'Time'"),
+        ("demo", "'demo'"),
+        ("demo_id", "'demo_id'"),
+        ("demo,t", "'demo', 't'"),
+        ("time,demo_id", "'time', 'demo_id'"),
+    ],
 )
 def test_csv_without_position_columns(tmp_path: Path, header: str, only: str):
     width = header.count(",") + 1
@@ -518,7 +549,11 @@ def test_csv_size_caps(tmp_path: Path, monkeypatch):
     for k in range(3):
         (folder / f"{k}.csv").write_text("1,2\n3,4\n5,6\n")
     monkeypatch.setattr(files, "MAX_CSV_BYTES", 100)
-    _refused(tmp_path / "a.csv", r"^a\.csv holds 244 bytes, more than the limit of 100 bytes for a \.csv file \(MAX_CSV_BYTES\)$", dt=0.1)
+    _refused(
+        tmp_path / "a.csv",
+        r"^a\.csv holds 244 bytes, more than the limit of 100 bytes for a \.csv file \(MAX_CSV_BYTES\)$",
+        dt=0.1,
+    )
     load_demos(folder / "0.csv", dt=0.1)
     monkeypatch.setattr(files, "MAX_CSV_BYTES", 30)
     _refused(folder, r"^f: its \.csv files hold 36 bytes, more than the limit of 30 bytes", dt=0.1)

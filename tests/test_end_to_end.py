@@ -9,8 +9,8 @@ import pytest
 
 from sdsef import runtime
 from sdsef.cli import main
-from sdsef.io import load
 from sdsef.data import load_lasa
+from sdsef.io import load
 from sdsef.stability import check_convergence
 
 # The authors' implementation, ../shared/reference/lasa_reference.md (LASA units).

@@ -64,12 +64,25 @@ def build(policy_or_path, tmp_path, name="sdsef"):
     driver.write_text(DRIVER.replace("NAME", name).replace("PREFIX", name.upper()))
     exe = tmp_path / "driver"
     res = subprocess.run(
-        [CC, "-O2", "-std=c99", "-Wall", "-Wextra", "-pedantic", f"-I{out}", str(driver),
-         str(out / f"{name}_model.c"), "-o", str(exe), "-lm"],
-        capture_output=True, text=True,
+        [
+            CC,
+            "-O2",
+            "-std=c99",
+            "-Wall",
+            "-Wextra",
+            "-pedantic",
+            f"-I{out}",
+            str(driver),
+            str(out / f"{name}_model.c"),
+            "-o",
+            str(exe),
+            "-lm",
+        ],
+        capture_output=True,
+        text=True,
     )
     assert res.returncode == 0, res.stderr
-    generated_warnings = [l for l in res.stderr.splitlines() if f"{name}_model" in l and "warning" in l]
+    generated_warnings = [line for line in res.stderr.splitlines() if f"{name}_model" in line and "warning" in line]
     assert not generated_warnings, res.stderr
     return exe, files
 
@@ -220,14 +233,21 @@ def test_c_sincos_is_accurate_over_the_whole_range(tmp_path):
     path = tmp_path / "m.sdsef"
     io.save(policy_jax, path)
     export_c(path, tmp_path)
-    (tmp_path / "sc.c").write_text(SINCOS_DRIVER.replace("sdsef_sincos_M", "sdsef_sincos_32").replace("[M]", "[32]").replace("< M", "< 32"))
+    (tmp_path / "sc.c").write_text(
+        SINCOS_DRIVER.replace("sdsef_sincos_M", "sdsef_sincos_32").replace("[M]", "[32]").replace("< M", "< 32")
+    )
     exe = tmp_path / "sc"
     subprocess.run([CC, "-O2", "-std=c99", f"-I{tmp_path}", str(tmp_path / "sc.c"), "-o", str(exe), "-lm"], check=True)
     rng = np.random.default_rng(0)
-    theta = np.concatenate([
-        rng.uniform(-4, 4, 3000), rng.uniform(-1e3, 1e3, 3000), rng.uniform(-1e5, 1e5, 3000),
-        np.arange(-40, 41) * (np.pi / 4), [0.0, 1e-300, 2e5, -1e9],
-    ])
+    theta = np.concatenate(
+        [
+            rng.uniform(-4, 4, 3000),
+            rng.uniform(-1e3, 1e3, 3000),
+            rng.uniform(-1e5, 1e5, 3000),
+            np.arange(-40, 41) * (np.pi / 4),
+            [0.0, 1e-300, 2e5, -1e9],
+        ]
+    )
     text = "\n".join("%.17g" % t for t in theta) + "\n"
     out = subprocess.run([str(exe)], input=text, capture_output=True, text=True, check=True).stdout
     sc = np.array([[float(v) for v in line.split()] for line in out.splitlines()])
@@ -251,9 +271,21 @@ def saved_model(tmp_path, n_dim=2, name="m.sdsef", **kw):
 def compile_only(out, name="sdsef"):
     """``cc -std=c99 -Wall -Werror -c`` of the export (the header and the source)."""
     res = subprocess.run(
-        [CC, "-std=c99", "-Wall", "-Wextra", "-pedantic", "-Werror", f"-I{out}", "-c",
-         str(out / f"{name}_model.c"), "-o", str(out / f"{name}_model.o")],
-        capture_output=True, text=True,
+        [
+            CC,
+            "-std=c99",
+            "-Wall",
+            "-Wextra",
+            "-pedantic",
+            "-Werror",
+            f"-I{out}",
+            "-c",
+            str(out / f"{name}_model.c"),
+            "-o",
+            str(out / f"{name}_model.o"),
+        ],
+        capture_output=True,
+        text=True,
     )
     assert res.returncode == 0, res.stderr
 
@@ -280,10 +312,31 @@ def assert_safe_files(files, name="sdsef"):
         assert all(math.isfinite(v) for v in values)
 
 
-@pytest.mark.parametrize("text", [
-    HOSTILE, "*/", "/*", "a*/b", "a/*b", "*", "/", "a*", "/a", "??/", "a??=b", "x\\", "\\\n/",
-    "#define X 1", "\x00\x1b[31m\r\n\t\x7f", "\udcff\ud800", "é€😀", "*" * 500, "ab" * 300, "",
-])
+@pytest.mark.parametrize(
+    "text",
+    [
+        HOSTILE,
+        "*/",
+        "/*",
+        "a*/b",
+        "a/*b",
+        "*",
+        "/",
+        "a*",
+        "/a",
+        "??/",
+        "a??=b",
+        "x\\",
+        "\\\n/",
+        "#define X 1",
+        "\x00\x1b[31m\r\n\t\x7f",
+        "\udcff\ud800",
+        "é€😀",
+        "*" * 500,
+        "ab" * 300,
+        "",
+    ],
+)
 def test_comment_text_is_safe_in_any_context(text):
     t = comment_text(text)
     assert t.isascii() and t.isprintable()
@@ -334,12 +387,25 @@ def test_non_utf8_file_name_becomes_the_escaped_source(tmp_path):
     assert_safe_files([tmp_path / "cli" / "sdsef_model.h", tmp_path / "cli" / "sdsef_model.c"])
 
 
-@pytest.mark.parametrize("bad, rule", [
-    ("a;b", "C identifier"), ("1abc", "C identifier"), ("a b", "C identifier"), ("", "C identifier"),
-    ("é", "C identifier"), ("a\n", "C identifier"), ("int", "keyword"), ("for", "keyword"),
-    ("while", "keyword"), ("bool", "keyword"), ("__x", "start with _"), ("_X", "start with _"),
-    ("_x", "start with _"), ("a" * 65, "at most 64"),
-])
+@pytest.mark.parametrize(
+    "bad, rule",
+    [
+        ("a;b", "C identifier"),
+        ("1abc", "C identifier"),
+        ("a b", "C identifier"),
+        ("", "C identifier"),
+        ("é", "C identifier"),
+        ("a\n", "C identifier"),
+        ("int", "keyword"),
+        ("for", "keyword"),
+        ("while", "keyword"),
+        ("bool", "keyword"),
+        ("__x", "start with _"),
+        ("_X", "start with _"),
+        ("_x", "start with _"),
+        ("a" * 65, "at most 64"),
+    ],
+)
 def test_bad_names_raise_config_error(tmp_path, bad, rule):
     path, _ = saved_model(tmp_path)
     with pytest.raises(ConfigError, match=rule) as info:
@@ -378,7 +444,7 @@ def test_outdir_that_cannot_be_created_or_written(tmp_path, monkeypatch):
     with pytest.raises(ConfigError, match=r"cannot create the output folder \(Not a directory\)"):
         export_c(path, tmp_path / "file" / "sub")
     (tmp_path / "gen" / "sdsef_model.c").mkdir(parents=True)
-    with pytest.raises(ConfigError, match="sdsef_model.c: is a folder, not a file"):
+    with pytest.raises(ConfigError, match=r"sdsef_model.c: is a folder, not a file"):
         export_c(path, tmp_path / "gen")
     assert not (tmp_path / "gen" / "sdsef_model.h").exists()
 
@@ -423,12 +489,23 @@ def test_non_finite_values_are_refused_with_a_model_file_error(tmp_path):
     cases = [
         (policy._replace(_eps2=float("nan")), "soft-l2 epsilon squared is not finite"),
         (policy._replace(_eps2=float("inf")), "soft-l2 epsilon squared is not finite"),
-        (_replace_layer(policy, 3, shift_weights=np.full_like(L3.shift_weights, np.inf)),
-         "non-finite values in layer 3's shift weights"),
-        (_replace_layer(policy, 0, table=policy._layers[0].table._replace(
-            monomials=tuple(tuple(tuple(v * np.inf for v in row) for row in cell)
-                            for cell in policy._layers[0].table.monomials))),
-         "non-finite values in the Chebyshev table of layer 0"),
+        (
+            _replace_layer(policy, 3, shift_weights=np.full_like(L3.shift_weights, np.inf)),
+            "non-finite values in layer 3's shift weights",
+        ),
+        (
+            _replace_layer(
+                policy,
+                0,
+                table=policy._layers[0].table._replace(
+                    monomials=tuple(
+                        tuple(tuple(v * np.inf for v in row) for row in cell)
+                        for cell in policy._layers[0].table.monomials
+                    )
+                ),
+            ),
+            "non-finite values in the Chebyshev table of layer 0",
+        ),
         (policy._replace(_latent_goal=np.array([np.nan, 0.0])), "latent goal"),
     ]
     for bad, message in cases:
@@ -459,12 +536,16 @@ def _write_modified(tmp_path, path, header_change=None, **arrays_change):
 
 
 @pytest.mark.parametrize("tables", [True, False], ids=["tables", "exact"])
-@pytest.mark.parametrize("change", [
-    dict(header_change={"epsilon": 1e200}),  # epsilon**2 overflows
-    dict(speed__weights=1.5e308),  # times sqrt(2/m) = sqrt(2) overflows
-    dict(layer3__shift_weights=1.5e308),
-    dict(layer1__frequencies=1e300),
-], ids=["epsilon", "speed", "shift", "frequencies"])
+@pytest.mark.parametrize(
+    "change",
+    [
+        dict(header_change={"epsilon": 1e200}),  # epsilon**2 overflows
+        dict(speed__weights=1.5e308),  # times sqrt(2/m) = sqrt(2) overflows
+        dict(layer3__shift_weights=1.5e308),
+        dict(layer1__frequencies=1e300),
+    ],
+    ids=["epsilon", "speed", "shift", "frequencies"],
+)
 def test_overflowing_model_files_give_one_line_errors(tmp_path, tables, change):
     path, _ = saved_model(tmp_path, potential="soft-l2", n_features=1)
     bad = _write_modified(tmp_path, path, **change)
@@ -515,8 +596,23 @@ def build_nonfinite_driver(policy, tmp_path):
     export_c(policy, out)
     (tmp_path / "nf.c").write_text(NONFINITE_DRIVER)
     exe = tmp_path / "nf"
-    res = subprocess.run([CC, "-O2", "-std=c99", "-Wall", "-Werror", f"-I{out}", str(tmp_path / "nf.c"),
-                          str(out / "sdsef_model.c"), "-o", str(exe), "-lm"], capture_output=True, text=True)
+    res = subprocess.run(
+        [
+            CC,
+            "-O2",
+            "-std=c99",
+            "-Wall",
+            "-Werror",
+            f"-I{out}",
+            str(tmp_path / "nf.c"),
+            str(out / "sdsef_model.c"),
+            "-o",
+            str(exe),
+            "-lm",
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert res.returncode == 0, res.stderr
     return exe
 
@@ -576,7 +672,7 @@ def test_c_reports_overflow_at_finite_states(tmp_path):
     rows = [[1e308, -1e308, 0.01], [1e300, 1e300, 0.01], [0.5, 0.5, 1e308]]
     results = run_nonfinite(exe, rows, 2)
     assert results[0][0] == 2  # (x - goal) * scale overflows
-    for rc_v, f, V, rc_e, xe, rc_r, xr in results:
+    for rc_v, f, _V, rc_e, xe, rc_r, xr in results:
         assert rc_v in (0, 2)
         if rc_v == 2:
             assert np.array_equal(f, np.zeros(2))
@@ -585,7 +681,7 @@ def test_c_reports_overflow_at_finite_states(tmp_path):
         for rc, x_after in ((rc_e, xe), (rc_r, xr)):
             assert rc in (0, 2) and np.all(np.isfinite(x_after))
     # A huge step overflows the new state: refused, x unchanged.
-    rc_v, f, V, rc_e, xe, rc_r, xr = run_nonfinite(exe, [[*random_points(demos, 1)[0], 1e308]], 2)[0]
+    rc_v, f, _V, rc_e, xe, rc_r, xr = run_nonfinite(exe, [[*random_points(demos, 1)[0], 1e308]], 2)[0]
     assert rc_v == 0 and np.any(f != 0)
     if np.any(np.abs(f) > 1.0):
         assert rc_e == 2 and rc_r == 2
@@ -605,7 +701,7 @@ def test_huge_finite_weights_export_finite_literals(tmp_path, tables):
     assert_safe_files(files)
     exe = build_nonfinite_driver(policy, tmp_path)
     rows = [[*x, 0.01] for x in random_points(demos, 50)]
-    for rc_v, f, V, rc_e, xe, rc_r, xr in run_nonfinite(exe, rows, 2):
+    for rc_v, f, _V, _rc_e, _xe, _rc_r, _xr in run_nonfinite(exe, rows, 2):
         assert rc_v in (0, 2)
         assert np.all(np.isfinite(f))
         if rc_v == 2:

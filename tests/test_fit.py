@@ -2,16 +2,14 @@
 
 from __future__ import annotations
 
-import dataclasses
-
 import jax
 import numpy as np
 import pytest
 
 from conftest import synthetic_demos
 from sdsef.errors import ConfigError
-from sdsef.training import CHECKPOINTS, MAX_AUTO_STEPS, MIN_STEPS, FitConfig, resolve, train
 from sdsef.model.policy import ModelConfig
+from sdsef.training import CHECKPOINTS, MAX_AUTO_STEPS, MIN_STEPS, FitConfig, resolve, train
 
 SMALL = ModelConfig(n_layers=4, n_features=32)
 
@@ -122,16 +120,22 @@ def test_random_features_are_not_trained(demos2d):
     config = _config()
     before = initial_policy(demos2d, config)
     after = train(demos2d, config).policy
-    np.testing.assert_array_equal(
-        before.flow.layers[1].features.frequencies, after.flow.layers[1].features.frequencies
-    )
+    np.testing.assert_array_equal(before.flow.layers[1].features.frequencies, after.flow.layers[1].features.frequencies)
     np.testing.assert_array_equal(before.goal, after.goal)
     assert not np.array_equal(before.flow.layers[1].scale_weights, after.flow.layers[1].scale_weights)
 
 
 @pytest.mark.parametrize(
     "bad",
-    [dict(steps=0), dict(learning_rate=-1.0), dict(loss="l7"), dict(batch_size=0), dict(schedule="x"), dict(select="best"), dict(restarts=0)],
+    [
+        dict(steps=0),
+        dict(learning_rate=-1.0),
+        dict(loss="l7"),
+        dict(batch_size=0),
+        dict(schedule="x"),
+        dict(select="best"),
+        dict(restarts=0),
+    ],
 )
 def test_bad_configuration_is_a_clear_error(bad):
     with pytest.raises(ConfigError):

@@ -80,14 +80,17 @@ def _write(tmp_path, header, arrays, name="bad.sdsef"):
 # -- the container ----------------------------------------------------------------
 
 
-@pytest.mark.parametrize("shape, words", [
-    ([-1, 2], "invalid shape"),
-    ([2**32, 2**32], "invalid shape"),
-    ([2**70], "invalid shape"),
-    ([3, "2"], "invalid shape"),
-    ([True], "invalid shape"),
-    ([2**20, 2**10], "declares"),  # fits the caps, not the bytes present: refused before allocating 8 GiB
-])
+@pytest.mark.parametrize(
+    "shape, words",
+    [
+        ([-1, 2], "invalid shape"),
+        ([2**32, 2**32], "invalid shape"),
+        ([2**70], "invalid shape"),
+        ([3, "2"], "invalid shape"),
+        ([True], "invalid shape"),
+        ([2**20, 2**10], "declares"),  # fits the caps, not the bytes present: refused before allocating 8 GiB
+    ],
+)
 def test_declared_shapes_are_checked_before_any_allocation(tmp_path, shape, words):
     head = json.dumps({"format_version": 1, "model": {}, "arrays": [{"name": "goal", "shape": shape}]})
     _both_refuse(_raw_model(tmp_path / "m.sdsef", head.encode(), b"\0" * 16), words)
@@ -128,47 +131,56 @@ def test_duplicate_array_names_are_refused(tmp_path, base):
 # -- the structure: one standard for both loaders ----------------------------------
 
 
-@pytest.mark.parametrize("change, words", [
-    (dict(n_dim=3), "array 'layer0.scale_weights' has shape (1, 8), expected (2, 8)"),
-    (dict(n_dim=1), "n_dim must be in 2..64, got 1"),
-    (dict(n_dim=400), "n_dim must be in 2..64, got 400"),
-    (dict(n_dim=2.0), "n_dim must be an integer, got 2.0"),
-    (dict(n_dim="2"), "n_dim must be an integer, got '2'"),
-    (dict(n_dim=True), "n_dim must be an integer, got True"),
-    (dict(potential="cubic"), "unknown potential 'cubic'"),
-    (dict(potential="soft-l2", epsilon=0.0), "soft-l2 potential needs epsilon > 0"),
-    (dict(epsilon=-1.0), "epsilon must be >= 0"),
-    (dict(epsilon="0.1"), "epsilon must be a number"),
-    (dict(layers=[]), "the number of layers must be in 1..256, got 0"),
-    (dict(layers=[{"split": 1, "flip": False}] * 257), "the number of layers must be in 1..256, got 257"),
-    (dict(speed="yes"), "'speed' must be true or false"),
-])
+@pytest.mark.parametrize(
+    "change, words",
+    [
+        (dict(n_dim=3), "array 'layer0.scale_weights' has shape (1, 8), expected (2, 8)"),
+        (dict(n_dim=1), "n_dim must be in 2..64, got 1"),
+        (dict(n_dim=400), "n_dim must be in 2..64, got 400"),
+        (dict(n_dim=2.0), "n_dim must be an integer, got 2.0"),
+        (dict(n_dim="2"), "n_dim must be an integer, got '2'"),
+        (dict(n_dim=True), "n_dim must be an integer, got True"),
+        (dict(potential="cubic"), "unknown potential 'cubic'"),
+        (dict(potential="soft-l2", epsilon=0.0), "soft-l2 potential needs epsilon > 0"),
+        (dict(epsilon=-1.0), "epsilon must be >= 0"),
+        (dict(epsilon="0.1"), "epsilon must be a number"),
+        (dict(layers=[]), "the number of layers must be in 1..256, got 0"),
+        (dict(layers=[{"split": 1, "flip": False}] * 257), "the number of layers must be in 1..256, got 257"),
+        (dict(speed="yes"), "'speed' must be true or false"),
+    ],
+)
 def test_bad_structures_are_refused_by_both_loaders(tmp_path, base, change, words):
     _, header, arrays = base
     _both_refuse(_write(tmp_path, _with_model(header, **change), arrays), words)
 
 
-@pytest.mark.parametrize("layer, words", [
-    ({"split": 1, "flip": "false"}, "layer 0: flip must be true or false, got 'false'"),
-    ({"split": 0, "flip": False}, "layer 0: split must be in 1..1, got 0"),
-    ({"split": 2, "flip": False}, "layer 0: split must be in 1..1, got 2"),
-    ({"split": True, "flip": False}, "layer 0: split must be an integer, got True"),
-    ({"flip": False}, "layer 0 lacks 'split'"),
-    ("layer", "layer 0 must be a JSON object"),
-])
+@pytest.mark.parametrize(
+    "layer, words",
+    [
+        ({"split": 1, "flip": "false"}, "layer 0: flip must be true or false, got 'false'"),
+        ({"split": 0, "flip": False}, "layer 0: split must be in 1..1, got 0"),
+        ({"split": 2, "flip": False}, "layer 0: split must be in 1..1, got 2"),
+        ({"split": True, "flip": False}, "layer 0: split must be an integer, got True"),
+        ({"flip": False}, "layer 0 lacks 'split'"),
+        ("layer", "layer 0 must be a JSON object"),
+    ],
+)
 def test_bad_layer_records_are_refused(tmp_path, base, layer, words):
     _, header, arrays = base
     layers = [layer] + header["model"]["layers"][1:]
     _both_refuse(_write(tmp_path, _with_model(header, layers=layers), arrays), words)
 
 
-@pytest.mark.parametrize("name, value, words", [
-    ("layer1.scale_weights", np.nan, "array 'layer1.scale_weights' holds non-finite values"),
-    ("goal", np.inf, "array 'goal' holds non-finite values"),
-    ("speed.bias", -np.inf, "array 'speed.bias' holds non-finite values"),
-    ("scale", 0.0, "array 'scale' must be > 0"),
-    ("scale", -1.0, "array 'scale' must be > 0"),
-])
+@pytest.mark.parametrize(
+    "name, value, words",
+    [
+        ("layer1.scale_weights", np.nan, "array 'layer1.scale_weights' holds non-finite values"),
+        ("goal", np.inf, "array 'goal' holds non-finite values"),
+        ("speed.bias", -np.inf, "array 'speed.bias' holds non-finite values"),
+        ("scale", 0.0, "array 'scale' must be > 0"),
+        ("scale", -1.0, "array 'scale' must be > 0"),
+    ],
+)
 def test_non_finite_and_degenerate_numbers_are_refused(tmp_path, base, name, value, words):
     _, header, arrays = base
     changed = {k: v.copy() for k, v in arrays.items()}
@@ -178,11 +190,18 @@ def test_non_finite_and_degenerate_numbers_are_refused(tmp_path, base, name, val
 
 def test_missing_extra_and_misshapen_arrays_are_refused(tmp_path, base):
     _, header, arrays = base
-    _both_refuse(_write(tmp_path, header, {k: v for k, v in arrays.items() if k != "layer1.phases"}), "lacks array 'layer1.phases'")
+    _both_refuse(
+        _write(tmp_path, header, {k: v for k, v in arrays.items() if k != "layer1.phases"}),
+        "lacks array 'layer1.phases'",
+    )
     _both_refuse(_write(tmp_path, header, {**arrays, "evil": np.zeros(3)}), "arrays its structure does not use: 'evil'")
-    _both_refuse(_write(tmp_path, header, {**arrays, "layer0.phases": np.zeros((8, 1))}), "'layer0.phases' has shape (8, 1)")
-    _both_refuse(_write(tmp_path, header, {**arrays, "layer0.frequencies": np.zeros((8, 2))}),
-                 "'layer0.frequencies' has shape (8, 2), expected (8, 1)")
+    _both_refuse(
+        _write(tmp_path, header, {**arrays, "layer0.phases": np.zeros((8, 1))}), "'layer0.phases' has shape (8, 1)"
+    )
+    _both_refuse(
+        _write(tmp_path, header, {**arrays, "layer0.frequencies": np.zeros((8, 2))}),
+        "'layer0.frequencies' has shape (8, 2), expected (8, 1)",
+    )
 
 
 def test_a_wide_model_within_the_caps_loads_quickly_and_small(tmp_path):
@@ -194,9 +213,14 @@ def test_a_wide_model_within_the_caps_loads_quickly_and_small(tmp_path):
     layers = []
     for k in range(2):
         layers.append({"split": n // 2, "flip": bool(k % 2)})
-        arrays.update({f"layer{k}.frequencies": rng.normal(size=(1, n // 2)), f"layer{k}.phases": np.zeros(1),
-                       f"layer{k}.scale_weights": 0.1 * rng.normal(size=(n // 2, 1)),
-                       f"layer{k}.shift_weights": 0.1 * rng.normal(size=(n // 2, 1))})
+        arrays.update(
+            {
+                f"layer{k}.frequencies": rng.normal(size=(1, n // 2)),
+                f"layer{k}.phases": np.zeros(1),
+                f"layer{k}.scale_weights": 0.1 * rng.normal(size=(n // 2, 1)),
+                f"layer{k}.shift_weights": 0.1 * rng.normal(size=(n // 2, 1)),
+            }
+        )
     header = {"model": {"n_dim": n, "potential": "l2", "epsilon": 0.02, "layers": layers, "speed": False}}
     path = _write(tmp_path, header, arrays, "wide.sdsef")
     tracemalloc.start()
@@ -232,7 +256,10 @@ def test_weights_that_overflow_are_refused_not_evaluated(tmp_path, base):
 # -- fuzzing: random manifests and random bytes --------------------------------------
 
 _json_values = st.recursive(
-    st.none() | st.booleans() | st.integers(-(2**70), 2**70) | st.floats(allow_nan=False, allow_infinity=False)
+    st.none()
+    | st.booleans()
+    | st.integers(-(2**70), 2**70)
+    | st.floats(allow_nan=False, allow_infinity=False)
     | st.text(max_size=8),
     lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=8), inner, max_size=4),
     max_leaves=12,
@@ -247,7 +274,11 @@ def _manifests(draw, base_header, base_arrays):
     for key in draw(st.lists(st.sampled_from(["n_dim", "potential", "epsilon", "layers", "speed"]), max_size=3)):
         model[key] = draw(_json_values)
     if draw(st.booleans()):
-        k = draw(st.integers(0, len(model["layers"]) - 1)) if isinstance(model.get("layers"), list) and model["layers"] else None
+        k = (
+            draw(st.integers(0, len(model["layers"]) - 1))
+            if isinstance(model.get("layers"), list) and model["layers"]
+            else None
+        )
         if k is not None:
             model["layers"][k] = draw(_json_values)
     arrays = dict(base_arrays)
@@ -308,7 +339,7 @@ def _snapshot(folder):
 
 @pytest.fixture
 def cli_files(tmp_path, base):
-    path, header, arrays = base
+    path, _header, _arrays = base
     model = tmp_path / "m.sdsef"
     model.write_bytes(path.read_bytes())
     t = np.linspace(0, 1, 40)[:, None]
@@ -318,19 +349,27 @@ def cli_files(tmp_path, base):
     return model, data
 
 
-@pytest.mark.parametrize("argv, words", [
-    (["fit", "{data}", "--dt", "0.02", "--out", "{data}"], "--out {data} is the input {data}"),
-    (["evaluate", "{model}", "--json", "{model}"], "--json {model} is the input {model}"),
-    (["check", "{model}", "--json", "{model}"], "--json {model} is the input {model}"),
-    (["plot", "{model}", "--out", "{model}"], "--out {model} is the input {model}"),
-    (["fit", "{data}", "--dt", "0.02", "--out", "{dir}"], "--out {dir} is a folder"),
-    (["fit", "{data}", "--dt", "0.02", "--out", "{dir}/no/such/m.sdsef"], "output folder {dir}/no/such does not exist"),
-    (["fit", "{data}", "--dt", "0.02", "--out", "/proc/m.sdsef"], "no file can be created in /proc"),
-    (["fit", "{data}", "--dt", "0.02", "--out", "{dir}/x.sdsef", "--checkpoint", "{dir}/x.sdsef"],
-     "--checkpoint {dir}/x.sdsef is the input {dir}/x.sdsef"),
-    (["export", "{model}", "--c", "{model}"], "--c {model} is a file, not a folder"),
-    (["export", "{model}", "--c", "{dir}", "--name", "a;b"], "a;b"),
-])
+@pytest.mark.parametrize(
+    "argv, words",
+    [
+        (["fit", "{data}", "--dt", "0.02", "--out", "{data}"], "--out {data} is the input {data}"),
+        (["evaluate", "{model}", "--json", "{model}"], "--json {model} is the input {model}"),
+        (["check", "{model}", "--json", "{model}"], "--json {model} is the input {model}"),
+        (["plot", "{model}", "--out", "{model}"], "--out {model} is the input {model}"),
+        (["fit", "{data}", "--dt", "0.02", "--out", "{dir}"], "--out {dir} is a folder"),
+        (
+            ["fit", "{data}", "--dt", "0.02", "--out", "{dir}/no/such/m.sdsef"],
+            "output folder {dir}/no/such does not exist",
+        ),
+        (["fit", "{data}", "--dt", "0.02", "--out", "/proc/m.sdsef"], "no file can be created in /proc"),
+        (
+            ["fit", "{data}", "--dt", "0.02", "--out", "{dir}/x.sdsef", "--checkpoint", "{dir}/x.sdsef"],
+            "--checkpoint {dir}/x.sdsef is the input {dir}/x.sdsef",
+        ),
+        (["export", "{model}", "--c", "{model}"], "--c {model} is a file, not a folder"),
+        (["export", "{model}", "--c", "{dir}", "--name", "a;b"], "a;b"),
+    ],
+)
 def test_outputs_that_would_destroy_an_input_or_fail_late_are_refused_first(cli_files, tmp_path, capsys, argv, words):
     model, data = cli_files
     fill = {"model": model, "data": data, "dir": tmp_path}
@@ -352,7 +391,7 @@ def test_an_output_through_a_symlink_to_the_input_is_refused(cli_files, tmp_path
 
 
 def test_a_hard_link_to_the_input_is_refused(cli_files, tmp_path, capsys):
-    model, data = cli_files
+    _model, data = cli_files
     os.link(data, tmp_path / "hard.npy")
     assert main(["fit", str(data), "--dt", "0.02", "--out", str(tmp_path / "hard.npy")]) == 2
     assert "is the input" in capsys.readouterr().err
@@ -376,8 +415,12 @@ def test_a_bad_split_is_exit_2_for_check_not_a_failed_certificate(cli_files, tmp
     _, header, arrays = base
     layers = [{"split": 5, "flip": False}] + header["model"]["layers"][1:]
     path = _write(tmp_path, _with_model(header, layers=layers), arrays)
-    for argv in (["check", str(path)], ["evaluate", str(path)], ["plot", str(path), "--out", str(tmp_path / "f.png")],
-                 ["export", str(path), "--c", str(tmp_path / "c")]):
+    for argv in (
+        ["check", str(path)],
+        ["evaluate", str(path)],
+        ["plot", str(path), "--out", str(tmp_path / "f.png")],
+        ["export", str(path), "--c", str(tmp_path / "c")],
+    ):
         assert main(argv) == 2
         err = capsys.readouterr().err.strip()
         assert err == f"sdsef: error: {path}: layer 0: split must be in 1..1, got 5", (argv, err)
@@ -407,8 +450,9 @@ def test_ctrl_c_during_the_post_fit_check_says_the_model_was_written(cli_files, 
 
     monkeypatch.setattr(sdsef.certificate, "certify", interrupted)
     out = tmp_path / "new.sdsef"
-    code = main(["fit", str(data), "--dt", "0.02", "--out", str(out), "--steps", "10", "--layers", "2",
-                 "--features", "8", "-q"])
+    code = main(
+        ["fit", str(data), "--dt", "0.02", "--out", str(out), "--steps", "10", "--layers", "2", "--features", "8", "-q"]
+    )
     assert code == 130
     assert capsys.readouterr().err.strip() == f"sdsef: interrupted; written before the interruption: {out}"
     assert out.exists()
@@ -423,8 +467,10 @@ def test_the_recorded_data_source_is_validated(tmp_path, base, capsys):
     for argv in (["check", str(path)], ["evaluate", str(path)], ["export", str(path), "--c", str(tmp_path / "c")]):
         assert main(argv) == 2
         assert "data.max_length must be in 2..1000000" in capsys.readouterr().err
-    _both_refuse(_write(tmp_path, {**header, "data": {"lo": [0, 2], "hi": [1, 1], "dt": 0.01, "max_length": 9}}, arrays),
-                 "'data' box has lo > hi")
+    _both_refuse(
+        _write(tmp_path, {**header, "data": {"lo": [0, 2], "hi": [1, 1], "dt": 0.01, "max_length": 9}}, arrays),
+        "'data' box has lo > hi",
+    )
 
 
 # -- the runtime: non-finite states are an error, factors stay finite -----------------

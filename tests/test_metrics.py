@@ -214,7 +214,11 @@ def test_long_curves_match_reference_in_rectangular_band():
 # Reference libraries (test-only dependencies)
 # ---------------------------------------------------------------------------
 
-LIB_CASES = [(seed, ta, tb, n) for seed, (ta, tb) in enumerate([(5, 5), (12, 30), (47, 19), (64, 64), (80, 33), (1, 9)]) for n in (2, 3)]
+LIB_CASES = [
+    (seed, ta, tb, n)
+    for seed, (ta, tb) in enumerate([(5, 5), (12, 30), (47, 19), (64, 64), (80, 33), (1, 9)])
+    for n in (2, 3)
+]
 
 
 @pytest.mark.parametrize("seed,ta,tb,n", LIB_CASES)

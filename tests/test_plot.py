@@ -10,7 +10,6 @@ from matplotlib.figure import Figure
 
 from sdsef.data.demos import Demonstrations
 from sdsef.errors import DataError
-from sdsef.training import FitConfig, initial_policy
 from sdsef.model.policy import ModelConfig
 from sdsef.plot import (
     field_on_grid,
@@ -20,6 +19,7 @@ from sdsef.plot import (
     plot_policy_2d,
     plot_policy_nd,
 )
+from sdsef.training import FitConfig, initial_policy
 
 CONFIG = FitConfig(model=ModelConfig(n_layers=2, n_features=16))
 RES = 31  # one grid size throughout, so the grid evaluation compiles once
@@ -205,7 +205,7 @@ def test_7d_figure_is_a_per_axis_grid(tmp_path):
     visible = [ax for ax in fig.get_axes() if ax.get_visible()]
     assert [ax.get_ylabel() for ax in visible] == [f"x{i} [cm]" for i in range(1, 8)]
     for ax in visible:
-        (goal,) = _gid_lines(ax, "goal")
+        (_goal,) = _gid_lines(ax, "goal")
         assert len(_gid_lines(ax, "reproduction")) == 2
     (legend,) = fig.legends  # one, above the grid
     assert [t.get_text() for t in legend.get_texts()] == ["demonstrations", "reproductions", "goal"]

@@ -11,8 +11,8 @@ import pytest
 from sdsef.data import load_demos
 from sdsef.data.demos import GOAL_SPREAD_LIMIT, Demonstrations, blend_onto_goal
 from sdsef.errors import DataError
-from sdsef.training import FitConfig, train
 from sdsef.model.policy import ModelConfig
+from sdsef.training import FitConfig, train
 
 SHARED = Path(os.environ.get("SDSEF_SHARED") or Path(__file__).resolve().parents[1].parent / "shared")
 ROBOTTASKS = SHARED / "data" / "robottasks"
@@ -24,7 +24,9 @@ def _pose_demo(length: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
     t = np.concatenate([[0.0], np.cumsum(rng.uniform(0.007, 0.013, length - 1))])
     s = (t / t[-1])[:, None]
     start = rng.uniform(-20, 20, 3)
-    position = np.array([5.0, 6.0, 7.0]) + (start - [5.0, 6.0, 7.0]) * (1 - s) ** 2 + np.sin(np.pi * s) * [1.0, -2.0, 0.5]
+    position = (
+        np.array([5.0, 6.0, 7.0]) + (start - [5.0, 6.0, 7.0]) * (1 - s) ** 2 + np.sin(np.pi * s) * [1.0, -2.0, 0.5]
+    )
     quaternion = np.tile([1.0, 0.0, 0.0, 0.0], (length, 1))
     return t, np.hstack([position, quaternion])
 

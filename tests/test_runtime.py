@@ -18,9 +18,9 @@ import sdsef.runtime as rt
 from sdsef import io
 from sdsef.data.demos import Demonstrations
 from sdsef.errors import ConfigError, ModelFileError
-from sdsef.training import FitConfig, initial_policy
 from sdsef.model.policy import ModelConfig
 from sdsef.modelfile import read_model_file
+from sdsef.training import FitConfig, initial_policy
 
 SRC = Path(sdsef.__file__).resolve().parents[1]
 
@@ -57,8 +57,8 @@ def make_policy(n_dim, potential="l2", speed=True, seed=0, n_layers=4, n_feature
         return jnp.asarray(weight_scale * rng.standard_normal(np.shape(a)), jnp.float32)
 
     layers = tuple(
-        dataclasses.replace(l, scale_weights=rand(l.scale_weights), shift_weights=rand(l.shift_weights))
-        for l in policy.flow.layers
+        dataclasses.replace(layer, scale_weights=rand(layer.scale_weights), shift_weights=rand(layer.shift_weights))
+        for layer in policy.flow.layers
     )
     sp = policy.speed
     if sp is not None:
@@ -163,7 +163,7 @@ def test_data_box_is_the_demonstrations_bounding_box(model2):
 
 
 def test_tables_are_shared_by_derived_policies(model2):
-    path, demos = model2
+    path, _demos = model2
     policy = rt.load(path)
     moved = policy.with_goal(policy.goal + 1.0).with_speed(2.0).with_max_speed(5.0)
     assert moved._layers is policy._layers and moved.tables
@@ -273,7 +273,9 @@ def test_with_speed_scales_velocities(model2):
     X = random_points(demos, 200)
     v = policy.velocity(X)
     np.testing.assert_allclose(policy.with_speed(2.5).velocity(X), 2.5 * v, rtol=1e-14)
-    np.testing.assert_allclose(policy.with_speed(2.0).with_speed(3.0).velocity(X[0]), 6.0 * policy.velocity(X[0]), rtol=1e-14)
+    np.testing.assert_allclose(
+        policy.with_speed(2.0).with_speed(3.0).velocity(X[0]), 6.0 * policy.velocity(X[0]), rtol=1e-14
+    )
     assert policy.with_speed(2.0).speed_factor == 2.0
     assert policy.speed_factor == 1.0
     for bad in [0.0, -1.0, float("nan"), float("inf"), "fast", None]:
@@ -319,7 +321,7 @@ def test_perturbation_far_off_still_converges_with_decreasing_potential(tmp_path
     # continuous-time guarantee still holds there). The speed limit keeps the
     # step length bounded, as a controller would.
     path, demos = saved(tmp_path, 2, potential=potential, seed=4, weight_scale=0.1)
-    lo, hi, span = data_box(demos)
+    _lo, hi, span = data_box(demos)
     size = np.linalg.norm(span)
     policy = rt.load(path).with_max_speed(2.0 * size)
     radius = 0.02 * size
@@ -430,7 +432,7 @@ def test_bad_model_content_is_a_model_file_error(model2):
     header, arrays = read_model_file(path)
     broken = dict(arrays)
     del broken["layer1.shift_weights"]
-    with pytest.raises(ModelFileError, match="layer1.shift_weights"):
+    with pytest.raises(ModelFileError, match=r"layer1.shift_weights"):
         rt.RuntimePolicy(header, broken)
     broken = dict(arrays, scale=np.ones(3))
     with pytest.raises(ModelFileError, match="scale"):
@@ -447,13 +449,15 @@ def test_bad_model_content_is_a_model_file_error(model2):
 
 def test_sincos_matches_numpy():
     rng = np.random.default_rng(0)
-    theta = np.concatenate([
-        rng.uniform(-4.0, 4.0, 10_000),
-        rng.uniform(-1e3, 1e3, 10_000),
-        rng.uniform(-rt.SINCOS_LIMIT, rt.SINCOS_LIMIT, 10_000),
-        np.arange(-64, 65) * (math.pi / 2),
-        [0.0, -0.0, 1e-300, 5e-324],
-    ])
+    theta = np.concatenate(
+        [
+            rng.uniform(-4.0, 4.0, 10_000),
+            rng.uniform(-1e3, 1e3, 10_000),
+            rng.uniform(-rt.SINCOS_LIMIT, rt.SINCOS_LIMIT, 10_000),
+            np.arange(-64, 65) * (math.pi / 2),
+            [0.0, -0.0, 1e-300, 5e-324],
+        ]
+    )
     s, c = rt._sincos(theta)
     assert np.abs(s - np.sin(theta)).max() < 6e-16
     assert np.abs(c - np.cos(theta)).max() < 6e-16

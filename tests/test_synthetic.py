@@ -12,10 +12,10 @@ import pytest
 from sdsef.cli import main
 from sdsef.data.synthetic import random_policy, synthetic_task
 from sdsef.errors import ConfigError
-from sdsef.training import FitConfig, initial_policy
 from sdsef.io import load
 from sdsef.model.policy import ModelConfig
 from sdsef.rollouts import rollout
+from sdsef.training import FitConfig, initial_policy
 
 SMALL = ModelConfig(n_layers=4, n_features=32)
 
@@ -32,7 +32,9 @@ def test_demos_are_rollouts_of_the_true_field(n_dim):
     x = np.concatenate([d[:-1] for d in demos.trajectories])
     step = rollout(policy, x, demos.dt, 1, method="rk4").positions[:, 1]
     span = np.ptp(np.concatenate(demos.trajectories), axis=0)
-    np.testing.assert_allclose(step, np.concatenate([d[1:] for d in demos.trajectories]), rtol=0, atol=1e-5 * span.max())
+    np.testing.assert_allclose(
+        step, np.concatenate([d[1:] for d in demos.trajectories]), rtol=0, atol=1e-5 * span.max()
+    )
     potential = jax.jit(policy.potential_value)
     for demo in demos.trajectories:
         # The true field's Lyapunov function decreases along every demo ...
@@ -62,7 +64,7 @@ def test_random_policy_has_random_weights_and_still_stops_at_its_goal():
 
 
 def test_a_field_too_stiff_to_integrate_is_a_config_error():
-    with pytest.raises(ConfigError, match="weight_scale 20.0 gives a field too stiff"):
+    with pytest.raises(ConfigError, match=r"weight_scale 20.0 gives a field too stiff"):
         synthetic_task(3, config=SMALL, weight_scale=20.0)
 
 
@@ -101,14 +103,19 @@ def test_cli_fit_with_defaults_recovers_the_known_field(tmp_path, capsys, n_dim,
     task = synthetic_task(n_dim)
     demos = task.demos
     # ψ bends the paths (the untrained policy's are straight): the task is not trivial.
-    bends = [np.linalg.norm(np.diff(t, axis=0), axis=1).sum() / np.linalg.norm(t[-1] - t[0]) for t in demos.trajectories]
+    bends = [
+        np.linalg.norm(np.diff(t, axis=0), axis=1).sum() / np.linalg.norm(t[-1] - t[0]) for t in demos.trajectories
+    ]
     assert min(bends) > 1.05
     path = tmp_path / f"task{n_dim}.npz"
     if timed:
         rng = np.random.default_rng(0)
         pairs = [_uneven_time(d, demos.dt, rng) for d in demos.trajectories]
-        np.savez(path, **{f"positions_{i}": p for i, (p, _) in enumerate(pairs)},
-                 **{f"time_{i}": t for i, (_, t) in enumerate(pairs)})
+        np.savez(
+            path,
+            **{f"positions_{i}": p for i, (p, _) in enumerate(pairs)},
+            **{f"time_{i}": t for i, (_, t) in enumerate(pairs)},
+        )
         dt_args = ["--dt", str(demos.dt)]  # resample onto the task's step
     else:
         np.savez(path, **{f"positions_{i}": p for i, p in enumerate(demos.trajectories)}, dt=demos.dt)

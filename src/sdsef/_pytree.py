@@ -19,6 +19,4 @@ def partition(tree, mask):
 
 def combine(trained, fixed):
     """The inverse of :func:`partition`."""
-    return jax.tree.map(
-        lambda a, b: b if a is None else a, trained, fixed, is_leaf=lambda x: x is None
-    )
+    return jax.tree.map(lambda a, b: b if a is None else a, trained, fixed, is_leaf=lambda x: x is None)

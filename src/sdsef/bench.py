@@ -42,15 +42,15 @@ from sdsef.modelfile import atomic_write_bytes
 
 __all__ = [
     "CSV_COLUMNS",
-    "bench_task",
-    "out_folder",
-    "run_jobs",
     "REFERENCE_PATH",
-    "environment_info",
-    "parse_reference_table",
+    "bench_task",
     "default_workers",
+    "environment_info",
+    "out_folder",
+    "parse_reference_table",
     "read_reference",
     "render_markdown",
+    "run_jobs",
     "run_lasa_bench",
 ]
 
@@ -274,11 +274,11 @@ def bench_task(name: str, source: dict, config, n_starts: int, out: Path) -> dic
     from sdsef.data import load_demos
     from sdsef.data.consistency import disagreement
     from sdsef.evaluation import evaluate
-    from sdsef.training import train
     from sdsef.fit_many import _to_host
     from sdsef.io import save
     from sdsef.plot import plot_policy
     from sdsef.stability import check_convergence
+    from sdsef.training import train
 
     demos = load_demos(source["spec"], dt=source["dt"], columns=source["columns"])
     result = train(demos, config)
@@ -384,8 +384,8 @@ def run_lasa_bench(
     from dataclasses import replace
 
     from sdsef.data.lasa import load_lasa
-    from sdsef.training import FitConfig
     from sdsef.plot import plot_grid, plot_metric_boxplot
+    from sdsef.training import FitConfig
 
     start = time.perf_counter()
     shapes = _check_shapes(shapes)
@@ -451,10 +451,7 @@ def run_lasa_bench(
 
 
 def _summary(values: dict[str, list[float]]) -> dict:
-    return {
-        m: {"median": float(np.median(v)), "mean": float(np.mean(v)), "n": len(v)}
-        for m, v in values.items()
-    }
+    return {m: {"median": float(np.median(v)), "mean": float(np.mean(v)), "n": len(v)} for m, v in values.items()}
 
 
 def _csv(rows: list[dict]) -> str:

@@ -61,11 +61,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sdsef.modelspec import data_record
 from sdsef.model.policy import Policy
+from sdsef.modelspec import data_record
 from sdsef.stability import VDOT_EVERY, goal_radius_for, monitored_rollouts, random_starts
 
-__all__ = ["DataRegion", "Check", "Certificate", "certify", "float32_error", "COND_BOUND"]
+__all__ = ["COND_BOUND", "Certificate", "Check", "DataRegion", "certify", "float32_error"]
 
 COND_BOUND = 1e4
 PRECISION_BOUND = 1e-3
@@ -86,12 +86,12 @@ class DataRegion:
     max_length: int
 
     @classmethod
-    def from_demos(cls, demos) -> "DataRegion":
+    def from_demos(cls, demos) -> DataRegion:
         lo, hi = demos.bounds()
         return cls(lo=lo, hi=hi, dt=float(demos.dt), max_length=int(max(demos.lengths)))
 
     @classmethod
-    def from_header(cls, header: dict, where: str) -> "DataRegion | None":
+    def from_header(cls, header: dict, where: str) -> DataRegion | None:
         """The region stored by :func:`sdsef.io.save` (checked); None for files written without it."""
         data = data_record(header, int(header["model"]["n_dim"]), where)
         if data is None:
@@ -243,8 +243,12 @@ def _jacobian(policy: Policy, region: DataRegion, n: int, seed: int) -> Check:
     cond = np.linalg.cond(J)
     det_min = float(np.min(np.linalg.det(J)))
     ok = bool(np.all(sign > 0) and np.all(np.isfinite(cond)) and np.max(cond) <= COND_BOUND)
-    text = f"on {n} data-box points: min det J = {det_min:.3g} (> 0), max cond J = {np.max(cond):.3g} (<= {COND_BOUND:g})"
-    return Check("jacobian", ok, text, values={"min_det": det_min, "max_cond": float(np.max(cond)), "bound": COND_BOUND})
+    text = (
+        f"on {n} data-box points: min det J = {det_min:.3g} (> 0), max cond J = {np.max(cond):.3g} (<= {COND_BOUND:g})"
+    )
+    return Check(
+        "jacobian", ok, text, values={"min_det": det_min, "max_cond": float(np.max(cond)), "bound": COND_BOUND}
+    )
 
 
 def _speed_near_goal(policy: Policy, seed: int) -> Check:
@@ -261,7 +265,12 @@ def _speed_near_goal(policy: Policy, seed: int) -> Check:
     def observed_and_linear(policy, rho):
         dirs = jnp.asarray(d, goal_n.dtype)
         v = policy.velocity_normalized(goal_n + rho * dirs)
-        lin = -alpha * jnp.linalg.solve(J, potential_gradient(policy.potential, rho * dirs @ J.T, policy.epsilon)[..., None])[..., 0]
+        lin = (
+            -alpha
+            * jnp.linalg.solve(J, potential_gradient(policy.potential, rho * dirs @ J.T, policy.epsilon)[..., None])[
+                ..., 0
+            ]
+        )
         return v, lin
 
     speeds, lin_speeds, errors = [], [], []
@@ -311,7 +320,10 @@ _velocity = jax.jit(lambda policy, x: policy(x))
 
 def _precision(policy: Policy, region: DataRegion, seed: int) -> Check:
     points = np.concatenate(
-        [random_starts(region.lo, region.hi, 256, 1.0, seed + 3), random_starts(region.lo, region.hi, 256, 3.0, seed + 4)]
+        [
+            random_starts(region.lo, region.hi, 256, 1.0, seed + 3),
+            random_starts(region.lo, region.hi, 256, 3.0, seed + 4),
+        ]
     )
     err = float32_error(policy, points)
     ok = err <= PRECISION_BOUND
@@ -336,5 +348,9 @@ def certify(
     start = time.perf_counter()
     checks = [_equilibrium(policy)]
     checks += _rollout_checks(policy, region, n_starts, n_far, seed)
-    checks += [_jacobian(policy, region, n_jacobian, seed), _speed_near_goal(policy, seed), _precision(policy, region, seed)]
+    checks += [
+        _jacobian(policy, region, n_jacobian, seed),
+        _speed_near_goal(policy, seed),
+        _precision(policy, region, seed),
+    ]
     return Certificate(checks=tuple(checks), seconds=time.perf_counter() - start)

@@ -41,7 +41,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.polynomial import chebyshev
 
-__all__ = ["FeatureTable", "TOLERANCE", "cell_half_width", "tabulate", "evaluate", "evaluate_one"]
+__all__ = ["TOLERANCE", "FeatureTable", "cell_half_width", "evaluate", "evaluate_one", "tabulate"]
 
 TOLERANCE = 1e-14
 DEGREES = {1: 9, 2: 9}  # per input dimension: (D + 1)^d coefficients per output and cell
@@ -110,8 +110,10 @@ def _features_on_grid(cos_weights, sin_weights, frequencies, phases, axes: list[
     first = np.outer(axes[0], frequencies[:, 0])
     second = np.outer(axes[1], frequencies[:, 1]) + phases
     c1, s1, c2, s2 = np.cos(first), np.sin(first), np.cos(second), np.sin(second)
-    return np.stack([(c1 * w) @ c2.T - (s1 * w) @ s2.T for w in cos_weights]
-                    + [(s1 * w) @ c2.T + (c1 * w) @ s2.T for w in sin_weights])
+    return np.stack(
+        [(c1 * w) @ c2.T - (s1 * w) @ s2.T for w in cos_weights]
+        + [(s1 * w) @ c2.T + (c1 * w) @ s2.T for w in sin_weights]
+    )
 
 
 def tabulate(weights, frequencies, phases, lo, hi, *, derivatives: bool = False) -> FeatureTable:
@@ -128,8 +130,11 @@ def tabulate(weights, frequencies, phases, lo, hi, *, derivatives: bool = False)
     frequencies = np.asarray(frequencies, dtype=np.float64)
     phases = np.asarray(phases, dtype=np.float64)
     d = frequencies.shape[1]
-    sin_weights = ((weights[:, None, :] * frequencies.T[None, :, :]).reshape(-1, weights.shape[1])
-                   if derivatives else np.zeros((0, weights.shape[1])))
+    sin_weights = (
+        (weights[:, None, :] * frequencies.T[None, :, :]).reshape(-1, weights.shape[1])
+        if derivatives
+        else np.zeros((0, weights.shape[1]))
+    )
     if d not in DEGREES:
         raise ValueError(f"tables take 1 or 2 inputs, not {d}")
     degree = DEGREES[d]
@@ -157,7 +162,8 @@ def tabulate(weights, frequencies, phases, lo, hi, *, derivatives: bool = False)
     else:
         grid = values.reshape(c, cells[0], degree + 1, cells[1], degree + 1)
         coef = np.einsum("kj,lm,cpjqm->pqckl", transform, transform, grid).reshape(
-            cells[0] * cells[1], c, degree + 1, degree + 1)
+            cells[0] * cells[1], c, degree + 1, degree + 1
+        )
     coef = np.ascontiguousarray(coef)
     coef.setflags(write=False)
     monomials = None

@@ -50,8 +50,12 @@ def _add_data_options(p: argparse.ArgumentParser) -> None:
 
     p.add_argument("--dt", type=float, help="time step in seconds (needed for .npy files)")
     p.add_argument("--columns", help="position columns to use, e.g. 0:3 or 0,1,2")
-    p.add_argument("--max-samples", type=int, metavar="N",
-                   help=f"most samples a demo may have, as read or resampled (default {MAX_SAMPLES:,})")
+    p.add_argument(
+        "--max-samples",
+        type=int,
+        metavar="N",
+        help=f"most samples a demo may have, as read or resampled (default {MAX_SAMPLES:,})",
+    )
 
 
 def _load_data(spec: str, dt: float | None, columns: str | None, max_samples: int | None = None):
@@ -89,8 +93,8 @@ def _wrote(path, note: str = "") -> None:
 
 
 def _fit_config(args):
-    from sdsef.training import FitConfig
     from sdsef.model.policy import ModelConfig
+    from sdsef.training import FitConfig
 
     model = ModelConfig(
         n_layers=args.layers,
@@ -113,8 +117,8 @@ def _fit_config(args):
 
 
 def _fit_and_save(demos, config, out: str, source: dict, checkpoint: str | None = None):
-    from sdsef.training import train
     from sdsef.io import save
+    from sdsef.training import train
 
     def write_checkpoint(policy):
         save(policy, checkpoint, config=config, source=source, demos=demos, extra={"checkpoint": True})
@@ -240,8 +244,8 @@ def cmd_plot(args) -> int:
 
 def cmd_demo(args) -> int:
     from sdsef.evaluation import evaluate
-    from sdsef.training import FitConfig
     from sdsef.plot import plot_policy
+    from sdsef.training import FitConfig
 
     out = Path(args.out_dir)
     if out.exists() and not out.is_dir():
@@ -269,8 +273,8 @@ BENCH_SUITES = ("lasa",)
 
 def cmd_bench(args) -> int:
     from sdsef.bench import run_lasa_bench
-    from sdsef.training import FitConfig
     from sdsef.model.policy import ModelConfig
+    from sdsef.training import FitConfig
 
     if args.suite not in BENCH_SUITES:
         raise SdsefError(f"unknown benchmark suite {args.suite!r}; the suites are: {', '.join(BENCH_SUITES)}")
@@ -350,10 +354,13 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--no-speed", action="store_true", help="do not learn the speed factor")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.add_argument(
-        "--checkpoint", metavar="FILE",
+        "--checkpoint",
+        metavar="FILE",
         help="write the best parameters so far to FILE (atomically) every 30 s and when interrupted",
     )
-    p.add_argument("--no-check", action="store_true", help=f"skip the quick certificate ({QUICK_STARTS} starts) at the end")
+    p.add_argument(
+        "--no-check", action="store_true", help=f"skip the quick certificate ({QUICK_STARTS} starts) at the end"
+    )
     p.set_defaults(func=cmd_fit)
 
     p = sub.add_parser("check", help="numerical stability certificate of a model (exit 1 if it fails)")
@@ -389,7 +396,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("suite", metavar="SUITE", help="the benchmark: lasa (all LASA shapes)")
     p.add_argument("--shapes", nargs="+", metavar="NAME", help="only these shapes (default: all)")
     p.add_argument("--out", default="runs/lasa", metavar="DIR", help="output folder (default runs/lasa)")
-    p.add_argument("--steps", type=int, default=_default("steps"), help="optimiser steps per fit (default: by the data's size)")
+    p.add_argument(
+        "--steps", type=int, default=_default("steps"), help="optimiser steps per fit (default: by the data's size)"
+    )
     p.add_argument("--seed", type=int, default=_default("seed"))
     p.add_argument("--layers", type=int, default=_default_model("n_layers"), help="coupling layers K")
     p.add_argument("--features", type=int, default=_default_model("n_features"), help="Fourier features m")
@@ -404,8 +413,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("model", metavar="MODEL")
     p.add_argument("--c", required=True, metavar="OUTDIR", help="folder for <name>_model.h/.c")
     p.add_argument("--name", default="sdsef", help="C prefix of the exported symbols")
-    p.add_argument("--exact", action="store_true",
-                   help="no Chebyshev tables: a source several times smaller, queries ~10x slower")
+    p.add_argument(
+        "--exact", action="store_true", help="no Chebyshev tables: a source several times smaller, queries ~10x slower"
+    )
     p.set_defaults(func=cmd_export)
 
     p = sub.add_parser("shapes", help="list the LASA shapes")
@@ -484,8 +494,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"sdsef: error: {_one_line(str(e))}", file=sys.stderr)
         return 2
     except KeyboardInterrupt as e:
-        print(f"sdsef: {'terminated' if isinstance(e, Terminated) else 'interrupted'}; {_interrupted_message(e)}",
-              file=sys.stderr)
+        print(
+            f"sdsef: {'terminated' if isinstance(e, Terminated) else 'interrupted'}; {_interrupted_message(e)}",
+            file=sys.stderr,
+        )
         return 143 if isinstance(e, Terminated) else 130
     except MemoryError:
         print("sdsef: error: out of memory", file=sys.stderr)
@@ -493,8 +505,11 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as e:  # a bug, not bad input: still one line and exit 2, never exit 1
         if os.environ.get("SDSEF_DEBUG"):
             raise
-        print(f"sdsef: error: internal error ({type(e).__name__}: {_one_line(str(e))[:300]}); "
-              "please report it (SDSEF_DEBUG=1 shows the traceback)", file=sys.stderr)
+        print(
+            f"sdsef: error: internal error ({type(e).__name__}: {_one_line(str(e))[:300]}); "
+            "please report it (SDSEF_DEBUG=1 shows the traceback)",
+            file=sys.stderr,
+        )
         return 2
     finally:
         if previous is not None:

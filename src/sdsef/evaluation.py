@@ -65,9 +65,7 @@ class Evaluation:
 def reproduce(policy: Policy, demos: Demonstrations) -> tuple[np.ndarray, ...]:
     """Euler rollouts from every demonstration's start, each as long as its demo."""
     if demos.n_dim != policy.n_dim:
-        raise DataError(
-            f"{demos.name or 'data'}: has dimension {demos.n_dim} but the model has {policy.n_dim}"
-        )
+        raise DataError(f"{demos.name or 'data'}: has dimension {demos.n_dim} but the model has {policy.n_dim}")
     starts = np.stack([t[0] for t in demos.trajectories])
     # One batched rollout for the longest demo, cut to each demo's length.
     paths = rollout(policy, starts, demos.dt, max(demos.lengths) - 1).positions
@@ -78,7 +76,6 @@ def evaluate(policy: Policy, demos: Demonstrations) -> Evaluation:
     """RMSE, average DTW distance and Fréchet distance of ``policy`` on ``demos``."""
     reproductions = reproduce(policy, demos)
     per_demo = tuple(
-        {k: float(v) for k, v in trajectory_metrics(r, d).items()}
-        for r, d in zip(reproductions, demos.trajectories)
+        {k: float(v) for k, v in trajectory_metrics(r, d).items()} for r, d in zip(reproductions, demos.trajectories)
     )
     return Evaluation(per_demo=per_demo, reproductions=reproductions, units=demos.units)

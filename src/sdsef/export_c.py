@@ -67,17 +67,19 @@ from sdsef import __version__
 from sdsef.errors import ConfigError, ModelFileError, SdsefError
 from sdsef.runtime import SINCOS_LIMIT, RuntimePolicy, _pi_split, load
 
-__all__ = ["export_c", "comment_text"]
+__all__ = ["comment_text", "export_c"]
 
 _IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
 MAX_NAME_LENGTH = 64
 # Keywords of C89 to C23 (those of C11 on start with '_', which names may not anyway).
-C_KEYWORDS = frozenset("""
+C_KEYWORDS = frozenset(
+    """
     auto break case char const continue default do double else enum extern float for goto if
     inline int long register restrict return short signed sizeof static struct switch typedef
     union unsigned void volatile while alignas alignof bool constexpr false nullptr
     static_assert thread_local true typeof typeof_unqual
-""".split())
+""".split()
+)
 COMMENT_LIMIT = 200  # characters of free text embedded in a comment
 _RINT_MAGIC = "6755399441055744.0"  # 1.5·2^52: (x + M) − M is x rounded to an integer
 
@@ -171,11 +173,13 @@ def _split_poly(var: str, coeffs) -> str:
     # (the loop is latency-bound otherwise). ``coeffs`` is highest degree first.
     low_first = list(reversed(coeffs))
     even, odd = low_first[0::2], low_first[1::2]
-    return "\n".join([
-        _horner(f"{var}_e", list(reversed(even)), "r4"),
-        _horner(f"{var}_o", list(reversed(odd)), "r4"),
-        f"        const double {var} = {var}_e + r2 * {var}_o;",
-    ])
+    return "\n".join(
+        [
+            _horner(f"{var}_e", list(reversed(even)), "r4"),
+            _horner(f"{var}_o", list(reversed(odd)), "r4"),
+            f"        const double {var} = {var}_e + r2 * {var}_o;",
+        ]
+    )
 
 
 # The C code reduces by π/2 rather than π: polynomials of degree 15 and 16 instead
@@ -232,7 +236,9 @@ def _layer_functions(p: str, kind: tuple[int, int, int, int, int], degree: int |
     a0, da, b0, db, m = kind
     tag = _layer_tag(kind, degree)
     nr = 2 * db + 2 * db * da  # s, t, then M[k*da + i] = -d(s, t)_k / dz_a[i]
-    table_args = "const double *restrict T, double lo, double inv, int cells,\n                              " if degree else ""
+    table_args = (
+        "const double *restrict T, double lo, double inv, int cells,\n                              " if degree else ""
+    )
     lookup = ""
     if degree:
         lookup = f"""\
@@ -318,6 +324,7 @@ def _check_finite(policy: RuntimePolicy) -> None:
     Chebyshev tables of huge weights or frequencies, the latent goal.
     (:func:`_array` checks again, as every literal is written.)
     """
+
     def check(values, what):
         if not np.all(np.isfinite(np.asarray(values, dtype=np.float64))):
             raise ModelFileError(f"cannot export: non-finite values in {what}")
@@ -334,8 +341,11 @@ def _check_finite(policy: RuntimePolicy) -> None:
         if _c_table(L):
             t = L.table
             check([*t.lo, t.inv_width], f"the Chebyshev table of layer {i} (its box)")
-            check(t.monomials, f"the Chebyshev table of layer {i} (its weights or frequencies are too large "
-                               f"to tabulate; export a policy loaded with tables=False, sdsef export --exact)")
+            check(
+                t.monomials,
+                f"the Chebyshev table of layer {i} (its weights or frequencies are too large "
+                f"to tabulate; export a policy loaded with tables=False, sdsef export --exact)",
+            )
     speed = policy._speed
     if speed is not None:
         check(speed.frequencies, "array 'speed.frequencies'")
@@ -367,6 +377,7 @@ def _generate(policy: RuntimePolicy, name: str, source: str) -> tuple[str, str]:
     M = max(L.n_features for L in layers)
     speed = policy._speed
     pot = policy._potential
+
     def kind(L):
         return (L.a0, L.n_cond, L.b0, L.n_upd, L.n_features)
 
@@ -488,8 +499,9 @@ const double {p}_goal[{P}_DIM] = {{{", ".join(_num(g, "the goal") for g in goal)
     out.append(_array(f"{p}_anchor_", policy._goal, "the normalisation anchor (the goal, moved)"))
     out.append(_array(f"{p}_goal_n_", policy._goal_n, "array 'goal_normalized'"))
     out.append(_array(f"{p}_scale_", policy._scale, "array 'scale'"))
-    out.append(_array(f"{p}_latent_goal_", policy._latent_goal,
-                      "the latent goal psi(goal_n) (the flow overflows at the goal)"))
+    out.append(
+        _array(f"{p}_latent_goal_", policy._latent_goal, "the latent goal psi(goal_n) (the flow overflows at the goal)")
+    )
     for i, L in enumerate(layers):
         W = np.concatenate([L.scale_weights, L.shift_weights]).T  # [m, 2nb]
         out.append(_array(f"{p}_l{i}_A_", L.frequencies, f"array 'layer{i}.frequencies'"))
@@ -517,10 +529,14 @@ const double {p}_goal[{P}_DIM] = {{{", ".join(_num(g, "the goal") for g in goal)
         if _c_table(L):
             t = L.table
             where = f"the Chebyshev table of layer {i}"
-            table = (f"{p}_l{i}_T_, {_num(t.lo[0], where + ' (its lower end)')}, "
-                     f"{_num(t.inv_width, where + ' (its cells per unit length)')}, {int(t.cells[0])}, ")
-        return (f"    {p}_forward_{_layer_tag(kind(L), _c_table(L))}({table}{p}_l{i}_A_, {p}_l{i}_b_, "
-                f"{p}_l{i}_W_, y, zb[{i}], e[{i}], M[{i}]);")
+            table = (
+                f"{p}_l{i}_T_, {_num(t.lo[0], where + ' (its lower end)')}, "
+                f"{_num(t.inv_width, where + ' (its cells per unit length)')}, {int(t.cells[0])}, "
+            )
+        return (
+            f"    {p}_forward_{_layer_tag(kind(L), _c_table(L))}({table}{p}_l{i}_A_, {p}_l{i}_b_, "
+            f"{p}_l{i}_W_, y, zb[{i}], e[{i}], M[{i}]);"
+        )
 
     fwd_calls = "\n".join(forward_call(i, L) for i, L in enumerate(layers))
     bwd_calls = "\n".join(
@@ -690,14 +706,18 @@ def _check_name(name) -> None:
     if not isinstance(name, str):
         raise ConfigError(f"name must be a string (a C identifier), got {type(name).__name__}")
     if len(name) > MAX_NAME_LENGTH:
-        raise ConfigError(f"name must be at most {MAX_NAME_LENGTH} characters, "
-                          f"got {len(name)}: {_shown(repr(name[:20]))}...")
+        raise ConfigError(
+            f"name must be at most {MAX_NAME_LENGTH} characters, got {len(name)}: {_shown(repr(name[:20]))}..."
+        )
     if not _IDENT.match(name):
-        raise ConfigError(f"name must be a C identifier (ASCII letters, digits and _, not starting with a digit), "
-                          f"got {_shown(repr(name))}")
+        raise ConfigError(
+            f"name must be a C identifier (ASCII letters, digits and _, not starting with a digit), "
+            f"got {_shown(repr(name))}"
+        )
     if name.startswith("_"):
-        raise ConfigError(f"name must not start with _ (C reserves such identifiers for the compiler "
-                          f"and its library), got {name!r}")
+        raise ConfigError(
+            f"name must not start with _ (C reserves such identifiers for the compiler and its library), got {name!r}"
+        )
     if name in C_KEYWORDS:
         raise ConfigError(f"name must not be a C keyword, got {name!r}")
 
@@ -729,8 +749,9 @@ def _write_both(files: list[tuple[Path, bytes]]) -> None:
             Path(tmp).unlink(missing_ok=True)
 
 
-def export_c(model: str | os.PathLike | RuntimePolicy, outdir: str | os.PathLike,
-             name: str = "sdsef", source: str = "") -> list[Path]:
+def export_c(
+    model: str | os.PathLike | RuntimePolicy, outdir: str | os.PathLike, name: str = "sdsef", source: str = ""
+) -> list[Path]:
     """Write ``outdir/<name>_model.h`` and ``outdir/<name>_model.c``; returns their paths.
 
     The C API and its error codes are in the module docstring (and the

@@ -123,9 +123,7 @@ def map_in_workers(
                 try:
                     results[i] = future.result()
                 except BrokenProcessPool:
-                    raise RuntimeError(
-                        "a worker process died (out of memory?); try fewer workers"
-                    ) from None
+                    raise RuntimeError("a worker process died (out of memory?); try fewer workers") from None
                 if on_result is not None:
                     on_result(i, results[i])
     finally:

@@ -23,7 +23,7 @@ from sdsef.model.speed import SpeedScaling
 from sdsef.modelfile import read_model_file, write_model_file
 from sdsef.modelspec import ModelSpec, model_spec
 
-__all__ = ["save", "load", "read_info", "policy_arrays"]
+__all__ = ["load", "policy_arrays", "read_info", "save"]
 
 
 def policy_arrays(policy: Policy) -> tuple[dict, dict[str, np.ndarray]]:

@@ -78,9 +78,7 @@ def _validate(a, b) -> tuple[np.ndarray, np.ndarray]:
     a = _as_curve(a, "a")
     b = _as_curve(b, "b")
     if a.shape[1] != b.shape[1]:
-        raise DataError(
-            f"a and b must have the same point dimension, got shapes {a.shape} and {b.shape}"
-        )
+        raise DataError(f"a and b must have the same point dimension, got shapes {a.shape} and {b.shape}")
     return a, b
 
 
@@ -155,9 +153,7 @@ def rmse(a, b) -> float:
 
 def _rmse(a: np.ndarray, b: np.ndarray) -> float:
     if a.shape[0] != b.shape[0]:
-        raise DataError(
-            f"rmse needs trajectories of equal length, got shapes {a.shape} and {b.shape}"
-        )
+        raise DataError(f"rmse needs trajectories of equal length, got shapes {a.shape} and {b.shape}")
     diff = a - b
     return float(np.sqrt(np.mean(np.einsum("ij,ij->i", diff, diff))))
 

@@ -34,7 +34,7 @@ import numpy as np
 from sdsef.errors import ModelFileError
 from sdsef.modelspec import MAX_LAYERS
 
-__all__ = ["FORMAT_VERSION", "read_model_file", "write_model_file", "atomic_write_bytes"]
+__all__ = ["FORMAT_VERSION", "atomic_write_bytes", "read_model_file", "write_model_file"]
 
 FORMAT_VERSION = 1
 _MAGIC = b"SDSEF\n"

@@ -28,18 +28,18 @@ import numpy as np
 from sdsef.errors import ModelFileError
 
 __all__ = [
-    "POTENTIALS",
     "MAX_DIM",
-    "MAX_LAYERS",
     "MAX_FEATURES",
-    "MAX_PARAMETERS",
+    "MAX_LAYERS",
     "MAX_MAGNITUDE",
+    "MAX_PARAMETERS",
     "MAX_RECORDED_SAMPLES",
+    "POTENTIALS",
     "LayerSpec",
-    "SpeedSpec",
     "ModelSpec",
-    "model_spec",
+    "SpeedSpec",
     "data_record",
+    "model_spec",
     "source_record",
 ]
 
@@ -232,7 +232,9 @@ def model_spec(header: dict, arrays: dict, where: str = "model") -> ModelSpec:
         expected |= {"speed.frequencies", "speed.phases", "speed.weights", "speed.bias"}
     unexpected = sorted(set(arrays) - expected)
     if unexpected:
-        raise ModelFileError(f"{where}: model file holds arrays its structure does not use: {', '.join(map(repr, unexpected[:3]))}")
+        raise ModelFileError(
+            f"{where}: model file holds arrays its structure does not use: {', '.join(map(repr, unexpected[:3]))}"
+        )
     scale = _array(arrays, "scale", (n,), where)
     if not np.all(scale > 0):
         raise ModelFileError(f"{where}: array 'scale' must be > 0 in every entry")

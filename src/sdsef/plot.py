@@ -87,9 +87,7 @@ def field_on_grid(policy: Policy, lo, hi, resolution: int):
 
 def _check_dims(policy: Policy, demos: Demonstrations) -> None:
     if demos.n_dim != policy.n_dim:
-        raise DataError(
-            f"{demos.name or 'data'}: has dimension {demos.n_dim} but the model has {policy.n_dim}"
-        )
+        raise DataError(f"{demos.name or 'data'}: has dimension {demos.n_dim} but the model has {policy.n_dim}")
 
 
 def _spans(demos: Demonstrations):
@@ -333,7 +331,7 @@ def plot_grid(
                 policy, demos, axes[i], reproductions=reproductions, resolution=100,
                 title=title, colorbar=False, legend=False, compact=True,
             )  # fmt: skip
-        for ax in axes[len(items):]:
+        for ax in axes[len(items) :]:
             ax.set_visible(False)
         fig.legend(*axes[0].get_legend_handles_labels(), loc="outside upper center", ncols=3)
         _save(fig, path)

@@ -20,7 +20,7 @@ from sdsef.errors import ConfigError
 from sdsef.integrators import METHODS, integrator_step
 from sdsef.model.policy import Policy
 
-__all__ = ["METHODS", "Rollout", "rollout", "integrator_step"]
+__all__ = ["METHODS", "Rollout", "integrator_step", "rollout"]
 
 
 @dataclass(frozen=True)

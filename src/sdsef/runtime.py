@@ -64,7 +64,7 @@ from sdsef.integrators import METHODS, integrator_step
 from sdsef.modelfile import read_model_file
 from sdsef.modelspec import POTENTIALS, ModelSpec, model_spec
 
-__all__ = ["RuntimePolicy", "load", "POTENTIALS", "METHODS"]
+__all__ = ["METHODS", "POTENTIALS", "RuntimePolicy", "load"]
 MAX_HALVINGS = 40  # of a monotone step: 2^-40 dt is ~1e-12 dt
 
 # -- sin and cos together, for whole arrays -----------------------------------
@@ -211,7 +211,10 @@ def _make_layer(n_dim: int, split: int, flip: bool, A, b, Ws, Wt) -> _Layer:
         angle_matrix = np.concatenate([np.concatenate([A, A]), angle_phases[:, None]], axis=1)
         angle_bias = None
     return _Layer(
-        a0, a1, b0, b1,
+        a0,
+        a1,
+        b0,
+        b1,
         frequencies=_frozen(A),
         phases=_frozen(b),
         scale_weights=_frozen(Ws),
@@ -293,21 +296,29 @@ def _with_tables(layers: list[_Layer], speed: _Speed | None, n: int, where: str)
     rng = np.random.default_rng(0)
     Z = rng.uniform(-TABLE_BOX, TABLE_BOX, (_TABLE_SAMPLES, n))
     if speed is not None and n == 2:
-        speed = speed._replace(table=tabulate(speed.weights[None, :], speed.frequencies, speed.phases,
-                                              *_widened(Z.min(axis=0), Z.max(axis=0))))
+        speed = speed._replace(
+            table=tabulate(
+                speed.weights[None, :], speed.frequencies, speed.phases, *_widened(Z.min(axis=0), Z.max(axis=0))
+            )
+        )
     out = []
     for L in layers:
         if L.n_cond <= 2:
             Za = Z[:, L.a0 : L.a1]
-            L = L._replace(table=tabulate(L.weights_t.T, L.frequencies, L.phases,
-                                          *_widened(Za.min(axis=0), Za.max(axis=0)), derivatives=True))
+            L = L._replace(
+                table=tabulate(
+                    L.weights_t.T, L.frequencies, L.phases, *_widened(Za.min(axis=0), Za.max(axis=0)), derivatives=True
+                )
+            )
         out.append(L)
         # In chunks, so that a wide layer's Jacobian terms stay a few MB whatever n is.
         with np.errstate(over="ignore", invalid="ignore"):
             Z = np.concatenate([_layer_forward(L, Z[i : i + _TABLE_CHUNK])[0] for i in range(0, len(Z), _TABLE_CHUNK)])
         if not np.all(np.isfinite(Z)):
-            raise ModelFileError(f"{where}: the model's flow overflows within 3x its data box (layer {len(out) - 1}; "
-                                 "its weights are too large)")
+            raise ModelFileError(
+                f"{where}: the model's flow overflows within 3x its data box (layer {len(out) - 1}; "
+                "its weights are too large)"
+            )
     return out, speed
 
 
@@ -326,8 +337,10 @@ def _check_runtime_size(spec: ModelSpec, where: str) -> None:
         total += m * (2 * d + 2 * (d + 1) + 2 * 2 * nb + 2 * 2 * nb * d + 2 * (2 * nb + 2 * nb * d))
     nbytes = 8 * total
     if nbytes > MAX_RUNTIME_BYTES:
-        raise ModelFileError(f"{where}: evaluating this model would take {nbytes / 2**30:.1f} GiB "
-                             f"(the runtime's limit is {MAX_RUNTIME_BYTES / 2**30:.0f} GiB)")
+        raise ModelFileError(
+            f"{where}: evaluating this model would take {nbytes / 2**30:.1f} GiB "
+            f"(the runtime's limit is {MAX_RUNTIME_BYTES / 2**30:.0f} GiB)"
+        )
 
 
 def _overflow(x: list) -> ValueError:
@@ -353,14 +366,61 @@ class RuntimePolicy:
     """
 
     __slots__ = (
-        "_header", "_arrays", "_n", "_potential", "_eps2", "_layers", "_speed",
-        "_scale", "_goal_n", "_goal", "_latent_goal", "_k", "_max_speed",
-        "_goal_list", "_goal_n_list", "_scale_list", "_latent_list", "_tables", "_planar",
-        "_target", "_target_list",
+        "_arrays",
+        "_eps2",
+        "_goal",
+        "_goal_list",
+        "_goal_n",
+        "_goal_n_list",
+        "_header",
+        "_k",
+        "_latent_goal",
+        "_latent_list",
+        "_layers",
+        "_max_speed",
+        "_n",
+        "_planar",
+        "_potential",
+        "_scale",
+        "_scale_list",
+        "_speed",
+        "_tables",
+        "_target",
+        "_target_list",
     )
+    _arrays: dict
+    _eps2: float
+    _goal: np.ndarray  # anchors the normalisation: x_n = (x − _goal)·scale + x*_n
+    _goal_list: list[float]
+    _goal_n: np.ndarray
+    _goal_n_list: list[float]
+    _header: dict
+    _k: float
+    _latent_goal: np.ndarray
+    _latent_list: list[float]
+    _layers: tuple[_Layer, ...]
+    _max_speed: float | None
+    _n: int
+    _planar: tuple | None
+    _potential: str
+    _scale: np.ndarray
+    _scale_list: list[float]
+    _speed: _Speed | None
+    _tables: bool
+    _target: np.ndarray  # the attractor
+    _target_list: list[float]
 
-    def __init__(self, header: dict, arrays: dict, *, goal=None, speed_factor: float = 1.0,
-                 max_speed: float | None = None, tables: bool = True, _where: str = "model"):
+    def __init__(
+        self,
+        header: dict,
+        arrays: dict,
+        *,
+        goal=None,
+        speed_factor: float = 1.0,
+        max_speed: float | None = None,
+        tables: bool = True,
+        _where: str = "model",
+    ):
         spec = model_spec(header, arrays, _where)
         n = spec.n_dim
         _check_runtime_size(spec, _where)
@@ -371,14 +431,22 @@ class RuntimePolicy:
         set_(self, "_potential", spec.potential)
         set_(self, "_eps2", spec.epsilon * spec.epsilon)
         scale, file_goal, goal_n = spec.scale, spec.goal, spec.goal_normalized
-        layers = [_make_layer(n, L.split, L.flip, L.frequencies, L.phases, L.scale_weights, L.shift_weights)
-                  for L in spec.layers]
+        layers = [
+            _make_layer(n, L.split, L.flip, L.frequencies, L.phases, L.scale_weights, L.shift_weights)
+            for L in spec.layers
+        ]
         speed = None
         if spec.speed is not None:
             A, b = spec.speed.frequencies, spec.speed.phases
             w = spec.speed.weights * math.sqrt(2.0 / b.shape[0])
-            speed = _Speed(_frozen(A), _frozen(b), _frozen(w), spec.speed.bias,
-                           _frozen(np.concatenate([A, b[:, None]], axis=1)), _frozen(A.T))
+            speed = _Speed(
+                _frozen(A),
+                _frozen(b),
+                _frozen(w),
+                spec.speed.bias,
+                _frozen(np.concatenate([A, b[:, None]], axis=1)),
+                _frozen(A.T),
+            )
         if tables:
             layers, speed = _with_tables(layers, speed, n, _where)
         set_(self, "_layers", tuple(layers))
@@ -386,10 +454,17 @@ class RuntimePolicy:
         # n = 2 with every layer tabulated (the common case): one state's whole
         # sweep runs on Python floats, each layer a Horner loop over one table row.
         planar = n == 2 and all(L.table is not None for L in layers)
-        set_(self, "_planar", tuple(
-            (L.a0, L.b0, L.table.lo[0], L.table.inv_width, L.table.cells[0], L.table.monomials, L)
-            for L in layers
-        ) if planar else None)
+        set_(
+            self,
+            "_planar",
+            tuple(
+                (L.a0, L.b0, t.lo[0], t.inv_width, t.cells[0], t.monomials, L)
+                for L in layers
+                if (t := L.table) is not None  # all of them, when planar
+            )
+            if planar
+            else None,
+        )
         set_(self, "_tables", bool(tables))
 
         if goal is None:
@@ -420,18 +495,18 @@ class RuntimePolicy:
 
     # -- construction -------------------------------------------------------
     @classmethod
-    def from_file(cls, path: str | os.PathLike, *, tables: bool = True) -> "RuntimePolicy":
+    def from_file(cls, path: str | os.PathLike, *, tables: bool = True) -> RuntimePolicy:
         header, arrays = read_model_file(path)
         return cls(header, arrays, tables=tables, _where=str(path))
 
-    def _replace(self, **changes) -> "RuntimePolicy":
+    def _replace(self, **changes) -> RuntimePolicy:
         # Shares the (immutable) layers and tables: re-targeting costs nothing.
         new = object.__new__(RuntimePolicy)
         for name in self.__slots__:
             object.__setattr__(new, name, changes.get(name, getattr(self, name)))
         return new
 
-    def with_goal(self, goal, preserve: str = "shape") -> "RuntimePolicy":
+    def with_goal(self, goal, preserve: str = "shape") -> RuntimePolicy:
         """A policy whose attractor is ``goal`` (data units); globally stable either way.
 
         ``preserve="shape"`` (default) translates the learned field rigidly,
@@ -452,19 +527,21 @@ class RuntimePolicy:
             return self._replace(_goal=anchor, _goal_list=anchor.tolist(), _target=goal, _target_list=goal.tolist())
         if preserve == "field":
             latent = self._forward1(self._normalize1(goal))[0]
-            return self._replace(_target=goal, _target_list=goal.tolist(),
-                                 _latent_goal=_frozen(latent), _latent_list=latent)
+            return self._replace(
+                _target=goal, _target_list=goal.tolist(), _latent_goal=_frozen(latent), _latent_list=latent
+            )
         raise ConfigError(f"preserve must be 'shape' or 'field', got {preserve!r}")
 
-    def with_speed(self, factor: float) -> "RuntimePolicy":
+    def with_speed(self, factor: float) -> RuntimePolicy:
         """The field times ``factor`` > 0 (on top of any factor already set).
 
         The paths are the same, traversed ``factor`` times faster.
         """
-        return self._replace(_k=_positive_finite(self._k * _positive_finite(factor, "speed factor"),
-                                                 "the combined speed factor"))
+        return self._replace(
+            _k=_positive_finite(self._k * _positive_finite(factor, "speed factor"), "the combined speed factor")
+        )
 
-    def with_max_speed(self, max_speed: float | None) -> "RuntimePolicy":
+    def with_max_speed(self, max_speed: float | None) -> RuntimePolicy:
         """Clamp ‖ẋ‖ (data units / s) to ``max_speed`` (None: no clamp).
 
         Velocities above the limit are scaled down by a positive factor, which
@@ -479,8 +556,10 @@ class RuntimePolicy:
         extra = f", speed_factor={self._k:g}" if self._k != 1.0 else ""
         if self._max_speed is not None:
             extra += f", max_speed={self._max_speed:g}"
-        return (f"RuntimePolicy(n_dim={self._n}, layers={len(self._layers)}, "
-                f"potential={self._potential!r}, goal={self._target.tolist()}{extra})")
+        return (
+            f"RuntimePolicy(n_dim={self._n}, layers={len(self._layers)}, "
+            f"potential={self._potential!r}, goal={self._target.tolist()}{extra})"
+        )
 
     # -- properties ---------------------------------------------------------
     @property
@@ -499,8 +578,7 @@ class RuntimePolicy:
         It is where the normalisation maps [−0.5, 0.5]^n, so it moves with a
         rigid ``with_goal``; the tables cover (at least) this box three times over.
         """
-        return (self._goal + (-0.5 - self._goal_n) / self._scale,
-                self._goal + (0.5 - self._goal_n) / self._scale)
+        return (self._goal + (-0.5 - self._goal_n) / self._scale, self._goal + (0.5 - self._goal_n) / self._scale)
 
     @property
     def speed_factor(self) -> float:
@@ -562,8 +640,7 @@ class RuntimePolicy:
                 raise ValueError(f"state {row} of the batch, {x[row].tolist()}, is not finite (NaN or inf)")
             return x
         raise ValueError(
-            f"expected a state of shape ({n},) or a batch of shape (B, {n}) for this "
-            f"{n}-D policy, got shape {x.shape}"
+            f"expected a state of shape ({n},) or a batch of shape (B, {n}) for this {n}-D policy, got shape {x.shape}"
         )
 
     # -- single state, Python floats around the table rows or m-sized numpy work
@@ -635,8 +712,7 @@ class RuntimePolicy:
                 va = v[L.a0 : L.a1]
                 q = [sum(map(mul, M[k * d : (k + 1) * d], va)) for k in range(2 * nb)]
             v[L.b0 : L.b1] = [
-                (vj + qt) / ej + zj * qs
-                for vj, qt, ej, zj, qs in zip(v[L.b0 : L.b1], q[nb:], e, zb, q[:nb])
+                (vj + qt) / ej + zj * qs for vj, qt, ej, zj, qs in zip(v[L.b0 : L.b1], q[nb:], e, zb, q[:nb])
             ]
         return v
 
@@ -653,8 +729,10 @@ class RuntimePolicy:
         return math.exp(float(np.dot(sp.weights, th)) + sp.bias)
 
     def _normalize1(self, x: np.ndarray) -> list:
-        return [(xi - gi) * si + ni for xi, gi, si, ni in
-                zip(x.tolist(), self._goal_list, self._scale_list, self._goal_n_list)]
+        return [
+            (xi - gi) * si + ni
+            for xi, gi, si, ni in zip(x.tolist(), self._goal_list, self._scale_list, self._goal_n_list)
+        ]
 
     def _velocity1(self, x: np.ndarray) -> np.ndarray:
         if x.tolist() == self._target_list:
@@ -827,34 +905,48 @@ class RuntimePolicy:
             return self._step(x, dt, method)
         return self._monotone_step(x, dt, method, self.potential(x))[0]
 
-    def _monotone_step(self, x: np.ndarray, h, method: str, V0):
+    def _monotone_step(self, x: np.ndarray, h: float | np.ndarray, method: str, V0):
         """Steps from ``x`` that decrease V (given V0 = V(x)), halving ``h`` (a float, or one per row) until they do.
 
         Returns the new states, their V and the step lengths used (a state no
         step of which decreases V within ``MAX_HALVINGS`` halvings stays put).
         """
         if x.ndim == 1:  # not a hot path: one state is a batch of one
-            new, V1, used = self._monotone_step(x[None], h, method, np.array([V0]))
+            new, V1, used = self._monotone_batch(x[None], h, method, np.array([V0]))
             return new[0], float(V1[0]), float(used[0])
-        h = np.broadcast_to(np.asarray(h, dtype=np.float64), x.shape[:1]).copy()
+        return self._monotone_batch(x, h, method, V0)
+
+    def _monotone_batch(
+        self, x: np.ndarray, h: float | np.ndarray, method: str, V0
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        hs = np.broadcast_to(np.asarray(h, dtype=np.float64), x.shape[:1]).copy()
         out, V_out = x.copy(), np.array(V0, dtype=np.float64)
         todo = np.arange(x.shape[0])
         for _ in range(MAX_HALVINGS + 1):
-            new = self._step(x[todo], h[todo, None], method)
-            V1 = self.potential(new)
+            new = self._step(x[todo], hs[todo, None], method)
+            V1 = np.asarray(self.potential(new))
             ok = (V1 < V0[todo]) | np.all(new == x[todo], axis=1)
             out[todo[ok]], V_out[todo[ok]] = new[ok], V1[ok]
             todo = todo[~ok]
             if todo.size == 0:
                 break
-            h[todo] *= 0.5
-        return out, V_out, h
+            hs[todo] *= 0.5
+        return out, V_out, hs
 
-    def _step(self, x: np.ndarray, dt: float, method: str) -> np.ndarray:
+    def _step(self, x: np.ndarray, dt: float | np.ndarray, method: str) -> np.ndarray:
         return integrator_step(self.velocity, x, dt, method)
 
-    def rollout(self, x0, dt: float, steps: int | None = None, *, until_goal: float | None = None,
-                max_steps: int = 100_000, method: str = "euler", monotone: bool = False) -> np.ndarray:
+    def rollout(
+        self,
+        x0,
+        dt: float,
+        steps: int | None = None,
+        *,
+        until_goal: float | None = None,
+        max_steps: int = 100_000,
+        method: str = "euler",
+        monotone: bool = False,
+    ) -> np.ndarray:
         """Integrate from ``x0`` and return the path.
 
         Args:
@@ -891,19 +983,20 @@ class RuntimePolicy:
         # Monotone steps carry V of the accepted states and each start's step
         # length: halved where V would rise, doubled back (up to dt) after success,
         # so a stiff stretch costs a few evaluations per step, not a halving cascade.
-        V = self.potential(x) if monotone else None
-        h = dt if x.ndim == 1 else np.full(x.shape[0], dt)
         if x.ndim == 1:
+            V1, h1 = (self.potential(x) if monotone else 0.0), dt
             for _ in range(n_steps):
                 if radius is not None and math.dist(x.tolist(), self._target_list) <= radius:
                     break
                 if monotone:
-                    x, V, h = self._monotone_step(x, h, method, V)
-                    h = min(dt, 2.0 * h)
+                    x, V1, used1 = self._monotone_step(x, h1, method, V1)
+                    h1 = min(dt, 2.0 * used1)
                 else:
                     x = self._step(x, dt, method)
                 path.append(x)
             return np.array(path)
+        V = np.asarray(self.potential(x)) if monotone else np.zeros(x.shape[0])
+        h = np.full(x.shape[0], dt)
         active = np.ones(x.shape[0], bool)
         for _ in range(n_steps):
             if radius is not None:

@@ -14,8 +14,8 @@ V at every step and V̇ = ∇V·f along the way.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from typing import NamedTuple
 from functools import partial
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -25,7 +25,7 @@ from sdsef.data.demos import Demonstrations
 from sdsef.model.policy import Policy
 from sdsef.rollouts import rollout
 
-__all__ = ["StabilityReport", "random_starts", "check_convergence", "MonitoredRollouts", "monitored_rollouts"]
+__all__ = ["MonitoredRollouts", "StabilityReport", "check_convergence", "monitored_rollouts", "random_starts"]
 
 
 @dataclass(frozen=True)
@@ -243,7 +243,7 @@ def monitored_rollouts(
             fraction (float32 rounding of V is ~1e-6 of it).
     """
     starts = np.atleast_2d(np.asarray(starts, np.float64))
-    n_starts, n_dim = starts.shape
+    n_starts, _n_dim = starts.shape
     dtype = policy.goal.dtype
     f0, v0 = (np.asarray(a, np.float64) for a in _field(policy, jnp.asarray(starts, dtype)))
     vdot0 = np.asarray(_vdot_jit(policy, jnp.asarray(starts, dtype), jnp.asarray(f0, dtype)), np.float64)
@@ -251,8 +251,15 @@ def monitored_rollouts(
     finite0 = np.isfinite(v0) & np.all(np.isfinite(f0), axis=-1)
     reached0 = finite0 & (np.linalg.norm(starts - goal, axis=-1) <= goal_radius)
 
-    fresh = dict(x=starts, f=f0, v=v0, reached=reached0, nonfinite=~finite0, done=reached0 | ~finite0,
-                 worst_vdot=np.where(finite0, vdot0, -np.inf))
+    fresh = dict(
+        x=starts,
+        f=f0,
+        v=v0,
+        reached=reached0,
+        nonfinite=~finite0,
+        done=reached0 | ~finite0,
+        worst_vdot=np.where(finite0, vdot0, -np.inf),
+    )
     results = {name: np.zeros((n_starts, *a.shape[1:]), a.dtype) for name, a in _empty(1, goal)._asdict().items()}
     # The slots, all empty (done) at first; slot_of[i] is the start in slot i, or -1.
     host, slot_of, waiting = _empty(batch, goal), np.full(batch, -1), 0
@@ -266,10 +273,12 @@ def monitored_rollouts(
         waiting += len(free)
         slot_of[free] = new
         empty = _empty(len(slot_of), goal)
-        host = _Slots(**{
-            name: _put(a, free, fresh[name][new] if name in fresh else getattr(empty, name)[free])
-            for name, a in host._asdict().items()
-        })
+        host = _Slots(
+            **{
+                name: _put(a, free, fresh[name][new] if name in fresh else getattr(empty, name)[free])
+                for name, a in host._asdict().items()
+            }
+        )
         live = np.flatnonzero(slot_of >= 0)
         if len(live) == 0:
             break
@@ -301,10 +310,17 @@ def monitored_rollouts(
 def _empty(size: int, goal: np.ndarray) -> _Slots:
     """``size`` empty slots (done, parked at the goal)."""
     return _Slots(
-        x=np.repeat(goal[None], size, axis=0), f=np.zeros((size, len(goal))), v=np.zeros(size),
-        done=np.ones(size, bool), reached=np.zeros(size, bool), nonfinite=np.zeros(size, bool),
-        steps=np.zeros(size, np.int32), capped=np.zeros(size, np.int32), v_rises=np.zeros(size, np.int32),
-        worst_rise=np.full(size, -np.inf), worst_vdot=np.full(size, -np.inf),
+        x=np.repeat(goal[None], size, axis=0),
+        f=np.zeros((size, len(goal))),
+        v=np.zeros(size),
+        done=np.ones(size, bool),
+        reached=np.zeros(size, bool),
+        nonfinite=np.zeros(size, bool),
+        steps=np.zeros(size, np.int32),
+        capped=np.zeros(size, np.int32),
+        v_rises=np.zeros(size, np.int32),
+        worst_rise=np.full(size, -np.inf),
+        worst_vdot=np.full(size, -np.inf),
     )
 
 

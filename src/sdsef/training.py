@@ -14,7 +14,7 @@ import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -24,10 +24,10 @@ import optax
 from sdsef._pytree import combine, partition
 from sdsef.data.demos import Demonstrations, Normalizer, blend_onto_goal
 from sdsef.errors import ConfigError, DataError, TrainingError
+from sdsef.integrators import integrator_step
 from sdsef.metrics import trajectory_metrics
 from sdsef.model.features import FourierFeatures
 from sdsef.model.policy import ModelConfig, Policy
-from sdsef.integrators import integrator_step
 from sdsef.modelspec import MAX_DIM
 
 __all__ = ["FitConfig", "TrainingResult", "fit", "resolve", "train"]
@@ -227,6 +227,7 @@ def _loss(trained, fixed, x, v, w, speed, config: FitConfig):
 
 def _optimizer(config: FitConfig) -> optax.GradientTransformation:
     if config.schedule == "cosine":
+        assert config.steps is not None, "resolve() sets the steps"
         lr = optax.cosine_decay_schedule(config.learning_rate, config.steps, alpha=0.01)
     else:
         lr = config.learning_rate
@@ -246,8 +247,8 @@ class _Data(NamedTuple):
 
 
 class _State(NamedTuple):
-    trained: object
-    opt_state: object
+    trained: Any  # the trained half of the policy (a pytree)
+    opt_state: Any
     step: jax.Array
     key: jax.Array
     failed: jax.Array
@@ -281,9 +282,7 @@ def _make_step(config: FitConfig, optimizer):
         (total, _), grads = jax.value_and_grad(_loss, has_aux=True)(
             state.trained, fixed, xb, vb, wb, data.speed, config
         )
-        ok = jnp.isfinite(total) & jnp.all(
-            jnp.stack([jnp.all(jnp.isfinite(g)) for g in jax.tree.leaves(grads)])
-        )
+        ok = jnp.isfinite(total) & jnp.all(jnp.stack([jnp.all(jnp.isfinite(g)) for g in jax.tree.leaves(grads)]))
         updates, opt_state = optimizer.update(grads, state.opt_state, state.trained)
         updates = jax.tree.map(lambda u: state.lr_scale * u, updates)
         trained = optax.apply_updates(state.trained, updates)
@@ -387,9 +386,7 @@ def training_data(demos: Demonstrations, normalizer: Normalizer) -> _Data:
     v = np.concatenate([v, np.zeros((pad, demos.n_dim))])
     w = np.arange(n_samples) < n_samples - pad
     length = _bucket(max(demos.lengths), 64)
-    paths = np.stack(
-        [np.concatenate([t, np.repeat(t[-1:], length - len(t), axis=0)]) for t in demos.trajectories]
-    )
+    paths = np.stack([np.concatenate([t, np.repeat(t[-1:], length - len(t), axis=0)]) for t in demos.trajectories])
     v = normalizer.normalize_velocity(v)
     rms_speed = float(np.sqrt(np.mean(np.sum(v[w] ** 2, axis=1))))
     f32 = lambda a: jnp.asarray(a, jnp.float32)
@@ -538,13 +535,15 @@ def _train_once(demos: Demonstrations, config: FitConfig, checkpoint=None, check
     # a diverging run is rewound to. (JAX arrays are immutable: keeping them is free.)
     safe_loss, safe, rewinds = best.loss, (state.trained, state.opt_state), 0
     history: list[float] = []
-    bar = _Progress(config.progress, config.steps, demos.name or "fit")
+    steps, chunk = config.steps, config.chunk
+    assert steps is not None and chunk is not None, "resolve() sets both"
+    bar = _Progress(config.progress, steps, demos.name or "fit")
     stop_reason = "steps"
     try:
         done = 0
-        while done < config.steps:
+        while done < steps:
             # Steps are dispatched asynchronously; the host waits only once a chunk.
-            n = min(config.chunk, config.steps - done)
+            n = min(chunk, steps - done)
             losses = []
             for _ in range(n):
                 state, loss = step(state, fixed, data)
@@ -588,8 +587,7 @@ def _train_once(demos: Demonstrations, config: FitConfig, checkpoint=None, check
 
     if not np.isfinite(best.score):
         raise TrainingError(
-            f"{demos.name or 'fit'}: no finite loss was reached; "
-            "check the data's scale and the learning rate"
+            f"{demos.name or 'fit'}: no finite loss was reached; check the data's scale and the learning rate"
         )
     if stop_reason == "non-finite":
         print(

@@ -9,4 +9,4 @@ from sdsef.data.demos import Demonstrations, Normalizer
 from sdsef.data.files import load_demos
 from sdsef.data.lasa import LASA_SHAPES, load_lasa
 
-__all__ = ["Demonstrations", "Normalizer", "LASA_SHAPES", "load_lasa", "load_demos"]
+__all__ = ["LASA_SHAPES", "Demonstrations", "Normalizer", "load_demos", "load_lasa"]

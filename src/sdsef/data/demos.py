@@ -16,7 +16,7 @@ import numpy as np
 
 from sdsef.errors import DataError
 
-__all__ = ["Demonstrations", "Normalizer", "blend_onto_goal", "check_common_goal", "GOAL_SPREAD_LIMIT"]
+__all__ = ["GOAL_SPREAD_LIMIT", "Demonstrations", "Normalizer", "blend_onto_goal", "check_common_goal"]
 
 #: How far (a fraction of the data's largest axis range) a demonstration's final
 #: point may lie from the common goal before :func:`blend_onto_goal` refuses it.
@@ -34,7 +34,7 @@ class Normalizer:
     offset: np.ndarray
 
     @classmethod
-    def fit(cls, points: np.ndarray) -> "Normalizer":
+    def fit(cls, points: np.ndarray) -> Normalizer:
         """The map that sends the bounding box of ``points`` ``[N, n]`` to [-0.5, 0.5]^n."""
         points = np.asarray(points, dtype=np.float64)
         lo, hi = points.min(axis=0), points.max(axis=0)
@@ -57,7 +57,7 @@ class Normalizer:
         return cls(scale=scale, offset=offset)
 
     @classmethod
-    def identity(cls, n_dim: int) -> "Normalizer":
+    def identity(cls, n_dim: int) -> Normalizer:
         return cls(scale=np.ones(n_dim), offset=np.zeros(n_dim))
 
     def normalize(self, x: np.ndarray) -> np.ndarray:
@@ -118,9 +118,7 @@ class Demonstrations:
             if n_dim is None:
                 n_dim = t.shape[1]
             elif t.shape[1] != n_dim:
-                raise DataError(
-                    f"{where}demo {i}: has dimension {t.shape[1]} but demo 0 has {n_dim}"
-                )
+                raise DataError(f"{where}demo {i}: has dimension {t.shape[1]} but demo 0 has {n_dim}")
             bad = ~np.isfinite(t)
             if bad.any():
                 row = int(np.argwhere(bad)[0][0])

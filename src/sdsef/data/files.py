@@ -102,6 +102,7 @@ an ``[x, y, z, qw, qx, qy, qz]`` pose array.
 from __future__ import annotations
 
 import csv
+import itertools
 import math
 import os
 import re
@@ -118,10 +119,10 @@ from sdsef.data.safe_npy import MAX_ARRAY_BYTES, NpzArchive, one_line, read_npy
 from sdsef.errors import DataError
 
 __all__ = [
-    "Columns",
     "MAX_ARRAY_BYTES",
     "MAX_CSV_BYTES",
     "MAX_SAMPLES",
+    "Columns",
     "load_csv",
     "load_demos",
     "load_npy",
@@ -140,9 +141,7 @@ _MAX_CSV_LINE = 1 << 20  # characters
 _DEMO_NAMES = ("demo", "demo_id")
 _TIME_NAMES = ("t", "time")
 _RAGGED_KEY = re.compile(r"(positions|time)_([0-9]+)")
-_RAGGED_HINT = (
-    "Save ragged demos as positions_0, positions_1, ... (and time_0, ...): see README 'Security'"
-)
+_RAGGED_HINT = "Save ragged demos as positions_0, positions_1, ... (and time_0, ...): see README 'Security'"
 _MORE_SAMPLES = "pass max_samples=... / --max-samples to allow more"
 # Time stamps whose steps agree to this relative tolerance count as uniform.
 # Loose enough for stamps printed with a few decimals or large epoch offsets,
@@ -177,11 +176,7 @@ def _existing_file(path: str | os.PathLike, kind: str) -> Path:
 
 
 def _check_max_samples(max_samples: object) -> int:
-    if (
-        isinstance(max_samples, bool)
-        or not isinstance(max_samples, (int, np.integer))
-        or max_samples <= 0
-    ):
+    if isinstance(max_samples, bool) or not isinstance(max_samples, (int, np.integer)) or max_samples <= 0:
         raise DataError(f"max_samples must be a positive integer, got {max_samples!r}")
     return int(max_samples)
 
@@ -217,9 +212,7 @@ def _column_indices(columns: Columns, n_cols: int, where: str) -> np.ndarray:
         try:
             items = [columns] if isinstance(columns, (int, np.integer)) else list(columns)
         except TypeError:
-            raise DataError(
-                f"columns must be a slice, a list of ints or a string; got {columns!r}"
-            ) from None
+            raise DataError(f"columns must be a slice, a list of ints or a string; got {columns!r}") from None
         for c in items:
             if isinstance(c, bool) or not isinstance(c, (int, np.integer)):
                 raise DataError(f"{where}: column index {c!r} is not an integer")
@@ -253,17 +246,13 @@ def _check_positions(demo: _RawDemo, n_dim: int | None, max_samples: int) -> Non
     if pos.shape[0] < 3:
         raise DataError(f"{demo.label}: has {pos.shape[0]} point(s); at least 3 are needed")
     if pos.shape[0] > max_samples:
-        raise DataError(
-            f"{demo.label}: has {pos.shape[0]} samples (limit {max_samples}; {_MORE_SAMPLES})"
-        )
+        raise DataError(f"{demo.label}: has {pos.shape[0]} samples (limit {max_samples}; {_MORE_SAMPLES})")
     if n_dim is not None and pos.shape[1] != n_dim:
         raise DataError(f"{demo.label}: has dimension {pos.shape[1]} but demo 0 has {n_dim}")
     bad = ~np.isfinite(pos)
     if bad.any():
         row, col = (int(k) for k in np.argwhere(bad)[0])
-        raise DataError(
-            f"{demo.label}: non-finite value (NaN or inf) at sample {row}, column {col}"
-        )
+        raise DataError(f"{demo.label}: non-finite value (NaN or inf) at sample {row}, column {col}")
     if np.all(pos == pos[0]):
         raise DataError(f"{demo.label} does not move (all {pos.shape[0]} samples equal)")
 
@@ -271,10 +260,7 @@ def _check_positions(demo: _RawDemo, n_dim: int | None, max_samples: int) -> Non
 def _check_time(demo: _RawDemo) -> None:
     t = demo.time
     if t.ndim != 1 or t.shape[0] != demo.positions.shape[0]:
-        raise DataError(
-            f"{demo.label}: time stamps have shape {t.shape} "
-            f"for {demo.positions.shape[0]} samples"
-        )
+        raise DataError(f"{demo.label}: time stamps have shape {t.shape} for {demo.positions.shape[0]} samples")
     bad = np.flatnonzero(~np.isfinite(t))
     if bad.size:
         raise DataError(f"{demo.label}: non-finite time stamp at sample {bad[0]}")
@@ -285,15 +271,12 @@ def _check_time(demo: _RawDemo) -> None:
     if bad.size:
         k = int(bad[0]) + 1
         raise DataError(
-            f"{demo.label}: time stamps not strictly increasing at sample {k} "
-            f"(t={t[k]:g} after t={t[k - 1]:g})"
+            f"{demo.label}: time stamps not strictly increasing at sample {k} (t={t[k]:g} after t={t[k - 1]:g})"
         )
     bad = np.flatnonzero(~np.isfinite(steps))
     if bad.size or not np.isfinite(span):
         k = int(bad[0]) + 1 if bad.size else len(t) - 1
-        raise DataError(
-            f"{demo.label}: time stamps too far apart at sample {k} (t={t[k]:g}, first t={t[0]:g})"
-        )
+        raise DataError(f"{demo.label}: time stamps too far apart at sample {k} (t={t[k]:g}, first t={t[0]:g})")
 
 
 def _resample_count(span: float, step: float) -> int | None:
@@ -347,9 +330,7 @@ def _uniform_step(
         over = f"resampling at step {step:g} s over {span:g} s would make"
         if count is None or count > max_samples:
             shown = "over 1e308" if count is None else str(count)
-            raise DataError(
-                f"{d.label}: {over} {shown} samples (limit {max_samples}; {_MORE_SAMPLES})"
-            )
+            raise DataError(f"{d.label}: {over} {shown} samples (limit {max_samples}; {_MORE_SAMPLES})")
         resampled_bytes += count * d.positions.shape[1] * 8
         if resampled_bytes > MAX_ARRAY_BYTES:
             raise DataError(
@@ -404,12 +385,14 @@ def load_npy(
     """Demonstrations from a ``.npy`` array ``[demos, T, n]``; ``dt`` is required."""
     max_samples = _check_max_samples(max_samples)
     path = _existing_file(path, ".npy")
-    arr = read_npy(path, pickle_hint="Save demos as a numeric array [demos, T, n], or ragged ones in a .npz "
-                   "as positions_0, positions_1, ...: see README 'Security'")
+    arr = read_npy(
+        path,
+        pickle_hint="Save demos as a numeric array [demos, T, n], or ragged ones in a .npz "
+        "as positions_0, positions_1, ...: see README 'Security'",
+    )
     if arr.ndim != 3:
         raise DataError(
-            f"{path.name}: expected an array [demos, T, n], got shape {arr.shape} "
-            "(save one demonstration as [1, T, n])"
+            f"{path.name}: expected an array [demos, T, n], got shape {arr.shape} (save one demonstration as [1, T, n])"
         )
     demos = [_RawDemo(f"{path.name}: demo {i}", _as_float(d)) for i, d in enumerate(arr)]
     return _assemble(path.name, demos, dt, columns, max_samples=max_samples)
@@ -432,9 +415,7 @@ def _ragged_keys(npz: NpzArchive) -> tuple[dict[int, str], dict[int, str]]:
             continue
         kind, digits = m.groups()
         if digits != "0" and digits.startswith("0"):
-            raise DataError(
-                f"{npz.name}: '{key}': number the demos {kind}_0, {kind}_1, ... without leading zeros"
-            )
+            raise DataError(f"{npz.name}: '{key}': number the demos {kind}_0, {kind}_1, ... without leading zeros")
         # A long index is past any contiguous run; -1 - k keeps such keys distinct.
         index = int(digits) if len(digits) <= 12 else -1 - len(found[kind])
         found[kind][index] = key
@@ -468,17 +449,14 @@ def _npz_regular(npz: NpzArchive, time_keys: dict[int, str]) -> list[_RawDemo]:
             times = list(_as_float(raw))
         else:
             raise DataError(f"{name}: expected time [demos, T] or [T], got shape {raw.shape}")
-    return [
-        _RawDemo(f"{name}: demo {i}", _as_float(p), t) for i, (p, t) in enumerate(zip(positions, times))
-    ]
+    return [_RawDemo(f"{name}: demo {i}", _as_float(p), t) for i, (p, t) in enumerate(zip(positions, times))]
 
 
 def _npz_ragged(npz: NpzArchive, pos_keys: dict[int, str], time_keys: dict[int, str]) -> list[_RawDemo]:
     name = npz.name
     if "time" in npz.members:
         raise DataError(
-            f"{name} holds 'time' with '{_first(pos_keys)}': "
-            "give ragged demos their time stamps as time_0, time_1, ..."
+            f"{name} holds 'time' with '{_first(pos_keys)}': give ragged demos their time stamps as time_0, time_1, ..."
         )
     n_demos = len(pos_keys)
     missing = next((i for i in range(n_demos) if i not in pos_keys), None)
@@ -609,9 +587,7 @@ def _parse_csv(path: Path, label: str) -> Iterator[tuple[np.ndarray, np.ndarray 
                     try:
                         values.append(float(cells[j]))
                     except ValueError:
-                        raise DataError(
-                            f"{label}: line {line}, column {j + 1}: {cells[j]!r} is not a number"
-                        ) from None
+                        raise DataError(f"{label}: line {line}, column {j + 1}: {cells[j]!r} is not a number") from None
                 if demo_col is not None:
                     # Ids compare as numbers where they are numbers, so "1" and "1.0" agree.
                     cell = cells[demo_col]
@@ -642,7 +618,7 @@ def _parse_csv(path: Path, label: str) -> Iterator[tuple[np.ndarray, np.ndarray 
             order = np.argsort(keys, kind="stable")
             table, keys = table[order], keys[order]
         bounds = np.concatenate([[0], np.flatnonzero(np.diff(keys)) + 1, [n_rows]])
-    for start, stop in zip(bounds[:-1], bounds[1:]):
+    for start, stop in itertools.pairwise(bounds):
         rows = table[start:stop]
         if t_at is None:
             yield rows, None
@@ -726,7 +702,7 @@ def load_demos(
     if text.startswith("lasa:"):
         if dt is not None:
             raise DataError(f"{text}: dt does not apply to LASA data, which has its own time step")
-        demos = load_lasa(text[len("lasa:"):])
+        demos = load_lasa(text[len("lasa:") :])
         return demos if columns is None else _select(demos, columns)
 
     path = Path(text)

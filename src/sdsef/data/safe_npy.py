@@ -25,7 +25,7 @@ import numpy as np
 
 from sdsef.errors import DataError
 
-__all__ = ["MAX_ARRAY_BYTES", "ArrayBudget", "NpzArchive", "read_npy", "one_line"]
+__all__ = ["MAX_ARRAY_BYTES", "ArrayBudget", "NpzArchive", "one_line", "read_npy"]
 
 #: Most bytes the arrays read from one ``.npy`` / ``.npz`` file may take as
 #: float64 (checked on each array's header, before its data is read); also the
@@ -153,9 +153,7 @@ def _read_array(
     except Exception as exc:  # any malformed header
         raise DataError(invalid(one_line(exc))) from None
     if dtype.hasobject:
-        raise DataError(
-            f"{where} is a pickled object array; sdsef never unpickles (it can run code). {pickle_hint}"
-        )
+        raise DataError(f"{where} is a pickled object array; sdsef never unpickles (it can run code). {pickle_hint}")
     if dtype.kind not in "iuf" or dtype.fields is not None or dtype.subdtype is not None:
         raise DataError(f"{where} holds {dtype} values, not real numbers")
     if any(d < 0 for d in shape):
@@ -166,19 +164,15 @@ def _read_array(
     available = total - header_len
     if nbytes > available:
         raise DataError(
-            invalid(
-                f"truncated: its header declares {nbytes} bytes of array data, "
-                f"{max(available, 0)} follow"
-            )
+            invalid(f"truncated: its header declares {nbytes} bytes of array data, {max(available, 0)} follow")
         )
     if member and available - nbytes > _MEMBER_SLACK:
         raise DataError(
-            f"{where}: the zip member declares {total} bytes, "
-            f"but its .npy header and array take {header_len + nbytes}"
+            f"{where}: the zip member declares {total} bytes, but its .npy header and array take {header_len + nbytes}"
         )
     try:
         flat = np.empty(count, dtype=dtype)
-        raw = memoryview(flat.view(np.uint8))
+        raw = flat.view(np.uint8).data  # a writable byte view of the array's memory
         done = 0
         while done < nbytes:
             got = f.readinto(raw[done : done + _READ_CHUNK])
@@ -226,7 +220,7 @@ class NpzArchive:
             self.members[key] = info
         self._budget = ArrayBudget()
 
-    def __enter__(self) -> "NpzArchive":
+    def __enter__(self) -> NpzArchive:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -249,8 +243,7 @@ class NpzArchive:
             # numpy writes stored (savez) or deflated (savez_compressed) members;
             # zipfile decompresses other methods without bounding the output.
             raise DataError(
-                f"{where} uses zip compression method {info.compress_type}; "
-                "only stored and deflated members are read"
+                f"{where} uses zip compression method {info.compress_type}; only stored and deflated members are read"
             )
 
         def invalid(detail: str) -> str:

@@ -191,7 +191,7 @@ def synthetic_task(
     # chatter of a fixed-step integrator about a ‖·‖ potential's goal.
     radius = 0.01 * float(span.min())
     spread = start_spread * span
-    paths = _true_paths(policy, _scatter(start, spread, n_demos, seed), dt, int(round(5 * duration / dt)), radius)
+    paths = _true_paths(policy, _scatter(start, spread, n_demos, seed), dt, round(5 * duration / dt), radius)
     if not all(np.all(np.isfinite(p)) for p in paths):
         raise _too_stiff(weight_scale, dt)
     demos = Demonstrations(tuple(paths), dt=dt, name=f"synthetic-{n_dim}d-seed{seed}", units="cm")

@@ -32,10 +32,7 @@ class Flow:
     def identity(cls, key, n_dim: int, n_layers: int, n_features: int, length_scale: float):
         keys = jax.random.split(key, n_layers)
         return cls(
-            tuple(
-                AffineCoupling.identity(k, n_dim, bool(i % 2), n_features, length_scale)
-                for i, k in enumerate(keys)
-            )
+            tuple(AffineCoupling.identity(k, n_dim, bool(i % 2), n_features, length_scale) for i, k in enumerate(keys))
         )
 
     @property

@@ -58,9 +58,7 @@ class ModelConfig:
         if not self.length_scale > 0:
             raise ConfigError(f"length_scale must be > 0, got {self.length_scale}")
         if self.potential not in POTENTIALS:
-            raise ConfigError(
-                f"unknown potential {self.potential!r}; choose one of {', '.join(POTENTIALS)}"
-            )
+            raise ConfigError(f"unknown potential {self.potential!r}; choose one of {', '.join(POTENTIALS)}")
         if not self.epsilon > 0:
             raise ConfigError(f"epsilon must be > 0, got {self.epsilon}")
 
@@ -95,15 +93,13 @@ class Policy:
         config: ModelConfig,
         normalizer: Normalizer,
         goal: np.ndarray,
-    ) -> "Policy":
+    ) -> Policy:
         """An untrained policy: ψ = identity, α ≡ 1, goal ``goal`` (data units)."""
         n_dim = len(normalizer.scale)
         k_flow, k_speed = jax.random.split(key)
         flow = Flow.identity(k_flow, n_dim, config.n_layers, config.n_features, config.length_scale)
         speed = (
-            SpeedScaling.unit(k_speed, n_dim, config.n_features, config.length_scale)
-            if config.learn_speed
-            else None
+            SpeedScaling.unit(k_speed, n_dim, config.n_features, config.length_scale) if config.learn_speed else None
         )
         return cls(
             flow=flow,
@@ -176,7 +172,7 @@ class Policy:
         v, value = self.velocity_and_potential_normalized(self.normalize(x))
         return v / self.scale, value
 
-    def with_goal(self, goal) -> "Policy":
+    def with_goal(self, goal) -> Policy:
         """The same field translated so that its attractor sits at ``goal`` (data units).
 
         f_g(x) = f(x − g + x*): every learned path is moved rigidly with the goal,

@@ -15,7 +15,7 @@ import jax.numpy as jnp
 
 from sdsef.modelspec import POTENTIALS
 
-__all__ = ["POTENTIALS", "potential_value", "potential_gradient"]
+__all__ = ["POTENTIALS", "potential_gradient", "potential_value"]
 
 
 def _safe_norm(r):
