@@ -25,7 +25,7 @@ import time
 import numpy as np
 
 from sdsef.data import load_lasa
-from sdsef.fit_many import _to_host, map_in_workers
+from sdsef.fit_many import map_in_workers, to_host
 from sdsef.training import FitConfig, train
 
 # One thread for XLA's CPU operations in each worker (the "pool-single-thread" mode).
@@ -38,7 +38,7 @@ def timed_fit(demos, config):
     """``(result with numpy arrays, CPU seconds of this process during the fit)``."""
     cpu = time.process_time()
     result = train(demos, config)
-    return _to_host(result), time.process_time() - cpu
+    return to_host(result), time.process_time() - cpu
 
 
 def _max_difference(a, b) -> float:

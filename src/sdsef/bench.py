@@ -274,7 +274,7 @@ def bench_task(name: str, source: dict, config, n_starts: int, out: Path) -> dic
     from sdsef.data import load_demos
     from sdsef.data.consistency import disagreement
     from sdsef.evaluation import evaluate
-    from sdsef.fit_many import _to_host
+    from sdsef.fit_many import to_host
     from sdsef.io import save
     from sdsef.plot import plot_policy
     from sdsef.stability import check_convergence
@@ -317,7 +317,7 @@ def bench_task(name: str, source: dict, config, n_starts: int, out: Path) -> dic
         stability_seconds=check_seconds,
     )
     # The policy travels back as numpy arrays, for the overview figure.
-    return {"row": row, "policy": _to_host(result).policy, "reproductions": evaluation.reproductions}
+    return {"row": row, "policy": to_host(result).policy, "reproductions": evaluation.reproductions}
 
 
 def _steps_text(steps) -> str:

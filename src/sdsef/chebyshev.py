@@ -29,8 +29,10 @@ relative error of ~1e-14, the size of the rounding in the m-term sum itself.
 Inputs outside the tabulated box are not extrapolated: :func:`evaluate`
 reports them, and the caller computes them exactly.
 
-Coefficients are kept in the Chebyshev basis, not as monomials: converting a
-degree-11 interpolant to powers of τ would cost three digits.
+Coefficients are kept in the Chebyshev basis (``coefficients``); the runtime's
+single-state path reads each cell converted to powers of τ (``monomials``),
+which at the degree used, 9, costs ~1e-13 relative — the conversion loses more
+digits the higher the degree.
 """
 
 from __future__ import annotations

@@ -65,7 +65,7 @@ import numpy as np
 
 from sdsef import __version__
 from sdsef.errors import ConfigError, ModelFileError, SdsefError
-from sdsef.runtime import SINCOS_LIMIT, RuntimePolicy, _pi_split, load
+from sdsef.runtime import SINCOS_LIMIT, RuntimePolicy, load, pi_split
 
 __all__ = ["comment_text", "export_c"]
 
@@ -186,7 +186,7 @@ def _split_poly(var: str, coeffs) -> str:
 # of 23 and 22 (Taylor remainder < 5e-17 on |r| <= π/4), and the quadrant is
 # applied by exact blends (one of the two products is zero). In C that is ~20%
 # faster than the numpy runtime's reduction, where whole-array selects cost more.
-PIO2_HI, PIO2_LO = _pi_split(2)
+PIO2_HI, PIO2_LO = pi_split(2)
 SIN4_COEFFS = tuple((-1.0) ** k / math.factorial(2 * k + 1) for k in range(7, -1, -1))
 COS4_COEFFS = tuple((-1.0) ** k / math.factorial(2 * k) for k in range(8, -1, -1))
 

@@ -131,7 +131,8 @@ def map_in_workers(
     return results
 
 
-def _to_host(result: TrainingResult) -> TrainingResult:
+def to_host(result: TrainingResult) -> TrainingResult:
+    """``result`` with its policy's arrays copied to host memory (picklable, device-free)."""
     import jax
 
     return replace(result, policy=jax.device_get(result.policy))
@@ -148,7 +149,7 @@ def _train_in_worker(demos: Demonstrations, config: FitConfig) -> TrainingResult
     from sdsef.training import train
 
     # Numpy arrays travel between processes; JAX arrays are for the process that made them.
-    return _to_host(train(demos, config))
+    return to_host(train(demos, config))
 
 
 def fit_many(

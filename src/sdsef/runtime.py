@@ -80,7 +80,7 @@ MAX_HALVINGS = 40  # of a monotone step: 2^-40 dt is ~1e-12 dt
 _PI_DIGITS = "3.14159265358979323846264338327950288419716939937510582097494459230781640628620899"
 
 
-def _pi_split(divisor: int = 1) -> tuple[float, float]:
+def pi_split(divisor: int = 1) -> tuple[float, float]:
     """π/divisor as HI + LO: HI with 33 significant bits, LO the double nearest the rest."""
     with localcontext() as ctx:
         ctx.prec = 80
@@ -91,7 +91,7 @@ def _pi_split(divisor: int = 1) -> tuple[float, float]:
     return hi, lo
 
 
-PI_HI, PI_LO = _pi_split()
+PI_HI, PI_LO = pi_split()
 INV_PI = 1.0 / math.pi
 SINCOS_LIMIT = 1e5
 # Horner coefficients, innermost first: sin r = r·Σ_k S_k r^{2k}, cos r = Σ_k C_k r^{2k}.

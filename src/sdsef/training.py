@@ -152,7 +152,8 @@ class TrainingResult:
     """What :func:`train` returns.
 
     Attributes:
-        policy: the policy with the lowest training loss seen.
+        policy: the checkpoint that ``FitConfig.select`` chose: by default the one
+            whose rollouts reproduce the demonstrations best, else the lowest loss.
         history: the training loss (mean over each ``chunk`` steps' batches).
         best_loss: the loss of ``policy`` on all samples (weight penalty included).
         best_score: its selection score (``FitConfig.select``): the
