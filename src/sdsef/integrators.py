@@ -7,12 +7,17 @@ free of JAX so that the numpy-only runtime can share it.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import TypeVar
+
 __all__ = ["METHODS", "integrator_step"]
+
+State = TypeVar("State")  # a numpy or a JAX array
 
 METHODS = ("euler", "rk4")
 
 
-def integrator_step(field, x, dt, method: str):
+def integrator_step(field: Callable[[State], State], x: State, dt, method: str) -> State:
     """One step of ``method`` (``"euler"`` or ``"rk4"``) for ẋ = field(x)."""
     if method == "euler":
         return x + dt * field(x)

@@ -67,7 +67,7 @@ def _potential_and_velocity(policy: Policy, points):
     return policy.potential_value(points), policy(points)
 
 
-def field_on_grid(policy: Policy, lo, hi, resolution: int):
+def field_on_grid(policy: Policy, lo, hi, resolution: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """V and f on a ``resolution``² grid over the box [lo, hi] (2-D, data units).
 
     The whole grid is evaluated in one batched, jitted call.

@@ -64,7 +64,7 @@ class AffineCoupling:
     def _join(self, a, b):
         return jnp.concatenate((b, a) if self.flip else (a, b), axis=-1)
 
-    def scale_and_shift(self, z_a):
+    def scale_and_shift(self, z_a: jax.Array) -> tuple[jax.Array, jax.Array]:
         """``(s(z_a), t(z_a))``."""
         phi = self.features(z_a)
         return phi @ self.scale_weights.T, phi @ self.shift_weights.T
@@ -76,18 +76,18 @@ class AffineCoupling:
         return s, t, ds, dt
 
     # -- the map -----------------------------------------------------------
-    def forward(self, z):
+    def forward(self, z: jax.Array) -> jax.Array:
         z_a, z_b = self._parts(z)
         s, t = self.scale_and_shift(z_a)
         return self._join(z_a, z_b * jnp.exp(s) + t)
 
-    def inverse(self, y):
+    def inverse(self, y: jax.Array) -> jax.Array:
         y_a, y_b = self._parts(y)
         s, t = self.scale_and_shift(y_a)
         return self._join(y_a, (y_b - t) * jnp.exp(-s))
 
     # -- Jacobian terms, evaluated at the layer's input z ------------------
-    def jvp(self, z, u):
+    def jvp(self, z: jax.Array, u: jax.Array) -> jax.Array:
         """``J(z) u``."""
         z_a, z_b = self._parts(z)
         u_a, u_b = self._parts(u)
@@ -95,7 +95,7 @@ class AffineCoupling:
         e = jnp.exp(s)
         return self._join(u_a, e * u_b + z_b * e * ds + dt)
 
-    def inverse_jvp(self, z, v):
+    def inverse_jvp(self, z: jax.Array, v: jax.Array) -> jax.Array:
         """``J(z)⁻¹ v`` by block forward substitution: u_a = v_a, then
         u_b = e^{−s} ⊙ (v_b − ∂t·u_a) − z_b ⊙ ∂s·u_a."""
         z_a, z_b = self._parts(z)
@@ -103,7 +103,7 @@ class AffineCoupling:
         s, _, ds, dt = self._scale_and_shift_jvp(z_a, v_a)
         return self._join(v_a, (v_b - dt) * jnp.exp(-s) - z_b * ds)
 
-    def log_det_jacobian(self, z):
+    def log_det_jacobian(self, z: jax.Array) -> jax.Array:
         """``log det J(z) = Σ s(z_a)``."""
         s, _ = self.scale_and_shift(self._parts(z)[0])
         return jnp.sum(s, axis=-1)

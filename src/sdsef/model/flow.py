@@ -11,6 +11,7 @@ solves. No n×n matrix is formed or inverted on this path.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import jax
@@ -46,7 +47,7 @@ class Flow:
             x = layer.forward(x)
         return x
 
-    def inverse(self, y):
+    def inverse(self, y: jax.Array) -> jax.Array:
         """ψ⁻¹(y), exact up to rounding."""
         for layer in reversed(self.layers):
             y = layer.inverse(y)
@@ -59,7 +60,9 @@ class Flow:
             zs.append(layer.forward(zs[-1]))
         return zs
 
-    def forward_and_inverse_jvp(self, x, v_of_y):
+    def forward_and_inverse_jvp(
+        self, x: jax.Array, v_of_y: Callable[[jax.Array], jax.Array]
+    ) -> tuple[jax.Array, jax.Array]:
         """``(y, J_ψ(x)⁻¹ v)`` where ``v = v_of_y(y)`` depends on ``y = ψ(x)``.
 
         The policy needs ∇Φ at ψ(x) before it can pull it back, so the vector
@@ -72,26 +75,26 @@ class Flow:
             u = layer.inverse_jvp(z, u)
         return y, u
 
-    def inverse_jvp(self, x, v):
+    def inverse_jvp(self, x: jax.Array, v: jax.Array) -> jax.Array:
         """``J_ψ(x)⁻¹ v``."""
         return self.forward_and_inverse_jvp(x, lambda _: v)[1]
 
-    def jvp(self, x, u):
+    def jvp(self, x: jax.Array, u: jax.Array) -> jax.Array:
         """``J_ψ(x) u``."""
         for layer in self.layers:
             u = layer.jvp(x, u)
             x = layer.forward(x)
         return u
 
-    def jacobian(self, x):
+    def jacobian(self, x: jax.Array) -> jax.Array:
         """Dense ``J_ψ(x)`` ``[..., n, n]``, for tests and analysis (not the hot path)."""
         eye = jnp.eye(x.shape[-1], dtype=x.dtype)
         cols = jax.vmap(lambda e: self.jvp(x, jnp.broadcast_to(e, x.shape)))(eye)
         return jnp.moveaxis(cols, 0, -1)
 
-    def log_det_jacobian(self, x):
+    def log_det_jacobian(self, x: jax.Array) -> jax.Array:
         """``log det J_ψ(x)`` (always finite: every factor is exp(Σ s) > 0)."""
-        total = 0.0
+        total = jnp.zeros(x.shape[:-1], x.dtype)
         for layer in self.layers:
             total = total + layer.log_det_jacobian(x)
             x = layer.forward(x)

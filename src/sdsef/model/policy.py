@@ -123,10 +123,10 @@ class Policy:
         return Normalizer(scale=scale, offset=offset)
 
     # -- the field in normalised units -------------------------------------
-    def latent_goal(self):
+    def latent_goal(self) -> jax.Array:
         return self.flow(self.goal_normalized)
 
-    def velocity_and_potential_normalized(self, x_n):
+    def velocity_and_potential_normalized(self, x_n: jax.Array) -> tuple[jax.Array, jax.Array]:
         """``(f(x_n), V(x_n))`` from one forward sweep of ψ (normalised units).
 
         A rollout that watches V along its path gets V for free this way; under
@@ -140,16 +140,16 @@ class Policy:
             v = self.speed(x_n) * v
         return v, potential_value(self.potential, y - y_goal, self.epsilon)
 
-    def velocity_normalized(self, x_n):
+    def velocity_normalized(self, x_n: jax.Array) -> jax.Array:
         """f(x_n) for ``x_n`` ``[..., n]`` in normalised units."""
         return self.velocity_and_potential_normalized(x_n)[0]
 
-    def potential_normalized(self, x_n):
+    def potential_normalized(self, x_n: jax.Array) -> jax.Array:
         """V(x_n) = Φ(ψ(x_n) − ψ(x*))."""
         return potential_value(self.potential, self.flow(x_n) - self.latent_goal(), self.epsilon)
 
     # -- the field in data units -------------------------------------------
-    def normalize(self, x):
+    def normalize(self, x: jax.Array) -> jax.Array:
         """x_n = x * scale + offset, written relative to the goal.
 
         Mathematically the same; numerically it sends ``goal`` to
@@ -163,11 +163,11 @@ class Policy:
         """ẋ = f(x) for ``x`` ``[..., n]`` in data units (velocity in data units / s)."""
         return self.velocity_normalized(self.normalize(x)) / self.scale
 
-    def potential_value(self, x):
+    def potential_value(self, x: jax.Array) -> jax.Array:
         """V(x) for ``x`` in data units (V itself lives in latent units)."""
         return self.potential_normalized(self.normalize(x))
 
-    def velocity_and_potential(self, x):
+    def velocity_and_potential(self, x: jax.Array) -> tuple[jax.Array, jax.Array]:
         """``(f(x), V(x))`` in data units, sharing one forward sweep of ψ."""
         v, value = self.velocity_and_potential_normalized(self.normalize(x))
         return v / self.scale, value

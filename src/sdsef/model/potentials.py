@@ -11,6 +11,7 @@ away from the goal (Rana et al. 2020, Thm. 1).
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 from sdsef.modelspec import POTENTIALS
@@ -26,7 +27,7 @@ def _safe_norm(r):
     return jnp.where(nonzero, jnp.sqrt(jnp.where(nonzero, sq, 1.0)), 0.0)
 
 
-def potential_value(name: str, r, epsilon: float):
+def potential_value(name: str, r: jax.Array, epsilon: float) -> jax.Array:
     """Φ(r) for ``r`` of shape ``[..., n]``; returns ``[...]``."""
     if name == "l2":
         return _safe_norm(r)[..., 0]
@@ -37,7 +38,7 @@ def potential_value(name: str, r, epsilon: float):
     raise ValueError(f"unknown potential {name!r}; choose one of {', '.join(POTENTIALS)}")
 
 
-def potential_gradient(name: str, r, epsilon: float):
+def potential_gradient(name: str, r: jax.Array, epsilon: float) -> jax.Array:
     """∇Φ(r), shape ``[..., n]``; exactly 0 at r = 0 for every potential."""
     if name == "l2":
         norm = _safe_norm(r)
