@@ -37,6 +37,12 @@ def _with(array, index, value):
     return array
 
 
+def _quick_fit(data: str, model) -> None:
+    """A 5-step fit of a tiny model (what the commands downstream of fit need), checked to succeed."""
+    argv = ["fit", data, "--out", str(model), "--dt", "0.02", "--steps", "5", "--layers", "2", "--features", "8"]
+    assert main([*argv, "-q", "--no-check"]) == 0
+
+
 def _ragged(*demos):
     out = np.empty(len(demos), dtype=object)
     out[:] = list(demos)
@@ -108,27 +114,7 @@ def small_model(tmp_path_factory):
     folder = tmp_path_factory.mktemp("model")
     data = _write_npy(folder / "d2.npy", _good_array(2, 40, 2))
     model = folder / "m.sdsef"
-    assert (
-        main(
-            [
-                "fit",
-                data,
-                "--out",
-                str(model),
-                "--dt",
-                "0.02",
-                "--steps",
-                "5",
-                "--layers",
-                "2",
-                "--features",
-                "8",
-                "-q",
-                "--no-check",
-            ]
-        )
-        == 0
-    )
+    _quick_fit(data, model)
     return model
 
 
@@ -245,27 +231,7 @@ def test_evaluate_refuses_data_of_another_dimension(tmp_path, capsys):
     model = tmp_path / "m.sdsef"
     data2 = _write_npy(tmp_path / "d2.npy", _good_array(2, 40, 2))
     data3 = _write_npy(tmp_path / "d3.npy", _good_array(2, 40, 3))
-    assert (
-        main(
-            [
-                "fit",
-                data2,
-                "--out",
-                str(model),
-                "--dt",
-                "0.02",
-                "--steps",
-                "5",
-                "--layers",
-                "2",
-                "--features",
-                "8",
-                "-q",
-                "--no-check",
-            ]
-        )
-        == 0
-    )
+    _quick_fit(data2, model)
     capsys.readouterr()
     report = tmp_path / "r.json"
     assert main(["evaluate", str(model), data3, "--dt", "0.02", "--json", str(report)]) == 2

@@ -65,7 +65,7 @@ import numpy as np
 
 from sdsef import __version__
 from sdsef.errors import ConfigError, ModelFileError, SdsefError
-from sdsef.runtime import SINCOS_LIMIT, RuntimePolicy, load, pi_split
+from sdsef.runtime import SINCOS_LIMIT, CompiledModel, RuntimePolicy, load, pi_split
 
 __all__ = ["comment_text", "export_c"]
 
@@ -316,7 +316,7 @@ def _c_table(L) -> int | None:
     return L.table.degree
 
 
-def _check_finite(policy: RuntimePolicy) -> None:
+def _check_finite(model: CompiledModel) -> None:
     """ModelFileError naming the first array that holds a non-finite value, causes before consequences.
 
     The runtime refuses non-finite arrays in a model file, but values derived
@@ -329,11 +329,11 @@ def _check_finite(policy: RuntimePolicy) -> None:
         if not np.all(np.isfinite(np.asarray(values, dtype=np.float64))):
             raise ModelFileError(f"cannot export: non-finite values in {what}")
 
-    check(policy._scale, "array 'scale'")
-    check(policy._goal_n, "array 'goal_normalized'")
-    check(policy._target, "the goal")
-    check(policy._goal, "the normalisation anchor (the goal, moved)")
-    for i, L in enumerate(policy._layers):
+    check(model.scale, "array 'scale'")
+    check(model.goal_normalized, "array 'goal_normalized'")
+    check(model.target, "the goal")
+    check(model.anchor, "the normalisation anchor (the goal, moved)")
+    for i, L in enumerate(model.layers):
         check(L.frequencies, f"array 'layer{i}.frequencies'")
         check(L.phases, f"array 'layer{i}.phases'")
         check(L.scale_weights, f"layer {i}'s scale weights (array 'layer{i}.scale_weights' times sqrt(2/m))")
@@ -346,13 +346,13 @@ def _check_finite(policy: RuntimePolicy) -> None:
                 f"the Chebyshev table of layer {i} (its weights or frequencies are too large "
                 f"to tabulate; export a policy loaded with tables=False, sdsef export --exact)",
             )
-    speed = policy._speed
+    speed = model.speed
     if speed is not None:
         check(speed.frequencies, "array 'speed.frequencies'")
         check(speed.phases, "array 'speed.phases'")
         check(speed.weights, "the speed weights (array 'speed.weights' times sqrt(2/m))")
         check(speed.bias, "array 'speed.bias'")
-    check(policy._latent_goal, "the latent goal psi(goal_n) (the flow overflows at the goal)")
+    check(model.latent_goal, "the latent goal psi(goal_n) (the flow overflows at the goal)")
 
 
 def _finite(value, what: str, error=ModelFileError) -> float:
@@ -362,7 +362,7 @@ def _finite(value, what: str, error=ModelFileError) -> float:
     return v
 
 
-def _generate(policy: RuntimePolicy, name: str, source: str) -> tuple[str, str]:
+def _generate(model: CompiledModel, name: str, source: str) -> tuple[str, str]:
     """The texts of ``<name>_model.h`` and ``<name>_model.c`` (pure ASCII).
 
     ``name`` must have been checked (:func:`_check_name`); ``source`` may be
@@ -371,12 +371,12 @@ def _generate(policy: RuntimePolicy, name: str, source: str) -> tuple[str, str]:
     """
     p = name
     P = name.upper()
-    n = policy.n_dim
-    layers = policy._layers
+    n = model.n_dim
+    layers = model.layers
     K = len(layers)
     M = max(L.n_features for L in layers)
-    speed = policy._speed
-    pot = policy._potential
+    speed = model.speed
+    pot = model.potential
 
     def kind(L):
         return (L.a0, L.n_cond, L.b0, L.n_upd, L.n_features)
@@ -386,13 +386,13 @@ def _generate(policy: RuntimePolicy, name: str, source: str) -> tuple[str, str]:
     sincos_sizes = sorted({L.n_features for L in layers} | ({speed.phases.shape[0]} if speed else set()))
     stack_bytes = 8 * (2 * K * n + 2 * K * n * n + 8 * n + 3 * M + 8)
 
-    goal = policy._target
-    _check_finite(policy)
-    k = _finite(policy._k, "the speed factor", ConfigError)
-    vmax = policy._max_speed
+    goal = model.target
+    _check_finite(model)
+    k = _finite(model.speed_factor, "the speed factor", ConfigError)
+    vmax = model.max_speed
     if vmax is not None:
         vmax = _finite(vmax, "the speed limit", ConfigError)
-    eps2 = _finite(policy._eps2, "the soft-l2 epsilon squared") if pot == "soft-l2" else 0.0
+    eps2 = _finite(model.eps2, "the soft-l2 epsilon squared") if pot == "soft-l2" else 0.0
     # Free text in the comments: escaped (see comment_text). The numbers are
     # finite floats and the potential one of the runtime's names, but they pass
     # through it too, so that no future change can put raw text there.
@@ -496,11 +496,11 @@ int {p}_step_rk4(double *x, double dt);
 const double {p}_goal[{P}_DIM] = {{{", ".join(_num(g, "the goal") for g in goal)}}};
 """)
     # x_n = (x - anchor) * scale + goal_n
-    out.append(_array(f"{p}_anchor_", policy._goal, "the normalisation anchor (the goal, moved)"))
-    out.append(_array(f"{p}_goal_n_", policy._goal_n, "array 'goal_normalized'"))
-    out.append(_array(f"{p}_scale_", policy._scale, "array 'scale'"))
+    out.append(_array(f"{p}_anchor_", model.anchor, "the normalisation anchor (the goal, moved)"))
+    out.append(_array(f"{p}_goal_n_", model.goal_normalized, "array 'goal_normalized'"))
+    out.append(_array(f"{p}_scale_", model.scale, "array 'scale'"))
     out.append(
-        _array(f"{p}_latent_goal_", policy._latent_goal, "the latent goal psi(goal_n) (the flow overflows at the goal)")
+        _array(f"{p}_latent_goal_", model.latent_goal, "the latent goal psi(goal_n) (the flow overflows at the goal)")
     )
     for i, L in enumerate(layers):
         W = np.concatenate([L.scale_weights, L.shift_weights]).T  # [m, 2nb]
@@ -817,7 +817,7 @@ def export_c(
     else:
         raise ConfigError(f"model must be a model file or a RuntimePolicy, got {type(model).__name__}")
     try:
-        header, source_c = _generate(policy, name, source)
+        header, source_c = _generate(policy.compiled, name, source)
     except SdsefError as e:
         raise type(e)(f"{where}{e}") from None
     files = [(h_path, header.encode("ascii")), (c_path, source_c.encode("ascii"))]

@@ -52,6 +52,7 @@ from __future__ import annotations
 
 import math
 import os
+from dataclasses import dataclass
 from decimal import Decimal, localcontext
 from operator import mul
 from typing import NamedTuple
@@ -146,7 +147,7 @@ def _sincos(theta: np.ndarray, want_sin: bool = True, bound: float | None = None
 # -- the model, arranged for evaluation ---------------------------------------
 
 
-class _Layer(NamedTuple):
+class CompiledLayer(NamedTuple):
     """One coupling layer: z_b ← z_b ⊙ exp(s(z_a)) + t(z_a), z_a = z[a0:a1], z_b = z[b0:b1]."""
 
     a0: int
@@ -189,7 +190,7 @@ def _frozen(a) -> np.ndarray:
     return a
 
 
-def _make_layer(n_dim: int, split: int, flip: bool, A, b, Ws, Wt) -> _Layer:
+def _make_layer(n_dim: int, split: int, flip: bool, A, b, Ws, Wt) -> CompiledLayer:
     if flip:
         a0, a1, b0, b1 = split, n_dim, 0, split
     else:
@@ -210,7 +211,7 @@ def _make_layer(n_dim: int, split: int, flip: bool, A, b, Ws, Wt) -> _Layer:
     else:
         angle_matrix = np.concatenate([np.concatenate([A, A]), angle_phases[:, None]], axis=1)
         angle_bias = None
-    return _Layer(
+    return CompiledLayer(
         a0,
         a1,
         b0,
@@ -230,7 +231,7 @@ def _make_layer(n_dim: int, split: int, flip: bool, A, b, Ws, Wt) -> _Layer:
     )
 
 
-class _Speed(NamedTuple):
+class CompiledSpeed(NamedTuple):
     """α(x_n) = exp(w·φ(x_n) + c), with √(2/m) folded into ``weights``."""
 
     frequencies: np.ndarray  # [m, n]
@@ -251,7 +252,7 @@ _TABLE_SAMPLES = 2048
 _TABLE_CHUNK = 256
 
 
-def _exact_conditioner(L: _Layer, Za: np.ndarray) -> np.ndarray:
+def _exact_conditioner(L: CompiledLayer, Za: np.ndarray) -> np.ndarray:
     """[s, t, −∂s/∂z_a, −∂t/∂z_a] of a batch from the m features."""
     th = Za * L.frequencies_t[0] if L.n_cond == 1 else Za @ L.frequencies_t
     th += L.phases
@@ -259,7 +260,7 @@ def _exact_conditioner(L: _Layer, Za: np.ndarray) -> np.ndarray:
     return np.concatenate([cs @ L.weights_t, sn @ L.contracted_t], axis=1)
 
 
-def _conditioner(L: _Layer, Za: np.ndarray) -> np.ndarray:
+def _conditioner(L: CompiledLayer, Za: np.ndarray) -> np.ndarray:
     if L.table is None:
         return _exact_conditioner(L, Za)
     out, inside = evaluate(L.table, Za)
@@ -269,7 +270,7 @@ def _conditioner(L: _Layer, Za: np.ndarray) -> np.ndarray:
     return out
 
 
-def _layer_forward(L: _Layer, Z: np.ndarray):
+def _layer_forward(L: CompiledLayer, Z: np.ndarray):
     """One layer on a batch: the new states and what the backward sweep needs."""
     r = _conditioner(L, Z[:, L.a0 : L.a1])
     nb = L.n_upd
@@ -285,7 +286,7 @@ def _widened(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return lo - pad, hi + pad
 
 
-def _with_tables(layers: list[_Layer], speed: _Speed | None, n: int, where: str):
+def _with_tables(layers: list[CompiledLayer], speed: CompiledSpeed | None, n: int, where: str):
     """Tabulate every conditioner of ≤ 2 inputs (and a 2-D speed) over the region a sample visits.
 
     The sample, uniform in the normalised 3× box, is pushed through the layers
@@ -357,6 +358,28 @@ def _positive_finite(value, what: str) -> float:
     return v
 
 
+@dataclass(frozen=True)
+class CompiledModel:
+    """What a :class:`RuntimePolicy` evaluates, arranged for evaluation (read by :mod:`sdsef.export_c`).
+
+    The field is f(x) = −k · α(x_n) · J_ψ(x_n)⁻¹ ∇Φ(ψ(x_n) − latent_goal) / scale
+    with x_n = (x − anchor) · scale + goal_normalized and its zero at ``target``.
+    """
+
+    n_dim: int
+    potential: str
+    eps2: float  # ε² of the soft-l2 potential
+    layers: tuple[CompiledLayer, ...]
+    speed: CompiledSpeed | None
+    scale: np.ndarray
+    anchor: np.ndarray  # the goal the normalisation is written relative to
+    goal_normalized: np.ndarray
+    target: np.ndarray  # the attractor (differs from anchor only after with_goal(preserve="field"))
+    latent_goal: np.ndarray
+    speed_factor: float
+    max_speed: float | None
+
+
 class RuntimePolicy:
     """A saved SDS-EF policy evaluated with numpy in float64.
 
@@ -398,14 +421,14 @@ class RuntimePolicy:
     _k: float
     _latent_goal: np.ndarray
     _latent_list: list[float]
-    _layers: tuple[_Layer, ...]
+    _layers: tuple[CompiledLayer, ...]
     _max_speed: float | None
     _n: int
     _planar: tuple | None
     _potential: str
     _scale: np.ndarray
     _scale_list: list[float]
-    _speed: _Speed | None
+    _speed: CompiledSpeed | None
     _tables: bool
     _target: np.ndarray  # the attractor
     _target_list: list[float]
@@ -439,7 +462,7 @@ class RuntimePolicy:
         if spec.speed is not None:
             A, b = spec.speed.frequencies, spec.speed.phases
             w = spec.speed.weights * math.sqrt(2.0 / b.shape[0])
-            speed = _Speed(
+            speed = CompiledSpeed(
                 _frozen(A),
                 _frozen(b),
                 _frozen(w),
@@ -581,6 +604,24 @@ class RuntimePolicy:
         return (self._goal + (-0.5 - self._goal_n) / self._scale, self._goal + (0.5 - self._goal_n) / self._scale)
 
     @property
+    def compiled(self) -> CompiledModel:
+        """The arrays and constants this policy evaluates (shared, read-only)."""
+        return CompiledModel(
+            n_dim=self._n,
+            potential=self._potential,
+            eps2=self._eps2,
+            layers=self._layers,
+            speed=self._speed,
+            scale=self._scale,
+            anchor=self._goal,
+            goal_normalized=self._goal_n,
+            target=self._target,
+            latent_goal=self._latent_goal,
+            speed_factor=self._k,
+            max_speed=self._max_speed,
+        )
+
+    @property
     def speed_factor(self) -> float:
         return self._k
 
@@ -645,7 +686,7 @@ class RuntimePolicy:
 
     # -- single state, Python floats around the table rows or m-sized numpy work
     @staticmethod
-    def _conditioner1(L: _Layer, za: list) -> list:
+    def _conditioner1(L: CompiledLayer, za: list) -> list:
         """[s, t, −∂s/∂z_a, −∂t/∂z_a] at one state, from the table if it covers z_a."""
         if L.table is not None:
             r = evaluate_one(L.table, za)
