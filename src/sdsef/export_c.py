@@ -58,13 +58,13 @@ from __future__ import annotations
 import math
 import os
 import re
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from sdsef import __version__
 from sdsef.errors import ConfigError, ModelFileError, SdsefError
+from sdsef.modelfile import atomic_write_files
 from sdsef.runtime import SINCOS_LIMIT, CompiledModel, RuntimePolicy, load, pi_split
 
 __all__ = ["comment_text", "export_c"]
@@ -722,33 +722,6 @@ def _check_name(name) -> None:
         raise ConfigError(f"name must not be a C keyword, got {name!r}")
 
 
-def _write_both(files: list[tuple[Path, bytes]]) -> None:
-    """Write every file to a temporary one in its folder, then rename them all into place.
-
-    Each file is either the old one or the whole new one; and unless a rename
-    fails after the others succeeded (rare: the temporary files are already
-    written beside their targets), either every file is new or none is.
-    """
-    umask = os.umask(0)
-    os.umask(umask)
-    temps: list[str] = []
-    try:
-        for path, data in files:
-            fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-            temps.append(tmp)
-            with os.fdopen(fd, "wb") as f:
-                os.fchmod(f.fileno(), 0o666 & ~umask)  # what a plain open() would give
-                f.write(data)
-                f.flush()
-                os.fsync(f.fileno())
-        for (path, _), tmp in zip(files, list(temps)):
-            os.replace(tmp, path)
-            temps.remove(tmp)
-    finally:
-        for tmp in temps:
-            Path(tmp).unlink(missing_ok=True)
-
-
 def export_c(
     model: str | os.PathLike | RuntimePolicy, outdir: str | os.PathLike, name: str = "sdsef", source: str = ""
 ) -> list[Path]:
@@ -827,7 +800,7 @@ def export_c(
     except (OSError, ValueError) as e:
         raise ConfigError(f"{_shown(outdir)}: cannot create the output folder ({_reason(e)})") from None
     try:
-        _write_both(files)
+        atomic_write_files(files)
     except OSError as e:
         raise ConfigError(f"{_shown(outdir)}: cannot write the C files there ({_reason(e)})") from None
     return [h_path, c_path]

@@ -58,26 +58,46 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
     A symlink is written through (its target is replaced, the link kept), and
     a file that is replaced keeps its permission bits.
     """
-    path = Path(os.path.realpath(path))
-    path.parent.mkdir(parents=True, exist_ok=True)
+    Path(os.path.realpath(path)).parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_files([(path, data)])
+
+
+def atomic_write_files(files: list[tuple[str | os.PathLike, bytes]]) -> None:
+    """:func:`atomic_write_bytes` for several files that belong together (their folders must exist).
+
+    Every file is written to its temporary file first, and only then are they
+    all renamed into place: unless a rename fails after others succeeded (rare:
+    the temporary files already sit beside their targets), either every file
+    is new or none is.
+    """
+    temps: list[tuple[str, Path]] = []
     try:
-        mode = stat.S_IMODE(path.stat().st_mode)
+        for path, data in files:
+            target = Path(os.path.realpath(path))
+            fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
+            temps.append((tmp, target))
+            with os.fdopen(fd, "wb") as f:
+                os.fchmod(f.fileno(), _mode_for(target))
+                f.write(data)
+                f.flush()
+                os.fsync(f.fileno())
+        while temps:
+            tmp, target = temps[0]
+            os.replace(tmp, target)
+            temps.pop(0)
+    finally:
+        for tmp, _ in temps:
+            Path(tmp).unlink(missing_ok=True)
+
+
+def _mode_for(target: Path) -> int:
+    """The permission bits of the file being replaced, else those a plain open() would give."""
+    try:
+        return stat.S_IMODE(target.stat().st_mode)
     except FileNotFoundError:
-        # A new file gets the permissions a plain open() would give it.
         umask = os.umask(0)
         os.umask(umask)
-        mode = 0o666 & ~umask
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        os.fchmod(fd, mode)
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+        return 0o666 & ~umask
 
 
 def write_model_file(path: str | os.PathLike, header: dict, arrays: dict[str, np.ndarray]) -> None:

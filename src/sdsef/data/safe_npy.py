@@ -1,7 +1,7 @@
 """Reading ``.npy`` arrays and ``.npz`` archives as numbers only: never unpickled, within a byte budget.
 
-``numpy.load`` hands object arrays to the unpickler (code from the file runs
-with ``allow_pickle=True``) and allocates whatever shape a header declares.
+``numpy.load`` hands object arrays to the unpickler once pickles are allowed
+(code from the file then runs) and allocates whatever shape a header declares.
 Here every array's header is read first, by itself and capped in length; an
 object dtype is refused before a byte of its data is read, the declared size is
 checked against the bytes present and against a budget per file
