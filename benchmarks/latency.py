@@ -227,7 +227,7 @@ def main(argv=None) -> int:
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(
         f"model: {model.name if args.model else 'random weights'}, n = {rp.n_dim}, "
-        f"K = {rp.n_layers}, m = {rp._layers[0].n_features}, speed = {rp._speed is not None}"
+        f"K = {rp.n_layers}, m = {rp.compiled.layers[0].n_features}, speed = {rp.compiled.speed is not None}"
     )
     print(f"machine: {os.cpu_count()} CPUs, load average {load:.2f}")
     print()

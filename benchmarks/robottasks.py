@@ -19,7 +19,7 @@ the data range (:func:`sdsef.stability.check_convergence`). Writes ``results.md`
 ``--seeds 0 1 2 3`` fits every task once per seed (figures and models in ``--out``/seed<k>/) and
 adds a summary per task: mean, best and worst DTWD over the seeds and how many seeds meet the
 acceptance. One seed is one draw: with the defaults, seeds 0–3 gave pouring 2.22–2.93 % and
-bottle2shelf 1.91–2.55 % (NOTES.md), a spread as large as most changes of setting make, so compare
+bottle2shelf 1.91–2.55 % (docs/robot-data.md), a spread as large as most changes of setting make, so compare
 settings over several seeds.
 
 Acceptance (issue 5): each fit ≤ 60 s, average DTWD ≤ 2 % of the largest axis range, 100 % of
@@ -99,9 +99,9 @@ def render(doc: dict) -> str:
         f"Acceptance: fit ≤ {MAX_FIT_SECONDS:.0f} s (compilation included), avg DTWD ≤ {MAX_DTWD_PERCENT:g} % "
         "of the largest axis range, 100 % of the random starts converged.",
         "",
-        f"Fit: {bench._steps_text(cfg['steps'])}, lr {cfg['learning_rate']}, batch {cfg['batch_size']}, "
+        f"Fit: {bench.steps_text(cfg['steps'])}, lr {cfg['learning_rate']}, batch {cfg['batch_size']}, "
         f"{cfg['model']['n_layers']} layers × {cfg['model']['n_features']} features, length scale "
-        f"{cfg['model']['length_scale']}, potential {bench._potential_text(cfg['model'])}, seeds {', '.join(map(str, doc['seeds']))}.",
+        f"{cfg['model']['length_scale']}, potential {bench.potential_text(cfg['model'])}, seeds {', '.join(map(str, doc['seeds']))}.",
         f"Total wall time {doc['wall_seconds']:.1f} s; CPU {env['cpu']}, {env['cpu_count']} cores, "
         f"{env['workers']} process(es); JAX {env['jax']} ({env['backend']}); sdsef {env['sdsef']}.",
         "",

@@ -9,9 +9,10 @@ import jax
 import numpy as np
 import pytest
 
-from conftest import synthetic_demos
+from helpers import synthetic_demos
 from sdsef import bench
-from sdsef.cli import _use_compilation_cache, main
+from sdsef.cli import main
+from sdsef.cli.app import use_compilation_cache
 from sdsef.fit_many import fit_many
 from sdsef.model.policy import ModelConfig
 from sdsef.training import FitConfig, train
@@ -41,7 +42,7 @@ def _same_policies(a, b, atol=1e-6):
 @pytest.mark.slow
 def test_fit_many_matches_fitting_each_alone_in_and_out_of_process():
     # As the CLI does: the workers take the cache settings over and need not compile again.
-    _use_compilation_cache()
+    use_compilation_cache()
     demos = [synthetic_demos(2, seed=0), synthetic_demos(2, n_demos=2, length=50, seed=1)]
     config = FitConfig(model=TINY, steps=30, chunk=10, progress=False)
     alone = [train(d, config) for d in demos]
@@ -81,13 +82,12 @@ def test_reference_table_is_parsed_and_a_missing_file_is_no_table(tmp_path):
 
 
 @pytest.mark.slow
-def test_bench_lasa_writes_every_file(tmp_path, monkeypatch, capsys):
+def test_bench_lasa_writes_every_file(tmp_path, capsys):
     reference = tmp_path / "reference.md"
     reference.write_text(FAKE_REFERENCE, encoding="utf-8")
-    monkeypatch.setattr(bench, "REFERENCE_PATH", reference)
     out = tmp_path / "out"
     args = ["bench", "lasa", "--shapes", *SHAPES, "--steps", "30", "--starts", "50",
-            "--layers", "2", "--features", "16", "--out", str(out), "-q"]  # fmt: skip
+            "--layers", "2", "--features", "16", "--reference", str(reference), "--out", str(out), "-q"]  # fmt: skip
     assert main(args) == 0
     printed = capsys.readouterr().out
     assert "2 shapes" in printed and "results.md" in printed
@@ -141,6 +141,7 @@ def test_bench_lasa_writes_every_file(tmp_path, monkeypatch, capsys):
         (["bench", "lasa", "--workers", "0"], "workers"),
         (["bench", "lasa", "--starts", "0"], "start"),
         (["bench", "lasa", "--steps", "0"], "steps"),
+        (["bench", "lasa", "--reference", "absent.md"], "reference table absent.md: no such file"),
     ],
 )
 def test_bench_errors_are_one_line_and_write_nothing(tmp_path, capsys, argv, message):

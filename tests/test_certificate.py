@@ -143,7 +143,7 @@ def test_a_damaged_file_is_refused_before_any_check(fitted, tmp_path, capsys):
 
 
 def test_a_model_without_its_data_region_needs_data(tmp_path, capsys):
-    from conftest import random_policy
+    from helpers import random_policy
     from sdsef.io import save
 
     path = tmp_path / "bare.sdsef"

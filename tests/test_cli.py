@@ -218,7 +218,7 @@ def test_potential_and_its_smoothing_radius_reach_the_model_file(tmp_path, capsy
     fit = ["fit", data, "--dt", "0.02", "--steps", "5", "--layers", "2", "--features", "8", "-q", "--no-check"]
     assert main([*fit, "--out", str(model), "--potential", "soft-l2", "--epsilon", "0.3"]) == 0
     policy = load(model)
-    assert (policy.potential, policy.epsilon) == ("soft-l2", 0.3)
+    assert (policy.potential_name, policy.epsilon) == ("soft-l2", 0.3)
     capsys.readouterr()
     bad = tmp_path / "bad.sdsef"
     assert main([*fit, "--out", str(bad), "--potential", "soft-l2", "--epsilon", "0"]) == 2
@@ -266,7 +266,7 @@ def test_python_dash_m_runs_the_same_command_line():
 
 
 def test_export_writes_c_sources_and_refuses_a_missing_model(tmp_path, capsys):
-    from conftest import random_policy
+    from helpers import random_policy
     from sdsef.io import save
 
     model = tmp_path / "m.sdsef"

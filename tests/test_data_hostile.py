@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sdsef.data import Demonstrations, Normalizer, files, load_demos, safe_npy
+from sdsef.data import Demonstrations, Normalizer, assemble, csv_files, load_demos, safe_npy
 from sdsef.data.files import MAX_ARRAY_BYTES, MAX_CSV_BYTES, MAX_SAMPLES, load_csv, load_npy, load_npz
 from sdsef.errors import DataError
 
@@ -483,7 +483,7 @@ def test_max_samples_bounds_demos_as_read(tmp_path: Path):
 
 
 def test_resampled_bytes_are_capped(tmp_path: Path, monkeypatch):
-    monkeypatch.setattr(files, "MAX_ARRAY_BYTES", 10_000)
+    monkeypatch.setattr(assemble, "MAX_ARRAY_BYTES", 10_000)  # the resampling budget
     path = _gap_file(tmp_path / "a.npz", 10.0)  # 1004 samples of 2 coordinates
     _refused(
         path, r"^a\.npz: demo 0: resampling .* would make 1004 samples, bringing the resampled demos to 16064 bytes"
@@ -548,14 +548,14 @@ def test_csv_size_caps(tmp_path: Path, monkeypatch):
     folder.mkdir()
     for k in range(3):
         (folder / f"{k}.csv").write_text("1,2\n3,4\n5,6\n")
-    monkeypatch.setattr(files, "MAX_CSV_BYTES", 100)
+    monkeypatch.setattr(csv_files, "MAX_CSV_BYTES", 100)
     _refused(
         tmp_path / "a.csv",
         r"^a\.csv holds 244 bytes, more than the limit of 100 bytes for a \.csv file \(MAX_CSV_BYTES\)$",
         dt=0.1,
     )
     load_demos(folder / "0.csv", dt=0.1)
-    monkeypatch.setattr(files, "MAX_CSV_BYTES", 30)
+    monkeypatch.setattr(csv_files, "MAX_CSV_BYTES", 30)
     _refused(folder, r"^f: its \.csv files hold 36 bytes, more than the limit of 30 bytes", dt=0.1)
     assert MAX_CSV_BYTES == 512 * MB and MAX_ARRAY_BYTES == 1 << 30 and MAX_SAMPLES == 1_000_000
 

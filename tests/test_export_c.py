@@ -1,12 +1,15 @@
-"""The C99 export: compiles cleanly, computes the runtime's field to 1e-9, and resists hostile input."""
+"""The C99 export: compiles cleanly, bakes in the runtime policy's settings, and resists hostile input.
+
+That it computes the runtime's field (exact and tabulated, f, V and the steps) is test_parity.py's.
+"""
 
 from __future__ import annotations
 
+import dataclasses
 import errno
 import math
 import os
 import re
-import shutil
 import subprocess
 import tempfile
 
@@ -14,14 +17,13 @@ import numpy as np
 import pytest
 
 import sdsef.runtime as rt
+from helpers import CC, NO_CC, data_box, make_policy, random_points, rel_err
 from sdsef import io, modelfile
 from sdsef.errors import ConfigError, ModelFileError, SdsefError
 from sdsef.export_c import comment_text, export_c
 from sdsef.modelspec import MAX_MAGNITUDE
-from test_runtime import data_box, make_policy, random_points, rel_err
 
-CC = shutil.which("cc") or shutil.which("gcc")
-pytestmark = pytest.mark.skipif(CC is None, reason="no C compiler (cc or gcc) on PATH")
+pytestmark = pytest.mark.skipif(CC is None, reason=NO_CC)
 
 DRIVER = r"""
 #include <stdio.h>
@@ -101,19 +103,13 @@ CASES = [
 
 
 @pytest.mark.parametrize("n_dim", [2, 3])
-def test_exact_export_matches_exact_runtime_and_tables_stay_close(tmp_path, n_dim):
-    policy_jax, demos = make_policy(n_dim, seed=30 + n_dim)
+def test_only_the_tabulated_policy_exports_tables(tmp_path, n_dim):
+    policy_jax, _ = make_policy(n_dim, seed=30 + n_dim)
     path = tmp_path / "m.sdsef"
     io.save(policy_jax, path)
-    exact = rt.load(path, tables=False)
-    X = random_points(demos, 300)
-    v_exact = exact.velocity(X)
-    exe, files = build(exact, tmp_path / "exact")
-    assert "_T_" not in files[1].read_text()  # no table in the exact source
-    assert rel_err(run(exe, X)[:, :n_dim], v_exact).max() <= 1e-12
-    exe, files = build(rt.load(path), tmp_path / "tables")
-    assert "_T_" in files[1].read_text()
-    assert rel_err(run(exe, X)[:, :n_dim], v_exact).max() <= 1e-9
+    _, exact_c = export_c(rt.load(path, tables=False), tmp_path / "exact")
+    _, tables_c = export_c(rt.load(path), tmp_path / "tables")
+    assert "_T_" not in exact_c.read_text() and "_T_" in tables_c.read_text()
 
 
 def test_cli_export_exact_writes_the_small_source(tmp_path):
@@ -129,18 +125,17 @@ def test_cli_export_exact_writes_the_small_source(tmp_path):
 
 
 @pytest.mark.parametrize("case", CASES, ids=lambda c: f"{c['n_dim']}d-{c['potential']}")
-@pytest.mark.parametrize("modified", [False, True], ids=["as-saved", "goal-speed-limit"])
-def test_c_matches_runtime(tmp_path, case, modified):
+def test_c_bakes_in_the_goal_speed_factor_and_speed_limit(tmp_path, case):
+    # The policy as saved: test_parity.py. Here the settings a RuntimePolicy adds on top.
     policy_jax, demos = make_policy(case["n_dim"], potential=case["potential"], speed=case["speed"], seed=case["n_dim"])
     path = tmp_path / "m.sdsef"
     io.save(policy_jax, path)
+    _, _, span = data_box(demos)
     policy = rt.load(path)
-    if modified:
-        _, _, span = data_box(demos)
-        policy = policy.with_goal(policy.goal + 0.7 * span).with_speed(1.8)
-        policy = policy.with_goal(policy.goal - 0.2 * span, preserve="field")
-        vmax = float(np.median(np.linalg.norm(policy.velocity(random_points(demos, 200)), axis=1)))
-        policy = policy.with_max_speed(vmax)
+    policy = policy.with_goal(policy.goal + 0.7 * span).with_speed(1.8)
+    policy = policy.with_goal(policy.goal - 0.2 * span, preserve="field")
+    vmax = float(np.median(np.linalg.norm(policy.velocity(random_points(demos, 200)), axis=1)))
+    policy = policy.with_max_speed(vmax)
     exe, _ = build(policy, tmp_path)
     X = random_points(demos, 1000)
     X[0] = policy.goal
@@ -151,8 +146,7 @@ def test_c_matches_runtime(tmp_path, case, modified):
     assert np.array_equal(v[0], np.zeros(n))  # exactly zero at the goal
     assert rel_err(v[1:], v_ref[1:]).max() <= 1e-9
     np.testing.assert_allclose(V, policy.potential(X), rtol=1e-9, atol=1e-12)
-    if modified:
-        assert np.linalg.norm(v, axis=1).max() <= policy.max_speed * (1 + 1e-12)
+    assert np.linalg.norm(v, axis=1).max() <= policy.max_speed * (1 + 1e-12)
 
     dt = 0.01
     steps = run(exe, X[:200], "step", repr(dt))
@@ -193,7 +187,7 @@ def test_generated_code_is_self_contained(tmp_path):
     assert "static const double" in src
     assert "#define SDSEF_DIM 3" in h.read_text()
     # Every weight is written with full precision: the arrays round-trip exactly.
-    A = rt.load(path)._layers[0].frequencies.ravel()
+    A = rt.load(path).compiled.layers[0].frequencies.ravel()
     body = re.search(r"sdsef_l0_A_\[\d+\] = \{(.*?)\};", src, re.S).group(1)
     np.testing.assert_array_equal(np.array([float(t) for t in body.replace("\n", " ").split(",")]), A)
     # Written atomically: no temporary files are left behind.
@@ -476,37 +470,37 @@ def test_bad_model_argument(tmp_path):
         export_c(tmp_path / "missing.sdsef", tmp_path / "gen")
 
 
-def _replace_layer(policy, i, **changes):
-    layers = list(policy._layers)
+def _replace_layer(model, i, **changes):
+    layers = list(model.layers)
     layers[i] = layers[i]._replace(**changes)
-    return policy._replace(_layers=tuple(layers))
+    return dataclasses.replace(model, layers=tuple(layers))
 
 
 def test_non_finite_values_are_refused_with_a_model_file_error(tmp_path):
     path, _ = saved_model(tmp_path, potential="soft-l2")
-    policy = rt.load(path)
-    L3 = policy._layers[3]
+    model = rt.load(path).compiled
+    L3 = model.layers[3]
     cases = [
-        (policy._replace(_eps2=float("nan")), "soft-l2 epsilon squared is not finite"),
-        (policy._replace(_eps2=float("inf")), "soft-l2 epsilon squared is not finite"),
+        (dataclasses.replace(model, eps2=float("nan")), "soft-l2 epsilon squared is not finite"),
+        (dataclasses.replace(model, eps2=float("inf")), "soft-l2 epsilon squared is not finite"),
         (
-            _replace_layer(policy, 3, shift_weights=np.full_like(L3.shift_weights, np.inf)),
+            _replace_layer(model, 3, shift_weights=np.full_like(L3.shift_weights, np.inf)),
             "non-finite values in layer 3's shift weights",
         ),
         (
             _replace_layer(
-                policy,
+                model,
                 0,
-                table=policy._layers[0].table._replace(
+                table=model.layers[0].table._replace(
                     monomials=tuple(
                         tuple(tuple(v * np.inf for v in row) for row in cell)
-                        for cell in policy._layers[0].table.monomials
+                        for cell in model.layers[0].table.monomials
                     )
                 ),
             ),
             "non-finite values in the Chebyshev table of layer 0",
         ),
-        (policy._replace(_latent_goal=np.array([np.nan, 0.0])), "latent goal"),
+        (dataclasses.replace(model, latent_goal=np.array([np.nan, 0.0])), "latent goal"),
     ]
     for bad, message in cases:
         with pytest.raises(ModelFileError, match=message) as info:

@@ -6,7 +6,7 @@ import jax
 import numpy as np
 import pytest
 
-from conftest import synthetic_demos
+from helpers import synthetic_demos
 from sdsef.errors import ConfigError
 from sdsef.model.policy import ModelConfig
 from sdsef.training import CHECKPOINTS, MAX_AUTO_STEPS, MIN_STEPS, FitConfig, resolve, train
@@ -29,11 +29,13 @@ def test_training_reduces_the_loss_and_returns_the_best(demos2d):
 def test_the_training_step_compiles_once_per_configuration(demos2d):
     # The initial state must have the types the step returns: a weakly typed
     # step counter once made every fit compile the whole step twice.
-    from sdsef.training import _compiled, _step_key
+    from sdsef.training.selection import compiled_judge
+    from sdsef.training.step import compiled, step_key
 
     config = _config(steps=60)
     result = train(demos2d, config)
-    _, step, judge = _compiled(_step_key(config))
+    _, step = compiled(step_key(config))
+    judge = compiled_judge(step_key(config))
     assert step._cache_size() == 1 and judge._cache_size() == 1
     assert result.best_step % config.chunk == 0 and 0 <= result.best_step <= result.n_steps
 
@@ -53,7 +55,7 @@ def test_steps_follow_the_data_size_unless_given():
     assert resolve(FitConfig(steps=10), 100).chunk == 1
 
 
-def test_a_diverging_run_is_rewound_at_a_smaller_step(demos2d, capsys):
+def test_a_diverging_run_is_rewound_at_a_smaller_step(demos2d, caplog):
     # A constant learning rate of 0.2 blows the loss up within the first chunk
     # (finite, so the non-finite guard does not see it). Without the rewind
     # every later checkpoint was worse than the untrained policy.
@@ -62,7 +64,7 @@ def test_a_diverging_run_is_rewound_at_a_smaller_step(demos2d, capsys):
     assert result.history[0] > 10 * untrained
     assert result.rewinds >= 1 and result.stop_reason == "steps"
     assert result.best_step > 0 and result.best_loss < 0.2 * untrained
-    assert "blew up" in capsys.readouterr().err
+    assert "blew up" in caplog.text
 
 
 def test_residuals_are_measured_against_the_demos_rms_speed():
@@ -105,11 +107,11 @@ def test_plateau_stops_early(demos2d):
     assert result.n_steps < 2000
 
 
-def test_non_finite_loss_stops_and_keeps_the_last_good_parameters(demos2d, capsys):
+def test_non_finite_loss_stops_and_keeps_the_last_good_parameters(demos2d, caplog):
     # A huge learning rate without clipping blows the weights up within a few steps.
     result = train(demos2d, _config(steps=400, learning_rate=1e4, clip_norm=None, schedule="constant"))
     assert result.stop_reason == "non-finite"
-    assert "non-finite" in capsys.readouterr().err
+    assert "non-finite" in caplog.text
     assert np.isfinite(result.best_loss)
     assert all(np.all(np.isfinite(leaf)) for leaf in jax.tree.leaves(result.policy))
 
@@ -183,3 +185,12 @@ def test_package_level_names_are_the_functions_even_after_their_modules_are_impo
     demos = synthetic_demos()
     policy = sdsef.fit(demos, FitConfig(model=ModelConfig(n_layers=2, n_features=8), steps=20, progress=False))
     assert isinstance(policy, sdsef.Policy)
+
+
+def test_the_old_weight_decay_keyword_still_works_with_a_deprecation_warning():
+    with pytest.warns(DeprecationWarning, match="l2_penalty"):
+        old = FitConfig(weight_decay=1e-4)
+    assert old.l2_penalty == 1e-4 and old == FitConfig(l2_penalty=1e-4)
+    assert resolve(old, 1645).l2_penalty == 1e-4  # replace() keeps it, without warning again
+    with pytest.raises(ConfigError, match="l2_penalty"):
+        FitConfig(l2_penalty=-1.0)

@@ -21,7 +21,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import sdsef.runtime as rt
-from conftest import random_policy
+from helpers import random_policy
 from sdsef.cli import main
 from sdsef.errors import ConfigError, ModelFileError, SdsefError
 from sdsef.io import load, save
@@ -235,7 +235,7 @@ def test_a_wide_model_within_the_caps_loads_quickly_and_small(tmp_path):
 
 def test_the_runtime_refuses_a_model_whose_evaluation_arrays_exceed_its_limit(tmp_path, monkeypatch, base):
     path, _, _ = base
-    monkeypatch.setattr(rt, "MAX_RUNTIME_BYTES", 1000)
+    monkeypatch.setattr(rt.compiled, "MAX_RUNTIME_BYTES", 1000)
     with pytest.raises(ModelFileError, match=r"evaluating this model would take .* GiB"):
         rt.load(path)
 

@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from conftest import random_policy
+from helpers import random_policy
 from sdsef.errors import ModelFileError
 from sdsef.io import load, read_info, save
 
@@ -22,7 +22,7 @@ def test_round_trip_gives_identical_velocities(tmp_path, n_dim, learn_speed):
     restored = load(path)
     x = jnp.asarray(np.random.default_rng(0).uniform(-1, 1, (100, n_dim)), jnp.float32)
     np.testing.assert_array_equal(_velocity(restored, x), _velocity(policy, x))
-    assert restored.potential == "soft-l2"
+    assert restored.potential_name == "soft-l2"
     assert (restored.speed is None) == (not learn_speed)
     info = read_info(path)
     assert info["source"]["spec"] == "lasa:Angle" and info["extra"]["note"] == 1

@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from conftest import random_policy
+from helpers import random_policy
 
 DIMS = (2, 3, 7)
 POTENTIALS = ("l2", "soft-l2", "quadratic")
@@ -16,7 +16,7 @@ POTENTIALS = ("l2", "soft-l2", "quadratic")
 # Everything is jitted: op-by-op (eager) JAX compiles each primitive for each
 # new shape, which makes an unjitted test of a 10-layer flow take seconds.
 _velocity = jax.jit(lambda policy, x: policy(x))
-_v_dot = jax.jit(lambda policy, x: jnp.sum(jax.vmap(jax.grad(policy.potential_value))(x) * policy(x), axis=-1))
+_v_dot = jax.jit(lambda policy, x: jnp.sum(jax.vmap(jax.grad(policy.potential))(x) * policy(x), axis=-1))
 _jacobian_autodiff = jax.jit(lambda flow, x: jax.vmap(jax.jacfwd(flow))(x))
 
 

@@ -6,7 +6,7 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from conftest import random_policy
+from helpers import random_policy
 from sdsef.errors import ModelFileError
 from sdsef.io import save
 from sdsef.modelfile import read_model_file

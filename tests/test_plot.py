@@ -80,7 +80,7 @@ def test_field_on_grid_matches_pointwise_evaluation(case2d):
     # Index [i_x2, i_x1], as pcolormesh/contour/streamplot expect.
     rows, cols = np.array([0, 2, 6, 6]), np.array([0, 5, 1, 6])
     x = np.stack([xs[cols], ys[rows]], axis=-1).astype(np.float32)
-    reference = jax.jit(lambda p, x: (p.potential_value(x), p(x)))(policy, x)
+    reference = jax.jit(lambda p, x: (p.potential(x), p(x)))(policy, x)
     np.testing.assert_allclose(potential[rows, cols], reference[0], rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(velocity[rows, cols], reference[1], rtol=1e-5, atol=1e-5)
 

@@ -14,7 +14,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from conftest import random_policy
+from helpers import random_policy
 from sdsef.certificate import PRECISION_BOUND, float32_error
 from sdsef.model.potentials import POTENTIALS
 
@@ -37,7 +37,7 @@ _round_trip = jax.jit(lambda flow, x: flow.inverse(flow(x)))
 _solve_vs_inverse_jvp = jax.jit(
     lambda flow, x, v: (flow.inverse_jvp(x, v), jnp.linalg.solve(jax.vmap(jax.jacfwd(flow))(x), v[..., None])[..., 0])
 )
-_v_dot = jax.jit(lambda p, x: jnp.sum(jax.vmap(jax.grad(p.potential_value))(x) * p(x), axis=-1))
+_v_dot = jax.jit(lambda p, x: jnp.sum(jax.vmap(jax.grad(p.potential))(x) * p(x), axis=-1))
 
 
 def _points(n_dim, seed, count=32, spread=0.6):

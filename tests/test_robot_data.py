@@ -2,20 +2,15 @@
 
 from __future__ import annotations
 
-import os
-from pathlib import Path
-
 import numpy as np
 import pytest
 
+from helpers import robottasks_file
 from sdsef.data import load_demos
 from sdsef.data.demos import GOAL_SPREAD_LIMIT, Demonstrations, blend_onto_goal
 from sdsef.errors import DataError
 from sdsef.model.policy import ModelConfig
 from sdsef.training import FitConfig, train
-
-SHARED = Path(os.environ.get("SDSEF_SHARED") or Path(__file__).resolve().parents[1].parent / "shared")
-ROBOTTASKS = SHARED / "data" / "robottasks"
 
 
 def _pose_demo(length: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -125,9 +120,7 @@ def test_a_fit_to_demos_ending_apart_stops_at_their_mean_final_point():
 
 @pytest.mark.parametrize("task", ["openbox", "bottle2shelf", "pouring", "scoop"])
 def test_robottasks_load_as_3d_positions(task):
-    path = ROBOTTASKS / f"{task}.npy"
-    if not path.is_file():
-        pytest.skip(f"{path} not found (the RoboTasks data lives in ../shared beside the checkout)")
+    path = robottasks_file(task)  # or skip, saying why
     raw = np.load(path)
     demos = load_demos(path, dt=0.01, columns="0:3")
     assert demos.n_demos == raw.shape[0] and demos.n_dim == 3 and demos.lengths == (raw.shape[1],) * raw.shape[0]

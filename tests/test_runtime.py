@@ -1,91 +1,23 @@
-"""The numpy runtime: same field as the JAX policy, stable, and usable without JAX."""
+"""The numpy runtime: stable, immutable, usable without JAX (its parity with JAX, the tables and C: test_parity.py)."""
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import subprocess
 import sys
 from pathlib import Path
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import sdsef
 import sdsef.runtime as rt
-from sdsef import io
-from sdsef.data.demos import Demonstrations
+from helpers import data_box, random_points, rel_err, saved
 from sdsef.errors import ConfigError, ModelFileError
-from sdsef.model.policy import ModelConfig
 from sdsef.modelfile import read_model_file
-from sdsef.training import FitConfig, initial_policy
+from sdsef.runtime.numerics import sincos
 
 SRC = Path(sdsef.__file__).resolve().parents[1]
-
-
-# -- policies with random non-trivial weights ---------------------------------
-
-
-def make_demos(n_dim: int, seed: int = 0) -> Demonstrations:
-    """Curved demonstrations in data units far from [-0.5, 0.5] (offset and unequal spans)."""
-    rng = np.random.default_rng(seed)
-    t = np.linspace(0.0, 1.0, 40)[:, None]
-    span = 2.0 ** (np.arange(n_dim) % 3)  # 1, 2, 4, 1, ...
-    goal = rng.uniform(-5.0, 5.0, n_dim)
-    trajs = []
-    for _ in range(3):
-        start = goal + span * rng.uniform(0.5, 1.0, n_dim) * rng.choice([-1.0, 1.0], n_dim)
-        bend = span * rng.uniform(-0.3, 0.3, n_dim)
-        trajs.append(goal + (start - goal) * (1 - t) ** 2 + bend * np.sin(np.pi * t) * (1 - t))
-    return Demonstrations(tuple(trajs), dt=0.02, name="synthetic")
-
-
-def make_policy(n_dim, potential="l2", speed=True, seed=0, n_layers=4, n_features=32, weight_scale=0.3):
-    """An untrained policy whose trainable weights are random instead of zero."""
-    demos = make_demos(n_dim, seed)
-    config = FitConfig(
-        model=ModelConfig(n_layers=n_layers, n_features=n_features, potential=potential, learn_speed=speed),
-        seed=seed,
-        progress=False,
-    )
-    policy = initial_policy(demos, config)
-    rng = np.random.default_rng(seed + 100)
-
-    def rand(a):
-        return jnp.asarray(weight_scale * rng.standard_normal(np.shape(a)), jnp.float32)
-
-    layers = tuple(
-        dataclasses.replace(layer, scale_weights=rand(layer.scale_weights), shift_weights=rand(layer.shift_weights))
-        for layer in policy.flow.layers
-    )
-    sp = policy.speed
-    if sp is not None:
-        sp = dataclasses.replace(sp, weights=rand(sp.weights), bias=jnp.asarray(0.2, jnp.float32))
-    policy = dataclasses.replace(policy, flow=dataclasses.replace(policy.flow, layers=layers), speed=sp)
-    return policy, demos
-
-
-def saved(tmp_path, n_dim, **kw):
-    policy, demos = make_policy(n_dim, **kw)
-    path = tmp_path / f"model{n_dim}.sdsef"
-    io.save(policy, path)
-    return path, demos
-
-
-def data_box(demos):
-    lo, hi = demos.bounds()
-    return lo, hi, hi - lo
-
-
-def random_points(demos, count, seed=1, margin=1.0):
-    lo, hi, span = data_box(demos)
-    return np.random.default_rng(seed).uniform(lo - margin * span, hi + margin * span, (count, len(lo)))
-
-
-def rel_err(a, b):
-    return np.linalg.norm(a - b, axis=-1) / np.maximum(np.linalg.norm(b, axis=-1), 1e-300)
 
 
 @pytest.fixture(scope="module")
@@ -104,51 +36,17 @@ def test_import_does_not_import_jax(module):
     assert res.returncode == 0, res.stdout + res.stderr
 
 
-# -- the same field as the JAX policy ------------------------------------------
-
-
-@pytest.mark.parametrize("speed", [True, False], ids=["speed", "nospeed"])
-@pytest.mark.parametrize("potential", ["l2", "soft-l2", "quadratic"])
-@pytest.mark.parametrize("n_dim", [2, 3, 7])
-def test_matches_jax_policy_in_float64(tmp_path, n_dim, potential, speed):
-    path, demos = saved(tmp_path, n_dim, potential=potential, speed=speed, seed=n_dim)
-    policy = rt.load(path)
-    X = random_points(demos, 1000)
-    jax_policy = io.load(path)
-    with jax.enable_x64(True):
-        p64 = jax.tree.map(lambda a: jnp.asarray(a, jnp.float64), jax_policy)
-        v_ref = np.asarray(p64(jnp.asarray(X)))
-        V_ref = np.asarray(p64.potential_value(jnp.asarray(X)))
-    assert v_ref.dtype == np.float64
-    v_batch = policy.velocity(X)
-    assert rel_err(v_batch, v_ref).max() < 1e-6
-    v_single = np.array([policy.velocity(x) for x in X])
-    assert rel_err(v_single, v_ref).max() < 1e-6
-    np.testing.assert_allclose(policy.potential(X), V_ref, rtol=1e-6, atol=1e-12)
-    np.testing.assert_allclose([policy.potential(x) for x in X[:100]], V_ref[:100], rtol=1e-6, atol=1e-12)
-    # The field is genuinely non-trivial: not the identity flow's straight lines.
-    assert np.abs(v_ref).max() > 0
+# -- the same field as JAX, the tables and C: test_parity.py -------------------------
 
 
 @pytest.mark.parametrize("n_dim", [2, 3, 7])
-def test_tables_agree_with_exact_evaluation(tmp_path, n_dim):
-    # Realistic weights: with larger ones the field gets so ill-conditioned that
-    # a 1e-15 relative change of the input moves the velocity by 1e-9 and more,
-    # and tables vs exact then differ by that same rounding-level amount.
-    path, demos = saved(tmp_path, n_dim, seed=20 + n_dim, n_layers=6, n_features=64, weight_scale=0.3)
+def test_which_conditioners_and_speeds_are_tabulated(tmp_path, n_dim):
+    path, _ = saved(tmp_path, n_dim, seed=20 + n_dim, n_layers=6, n_features=64)
     fast, exact = rt.load(path), rt.load(path, tables=False)
     assert fast.tables and not exact.tables
-    n_tabulated = sum(L.table is not None for L in fast._layers)
-    assert n_tabulated == (6 if n_dim <= 3 else 0)  # conditioners of 1 or 2 inputs only
-    assert (fast._speed.table is not None) == (n_dim == 2)
-    near = random_points(demos, 500, margin=1.0)  # inside the tabulated 3x box
-    far = random_points(demos, 200, seed=2, margin=6.0)  # mostly outside: computed exactly
-    for X, tol in ((near, 1e-9), (far, 1e-9)):
-        ref = exact.velocity(X)
-        assert rel_err(fast.velocity(X), ref).max() <= tol
-        ref1 = np.array([exact.velocity(x) for x in X[:100]])
-        assert rel_err(np.array([fast.velocity(x) for x in X[:100]]), ref1).max() <= tol
-        np.testing.assert_allclose(fast.potential(X), exact.potential(X), rtol=1e-10)
+    assert sum(L.table is not None for L in fast.compiled.layers) == (6 if n_dim <= 3 else 0)  # 1 or 2 inputs only
+    assert (fast.compiled.speed.table is not None) == (n_dim == 2)
+    assert all(L.table is None for L in exact.compiled.layers) and exact.compiled.speed.table is None
 
 
 def test_data_box_is_the_demonstrations_bounding_box(model2):
@@ -166,7 +64,7 @@ def test_tables_are_shared_by_derived_policies(model2):
     path, _demos = model2
     policy = rt.load(path)
     moved = policy.with_goal(policy.goal + 1.0).with_speed(2.0).with_max_speed(5.0)
-    assert moved._layers is policy._layers and moved.tables
+    assert moved.compiled.layers is policy.compiled.layers and moved.tables
 
 
 @pytest.mark.parametrize("potential", ["l2", "soft-l2", "quadratic"])
@@ -458,12 +356,12 @@ def test_sincos_matches_numpy():
             [0.0, -0.0, 1e-300, 5e-324],
         ]
     )
-    s, c = rt._sincos(theta)
+    s, c = sincos(theta)
     assert np.abs(s - np.sin(theta)).max() < 6e-16
     assert np.abs(c - np.cos(theta)).max() < 6e-16
-    assert rt._sincos(theta, want_sin=False)[0] is None
+    assert sincos(theta, want_sin=False)[0] is None
     with np.errstate(invalid="ignore"):
         odd = np.array([1e7, -3e9, np.inf, np.nan, 1.0])
-        s, c = rt._sincos(odd)
+        s, c = sincos(odd)
         np.testing.assert_array_equal(s, np.sin(odd))
         np.testing.assert_array_equal(c, np.cos(odd))

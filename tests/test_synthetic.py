@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 
 from sdsef.cli import main
-from sdsef.data.synthetic import random_policy, synthetic_task
 from sdsef.errors import ConfigError
 from sdsef.io import load
 from sdsef.model.policy import ModelConfig
 from sdsef.rollouts import rollout
+from sdsef.synthetic import random_policy, synthetic_task
 from sdsef.training import FitConfig, initial_policy
 
 SMALL = ModelConfig(n_layers=4, n_features=32)
@@ -35,7 +35,7 @@ def test_demos_are_rollouts_of_the_true_field(n_dim):
     np.testing.assert_allclose(
         step, np.concatenate([d[1:] for d in demos.trajectories]), rtol=0, atol=1e-5 * span.max()
     )
-    potential = jax.jit(policy.potential_value)
+    potential = jax.jit(policy.potential)
     for demo in demos.trajectories:
         # The true field's Lyapunov function decreases along every demo ...
         v = np.asarray(potential(jnp.asarray(demo, jnp.float32)))

@@ -16,7 +16,7 @@ __version__ = "0.1.0"
 
 _EXPORTS = {
     "Demonstrations": "sdsef.data",
-    "Normalizer": "sdsef.data",
+    "Normalizer": "sdsef.normalization",
     "LASA_SHAPES": "sdsef.data",
     "load_demos": "sdsef.data",
     "load_lasa": "sdsef.data",

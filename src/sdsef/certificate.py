@@ -28,7 +28,7 @@ one model and the box of its training data (stored in the model file):
     failed on.
 ``far_field`` (advisory)
     ``convergence`` for ``n_far`` starts in the box grown 10×. Trained models
-    are stiff that far out (local speeds ~1e3 data units/s, see NOTES.md):
+    are stiff that far out (local speeds ~1e3 data units/s, see docs/far-field.md):
     explicit Euler at a practical step cannot always follow them, and a start
     may circle without arriving. That is reported as a warning; V̇ < 0 along
     its path is still required (part of ``lyapunov``).
@@ -62,7 +62,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from sdsef.model.policy import Policy
-from sdsef.modelspec import data_record
+from sdsef.region import DataRegion
 from sdsef.stability import VDOT_EVERY, goal_radius_for, monitored_rollouts, random_starts
 
 __all__ = ["COND_BOUND", "Certificate", "Check", "DataRegion", "certify", "float32_error"]
@@ -74,32 +74,6 @@ SLOPE_TOL = 0.1
 RADII = (1e-2, 1e-3, 1e-4)
 MAX_STEP_FRACTION = 0.05
 HORIZON_FACTOR = 20
-
-
-@dataclass(frozen=True)
-class DataRegion:
-    """What the certificate needs to know about the training data (data units, seconds)."""
-
-    lo: np.ndarray
-    hi: np.ndarray
-    dt: float
-    max_length: int
-
-    @classmethod
-    def from_demos(cls, demos) -> DataRegion:
-        lo, hi = demos.bounds()
-        return cls(lo=lo, hi=hi, dt=float(demos.dt), max_length=int(max(demos.lengths)))
-
-    @classmethod
-    def from_header(cls, header: dict, where: str) -> DataRegion | None:
-        """The region stored by :func:`sdsef.io.save` (checked); None for files written without it."""
-        data = data_record(header, int(header["model"]["n_dim"]), where)
-        if data is None:
-            return None
-        return cls(lo=np.asarray(data["lo"]), hi=np.asarray(data["hi"]), dt=data["dt"], max_length=data["max_length"])
-
-    def to_json(self) -> dict:
-        return {"lo": self.lo.tolist(), "hi": self.hi.tolist(), "dt": self.dt, "max_length": self.max_length}
 
 
 @dataclass(frozen=True)
@@ -259,7 +233,7 @@ def _speed_near_goal(policy: Policy, seed: int) -> Check:
     d /= np.linalg.norm(d, axis=-1, keepdims=True)
     goal_n = jnp.asarray(policy.goal_normalized)
     J = _jacobians(policy, goal_n[None])[0]
-    alpha = policy.speed(goal_n)[0] if policy.speed is not None else 1.0
+    alpha = policy.speed_factor * (policy.speed(goal_n)[0] if policy.speed is not None else 1.0)
 
     @jax.jit
     def observed_and_linear(policy, rho):
@@ -267,9 +241,9 @@ def _speed_near_goal(policy: Policy, seed: int) -> Check:
         v = policy.velocity_normalized(goal_n + rho * dirs)
         lin = (
             -alpha
-            * jnp.linalg.solve(J, potential_gradient(policy.potential, rho * dirs @ J.T, policy.epsilon)[..., None])[
-                ..., 0
-            ]
+            * jnp.linalg.solve(
+                J, potential_gradient(policy.potential_name, rho * dirs @ J.T, policy.epsilon)[..., None]
+            )[..., 0]
         )
         return v, lin
 
@@ -283,7 +257,7 @@ def _speed_near_goal(policy: Policy, seed: int) -> Check:
     obs, lin = slope(speeds), slope(lin_speeds)
     ok = bool(np.all(np.isfinite(speeds)) and errors[2] <= LINEARISATION_TOL and abs(obs - lin) <= SLOPE_TOL)
     text = (
-        f"{policy.potential}: mean speed (normalised) {', '.join(f'{s:.3g}' for s in speeds)} at radii "
+        f"{policy.potential_name}: mean speed (normalised) {', '.join(f'{s:.3g}' for s in speeds)} at radii "
         f"{', '.join(f'{r:g}' for r in RADII)}; speed ~ radius^{obs:.2f} (linearisation: ^{lin:.2f}); "
         f"max deviation from the linearisation {errors[2]:.2%} at {RADII[2]:g} (<= {LINEARISATION_TOL:.0%}; "
         f"{errors[1]:.2%} at {RADII[1]:g})"

@@ -14,7 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from sdsef import __version__
-from sdsef.errors import ModelFileError
+from sdsef.errors import ConfigError, ModelFileError
 from sdsef.model.coupling import AffineCoupling
 from sdsef.model.features import FourierFeatures
 from sdsef.model.flow import Flow
@@ -22,6 +22,7 @@ from sdsef.model.policy import Policy
 from sdsef.model.speed import SpeedScaling
 from sdsef.modelfile import read_model_file, write_model_file
 from sdsef.modelspec import ModelSpec, model_spec
+from sdsef.region import DataRegion
 
 __all__ = ["load", "policy_arrays", "read_info", "save"]
 
@@ -30,9 +31,14 @@ def policy_arrays(policy: Policy) -> tuple[dict, dict[str, np.ndarray]]:
     """``(structure, arrays)``: the policy as a JSON-able dict and named float64 arrays.
 
     This is the one description of the file's content that the numpy runtime
-    and the C export read too.
+    and the C export read too. It holds the learned field only: a policy with a
+    speed factor or a speed limit (:meth:`~sdsef.model.policy.Policy.with_speed`,
+    :meth:`~sdsef.model.policy.Policy.with_max_speed`) is refused with a
+    ConfigError rather than written without them (apply them after loading,
+    here or in the runtime).
     """
-    arrays: dict[str, np.ndarray] = {
+    _check_storable(policy)
+    arrays: dict[str, np.ndarray | jnp.ndarray] = {
         "goal": policy.goal,
         "goal_normalized": policy.goal_normalized,
         "scale": policy.scale,
@@ -51,12 +57,25 @@ def policy_arrays(policy: Policy) -> tuple[dict, dict[str, np.ndarray]]:
         arrays["speed.bias"] = policy.speed.bias
     structure = {
         "n_dim": policy.n_dim,
-        "potential": policy.potential,
+        "potential": policy.potential_name,
         "epsilon": policy.epsilon,
         "layers": layers,
         "speed": policy.speed is not None,
     }
     return structure, {k: np.asarray(v, dtype=np.float64) for k, v in arrays.items()}
+
+
+def _check_storable(policy: Policy) -> None:
+    settings = []
+    if policy.speed_factor != 1.0:
+        settings.append(f"speed factor {policy.speed_factor:g} (with_speed)")
+    if policy.max_speed is not None:
+        settings.append(f"max_speed {policy.max_speed:g} (with_max_speed)")
+    if settings:
+        raise ConfigError(
+            f"a model file stores the learned field, not this policy's {' or '.join(settings)}: "
+            "save the policy before that call and apply it again after loading (sdsef.load or sdsef.runtime.load)"
+        )
 
 
 def save(
@@ -68,7 +87,7 @@ def save(
     extra: dict | None = None,
     demos=None,
 ) -> None:
-    """Write ``policy`` to ``path`` atomically.
+    """Write ``policy`` to ``path`` atomically; one with a speed factor or limit is refused (:func:`policy_arrays`).
 
     Args:
         config: the :class:`~sdsef.training.FitConfig` it was fitted with (recorded).
@@ -78,8 +97,6 @@ def save(
             box, time step and longest length are recorded as ``data``, so that
             ``sdsef check`` needs nothing but the file.
     """
-    from sdsef.certificate import DataRegion
-
     structure, arrays = policy_arrays(policy)
     header = {
         "data": DataRegion.from_demos(demos).to_json() if demos is not None else None,
@@ -123,7 +140,7 @@ def _policy_from_spec(spec: ModelSpec, where) -> Policy:
         goal=f32("goal", spec.goal),
         goal_normalized=f32("goal_normalized", spec.goal_normalized),
         scale=f32("scale", spec.scale),
-        potential=spec.potential,
+        potential_name=spec.potential,
         epsilon=spec.epsilon,
     )
 
@@ -135,7 +152,7 @@ def read_info(path: str | os.PathLike) -> dict:
     to a loadable model.
     """
     header, arrays = read_model_file(path)
-    model_spec(header, arrays, path)
+    model_spec(header, arrays, str(path))
     return header
 
 
@@ -146,4 +163,4 @@ def load(path: str | os.PathLike) -> Policy:
     checks as :func:`sdsef.runtime.load`); a bad one raises ModelFileError.
     """
     header, arrays = read_model_file(path)
-    return _policy_from_spec(model_spec(header, arrays, path), path)
+    return _policy_from_spec(model_spec(header, arrays, str(path)), path)

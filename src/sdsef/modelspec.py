@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sdsef.errors import ModelFileError
+from sdsef.model.potentials import POTENTIALS, get_potential
 
 __all__ = [
     "MAX_DIM",
@@ -42,8 +43,6 @@ __all__ = [
     "model_spec",
     "source_record",
 ]
-
-POTENTIALS = ("l2", "soft-l2", "quadratic")
 
 MAX_DIM = 64
 MAX_LAYERS = 256
@@ -197,8 +196,8 @@ def model_spec(header: dict, arrays: dict, where: str = "model") -> ModelSpec:
     epsilon = _number(_field(model, "epsilon", "'model'", where), "epsilon", where)
     if abs(epsilon) > MAX_MAGNITUDE:
         raise ModelFileError(f"{where}: epsilon must be at most {MAX_MAGNITUDE:g}, got {epsilon:g}")
-    if potential == "soft-l2" and not epsilon > 0:
-        raise ModelFileError(f"{where}: the soft-l2 potential needs epsilon > 0, got {epsilon}")
+    if get_potential(potential).uses_epsilon and not epsilon > 0:
+        raise ModelFileError(f"{where}: the {potential} potential needs epsilon > 0, got {epsilon}")
     if epsilon < 0:
         raise ModelFileError(f"{where}: epsilon must be >= 0, got {epsilon}")
     layer_records = _field(model, "layers", "'model'", where)

@@ -23,7 +23,7 @@ import jax.numpy as jnp
 import matplotlib
 import numpy as np
 from matplotlib.axes import Axes
-from matplotlib.figure import Figure
+from matplotlib.figure import Figure, SubFigure
 from matplotlib.patheffects import withStroke
 from matplotlib.ticker import MaxNLocator
 
@@ -64,7 +64,7 @@ def _label(name: str) -> str:
 
 @jax.jit
 def _potential_and_velocity(policy: Policy, points):
-    return policy.potential_value(points), policy(points)
+    return policy.potential(points), policy(points)
 
 
 def field_on_grid(policy: Policy, lo, hi, resolution: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -233,12 +233,28 @@ def plot_policy_nd(
         left, right = fig.subfigures(1, 2, width_ratios=[1.2, 1.0])
         axes = right.subplots(n, 1, sharex=True, squeeze=False)[:, 0]
     else:
-        axes = fig.subplots(nrows, ncols, sharex=True, squeeze=False).ravel()
+        left, axes = None, fig.subplots(nrows, ncols, sharex=True, squeeze=False).ravel()
         for ax in axes[n:]:
             ax.set_visible(False)
     goal = np.asarray(policy.goal)
 
-    for i, ax in enumerate(axes[:n]):
+    _plot_axes_against_time(axes[:n], demos, reproductions, goal, ncols)
+    if left is None:
+        # Above the grid, not over a panel's curves (with 7 joints every panel is busy).
+        fig.legend(*axes[0].get_legend_handles_labels(), loc="outside upper center", ncols=3, fontsize="small")
+    else:
+        axes[0].legend(loc="best", fontsize="small")
+        _plot_3d_view(left, policy, demos, reproductions, goal, perturbed_starts)
+    fig.suptitle(_label(demos.name))
+    return fig
+
+
+def _plot_axes_against_time(
+    axes: Sequence[Axes], demos: Demonstrations, reproductions: Sequence[np.ndarray], goal: np.ndarray, ncols: int
+) -> None:
+    """Axis i of the demonstrations, the reproductions and the goal against time in ``axes[i]``;
+    the time label on the bottom row (the last ``ncols`` panels)."""
+    for i, ax in enumerate(axes):
         for k, demo in enumerate(demos.trajectories):
             t = np.arange(len(demo)) * demos.dt
             ax.plot(t, demo[:, i], label="demonstrations" if k == 0 else None, **_DEMO)
@@ -247,40 +263,43 @@ def plot_policy_nd(
             ax.plot(t, rep[:, i], label="reproductions" if k == 0 else None, **_REPRODUCTION)
         ax.axhline(goal[i], color="0.4", linewidth=0.8, linestyle="--", label="goal", gid="goal")
         ax.set_ylabel(_axis_label(i, demos.units))
-    for ax in axes[:n][-ncols:]:
+    for ax in axes[-ncols:]:
         ax.set_xlabel("time [s]")
         ax.xaxis.set_tick_params(labelbottom=True)
-    if view_3d:
-        axes[0].legend(loc="best", fontsize="small")
-    else:
-        # Above the grid, not over a panel's curves (with 7 joints every panel is busy).
-        fig.legend(*axes[0].get_legend_handles_labels(), loc="outside upper center", ncols=3, fontsize="small")
 
-    if view_3d:
-        ax3 = left.add_subplot(projection="3d")
-        for k, demo in enumerate(demos.trajectories):
-            ax3.plot(*demo.T, label="demonstrations" if k == 0 else None, **_DEMO)
-        for k, rep in enumerate(reproductions):
-            ax3.plot(*rep.T, label="reproductions" if k == 0 else None, **_REPRODUCTION)
-        if perturbed_starts > 0:
-            for k, path in enumerate(_perturbed_rollouts(policy, demos, perturbed_starts)):
-                ax3.plot(*path.T, label="perturbed starts" if k == 0 else None, **_PERTURBED)
-                ax3.plot(*path[0], marker="o", markersize=4, color=_PERTURBED["color"], linestyle="none")
-        ax3.plot(*goal, label="goal", **_GOAL)
-        ax3.set_xlabel(_axis_label(0, demos.units), labelpad=10)
-        ax3.set_ylabel(_axis_label(1, demos.units), labelpad=10)
-        ax3.set_zlabel(_axis_label(2, demos.units), labelpad=4)
-        # True geometry (the units are shared): box sides in proportion to
-        # the axis ranges, as set_aspect("equal") makes them, but zoomed out
-        # a little so the z label stays in the panel instead of spilling
-        # over the per-axis plots.
-        limits = np.array([ax3.get_xlim3d(), ax3.get_ylim3d(), ax3.get_zlim3d()])
-        ax3.set_box_aspect(np.ptp(limits, axis=1), zoom=0.8)
-        for axis in (ax3.xaxis, ax3.yaxis, ax3.zaxis):
-            axis.set_major_locator(MaxNLocator(4))
-        ax3.legend(loc="upper left", fontsize="small")
-    fig.suptitle(_label(demos.name))
-    return fig
+
+def _plot_3d_view(
+    panel: Figure | SubFigure,
+    policy: Policy,
+    demos: Demonstrations,
+    reproductions: Sequence[np.ndarray],
+    goal: np.ndarray,
+    perturbed_starts: int,
+) -> None:
+    """A 3-D view in ``panel``: demonstrations, reproductions, ``perturbed_starts`` rollouts from noisy
+    demo starts (:func:`_perturbed_rollouts`) and the goal, in the data's true geometry."""
+    ax3 = panel.add_subplot(projection="3d")
+    for k, demo in enumerate(demos.trajectories):
+        ax3.plot(*demo.T, label="demonstrations" if k == 0 else None, **_DEMO)
+    for k, rep in enumerate(reproductions):
+        ax3.plot(*rep.T, label="reproductions" if k == 0 else None, **_REPRODUCTION)
+    if perturbed_starts > 0:
+        for k, path in enumerate(_perturbed_rollouts(policy, demos, perturbed_starts)):
+            ax3.plot(*path.T, label="perturbed starts" if k == 0 else None, **_PERTURBED)
+            ax3.plot(*path[0], marker="o", markersize=4, color=_PERTURBED["color"], linestyle="none")
+    ax3.plot(*goal, label="goal", **_GOAL)
+    ax3.set_xlabel(_axis_label(0, demos.units), labelpad=10)
+    ax3.set_ylabel(_axis_label(1, demos.units), labelpad=10)
+    ax3.set_zlabel(_axis_label(2, demos.units), labelpad=4)
+    # True geometry (the units are shared): box sides in proportion to
+    # the axis ranges, as set_aspect("equal") makes them, but zoomed out
+    # a little so the z label stays in the panel instead of spilling
+    # over the per-axis plots.
+    limits = np.array([ax3.get_xlim3d(), ax3.get_ylim3d(), ax3.get_zlim3d()])
+    ax3.set_box_aspect(np.ptp(limits, axis=1), zoom=0.8)
+    for axis in (ax3.xaxis, ax3.yaxis, ax3.zaxis):
+        axis.set_major_locator(MaxNLocator(4))
+    ax3.legend(loc="upper left", fontsize="small")
 
 
 def _save(fig: Figure, path) -> str:

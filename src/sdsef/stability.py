@@ -162,7 +162,7 @@ class _Slots(NamedTuple):
 
 def _vdot(policy: Policy, x, f):
     """V̇(x) = ∇V(x)·f(x) by forward-mode autodiff of V, independent of the closed form."""
-    return jax.jvp(policy.potential_value, (x,), (f,))[1]
+    return jax.jvp(policy.potential, (x,), (f,))[1]
 
 
 @partial(jax.jit, static_argnames=("blocks",))
@@ -243,56 +243,12 @@ def monitored_rollouts(
             fraction (float32 rounding of V is ~1e-6 of it).
     """
     starts = np.atleast_2d(np.asarray(starts, np.float64))
-    n_starts, _n_dim = starts.shape
-    dtype = policy.goal.dtype
-    f0, v0 = (np.asarray(a, np.float64) for a in _field(policy, jnp.asarray(starts, dtype)))
-    vdot0 = np.asarray(_vdot_jit(policy, jnp.asarray(starts, dtype), jnp.asarray(f0, dtype)), np.float64)
-    goal = np.asarray(policy.goal, np.float64)
-    finite0 = np.isfinite(v0) & np.all(np.isfinite(f0), axis=-1)
-    reached0 = finite0 & (np.linalg.norm(starts - goal, axis=-1) <= goal_radius)
-
-    fresh = dict(
-        x=starts,
-        f=f0,
-        v=v0,
-        reached=reached0,
-        nonfinite=~finite0,
-        done=reached0 | ~finite0,
-        worst_vdot=np.where(finite0, vdot0, -np.inf),
-    )
-    results = {name: np.zeros((n_starts, *a.shape[1:]), a.dtype) for name, a in _empty(1, goal)._asdict().items()}
-    # The slots, all empty (done) at first; slot_of[i] is the start in slot i, or -1.
-    host, slot_of, waiting = _empty(batch, goal), np.full(batch, -1), 0
-    while True:
-        ended = np.flatnonzero(host.done & (slot_of >= 0))
-        for name, a in host._asdict().items():
-            results[name][slot_of[ended]] = a[ended]
-        slot_of[ended] = -1
-        free = np.flatnonzero(slot_of < 0)[: n_starts - waiting]
-        new = np.arange(waiting, waiting + len(free))
-        waiting += len(free)
-        slot_of[free] = new
-        empty = _empty(len(slot_of), goal)
-        host = _Slots(
-            **{
-                name: _put(a, free, fresh[name][new] if name in fresh else getattr(empty, name)[free])
-                for name, a in host._asdict().items()
-            }
-        )
-        live = np.flatnonzero(slot_of >= 0)
-        if len(live) == 0:
-            break
-        if waiting == n_starts and len(live) <= TAIL < len(slot_of):
-            # The last few stragglers: move them to a small batch rather than
-            # carry hundreds of finished slots through their long rollouts.
-            keep = np.concatenate([live, np.flatnonzero(slot_of < 0)[: TAIL - len(live)]])
-            host = _Slots(*(a[keep] for a in host))
-            slot_of = slot_of[keep]
-        device = _Slots(*(jnp.asarray(a, dtype) if a.dtype.kind == "f" else jnp.asarray(a) for a in host))
-        device = _monitored_piece(
-            policy, device, float(dt), float(max_step), float(goal_radius), float(rtol), int(max_steps), blocks
-        )
-        host = _Slots(*(np.asarray(a).astype(e.dtype) for a, e in zip(device, host)))
+    fresh = _start_states(policy, starts, goal_radius)
+    pool = _SlotPool(fresh, np.asarray(policy.goal, np.float64), batch)
+    while pool.refill():
+        pool.shrink_to_stragglers()
+        pool.advance(policy, float(dt), float(max_step), float(goal_radius), float(rtol), int(max_steps), blocks)
+    results = pool.results
     return MonitoredRollouts(
         final=results["x"],
         reached=results["reached"],
@@ -302,9 +258,88 @@ def monitored_rollouts(
         v_rises=results["v_rises"],
         worst_rise=results["worst_rise"],
         worst_vdot=results["worst_vdot"],
-        v_start=v0,
+        v_start=fresh["v"],
         v_end=results["v"],
     )
+
+
+def _start_states(policy: Policy, starts: np.ndarray, goal_radius: float) -> dict[str, np.ndarray]:
+    """The slot fields a rollout from each of ``starts`` ``[B, n]`` begins with: f, V and V̇ there,
+    and whether it has already ended (at the goal, or f or V not finite); the others start empty."""
+    dtype = policy.goal.dtype
+    f0, v0 = (np.asarray(a, np.float64) for a in _field(policy, jnp.asarray(starts, dtype)))
+    vdot0 = np.asarray(_vdot_jit(policy, jnp.asarray(starts, dtype), jnp.asarray(f0, dtype)), np.float64)
+    goal = np.asarray(policy.goal, np.float64)
+    finite0 = np.isfinite(v0) & np.all(np.isfinite(f0), axis=-1)
+    reached0 = finite0 & (np.linalg.norm(starts - goal, axis=-1) <= goal_radius)
+    return dict(
+        x=starts,
+        f=f0,
+        v=v0,
+        reached=reached0,
+        nonfinite=~finite0,
+        done=reached0 | ~finite0,
+        worst_vdot=np.where(finite0, vdot0, -np.inf),
+    )
+
+
+class _SlotPool:
+    """The rollouts in flight, on the host: ``batch`` slots that the starts pass through in order.
+
+    ``slot_of[i]`` is the start in slot i, or -1 for an empty slot (done,
+    parked at the goal); ``waiting`` counts the starts already given a slot;
+    ``results`` holds, per start, the slot fields as its rollout ended.
+    """
+
+    def __init__(self, fresh: dict[str, np.ndarray], goal: np.ndarray, batch: int) -> None:
+        self.fresh, self.goal = fresh, goal
+        self.n_starts = len(fresh["x"])
+        self.results = {
+            name: np.zeros((self.n_starts, *a.shape[1:]), a.dtype) for name, a in _empty(1, goal)._asdict().items()
+        }
+        self.host, self.slot_of, self.waiting = _empty(batch, goal), np.full(batch, -1), 0
+
+    def refill(self) -> bool:
+        """Record the rollouts that have ended, give their slots to the next starts; False once none is live."""
+        host, slot_of = self.host, self.slot_of
+        ended = np.flatnonzero(host.done & (slot_of >= 0))
+        for name, a in host._asdict().items():
+            self.results[name][slot_of[ended]] = a[ended]
+        slot_of[ended] = -1
+        free = np.flatnonzero(slot_of < 0)[: self.n_starts - self.waiting]
+        new = np.arange(self.waiting, self.waiting + len(free))
+        self.waiting += len(free)
+        slot_of[free] = new
+        empty = _empty(len(slot_of), self.goal)
+        self.host = _Slots(
+            **{
+                name: _put(a, free, self.fresh[name][new] if name in self.fresh else getattr(empty, name)[free])
+                for name, a in host._asdict().items()
+            }
+        )
+        return bool(np.any(slot_of >= 0))
+
+    def shrink_to_stragglers(self) -> None:
+        """Once no start waits and at most ``TAIL`` rollouts are live, keep ``TAIL`` slots only.
+
+        The last few stragglers move to a small batch rather than carry
+        hundreds of finished slots through their long rollouts.
+        """
+        live = np.flatnonzero(self.slot_of >= 0)
+        if self.waiting == self.n_starts and len(live) <= TAIL < len(self.slot_of):
+            keep = np.concatenate([live, np.flatnonzero(self.slot_of < 0)[: TAIL - len(live)]])
+            self.host = _Slots(*(a[keep] for a in self.host))
+            self.slot_of = self.slot_of[keep]
+
+    def advance(
+        self, policy: Policy, dt: float, max_step: float, radius: float, rtol: float, max_steps: int, blocks: int
+    ) -> None:
+        """Run :func:`_monitored_piece` on the slots, on the device in the policy's dtype, and bring them back."""
+        dtype = policy.goal.dtype
+        host = self.host
+        device = _Slots(*(jnp.asarray(a, dtype) if a.dtype.kind == "f" else jnp.asarray(a) for a in host))
+        device = _monitored_piece(policy, device, dt, max_step, radius, rtol, max_steps, blocks)
+        self.host = _Slots(*(np.asarray(a).astype(e.dtype) for a, e in zip(device, host)))
 
 
 def _empty(size: int, goal: np.ndarray) -> _Slots:

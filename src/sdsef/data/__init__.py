@@ -5,8 +5,9 @@ handwriting shape, or a ``.npy`` / ``.npz`` / ``.csv`` file or a folder of CSV
 files (formats in :mod:`sdsef.data.files`).
 """
 
-from sdsef.data.demos import Demonstrations, Normalizer
+from sdsef.data.demos import Demonstrations
 from sdsef.data.files import load_demos
 from sdsef.data.lasa import LASA_SHAPES, load_lasa
+from sdsef.normalization import Normalizer
 
 __all__ = ["LASA_SHAPES", "Demonstrations", "Normalizer", "load_demos", "load_lasa"]

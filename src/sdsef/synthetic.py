@@ -15,6 +15,9 @@ region and compare the fitted field with it there (held-out starts).
 
 Units are made up but not trivial: every axis has its own span and offset, so
 the fit's normalisation has real work to do.
+
+The module sits above :mod:`sdsef.model` and :mod:`sdsef.rollouts`, which it is
+built from (it lived in ``sdsef.data`` before 0.x, see CHANGELOG.md).
 """
 
 from __future__ import annotations
@@ -25,9 +28,10 @@ from dataclasses import dataclass
 import jax
 import numpy as np
 
-from sdsef.data.demos import Demonstrations, Normalizer
+from sdsef.data.demos import Demonstrations
 from sdsef.errors import ConfigError
 from sdsef.model.policy import ModelConfig, Policy
+from sdsef.normalization import Normalizer
 from sdsef.rollouts import rollout
 
 __all__ = ["SyntheticTask", "random_policy", "synthetic_task"]
@@ -180,7 +184,7 @@ def synthetic_task(
     )  # fmt: skip
 
     start = normalizer.denormalize(start_n)
-    v0 = float(policy.potential_value(start))
+    v0 = float(policy.potential(start))
     if not (np.isfinite(v0) and v0 > 0):  # ψ so contracted that start and goal merge
         raise _too_stiff(weight_scale, dt)
     if policy.speed is not None:

@@ -1,0 +1,100 @@
+"""A benchmark's unit of work: one task fitted, scored, checked and drawn; many of them, here or in workers."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from sdsef.data import load_demos
+from sdsef.data.consistency import disagreement
+from sdsef.errors import SdsefError
+from sdsef.evaluation import evaluate
+from sdsef.fit_many import map_in_workers, to_host
+from sdsef.io import save
+from sdsef.plot import plot_policy
+from sdsef.progress import Progress
+from sdsef.stability import check_convergence
+from sdsef.training import train
+
+__all__ = ["METRICS", "bench_task", "out_folder", "run_jobs"]
+
+METRICS = ("rmse", "dtwd", "frechet")
+
+
+def out_folder(out_dir) -> Path:
+    """``out_dir``, created if need be; an SdsefError where it cannot be a folder."""
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise SdsefError(f"{out}: exists and is not a folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise SdsefError(f"{out}: cannot create the output folder ({e.strerror})") from None
+    return out
+
+
+def bench_task(name: str, source: dict, config, n_starts: int, out: Path) -> dict:
+    """Fit, score, check and draw one task: one job, in this process or a worker.
+
+    ``source`` is how to load its data, ``{"spec", "dt", "columns"}`` as for
+    :func:`sdsef.data.load_demos` (and as recorded in the model file). Writes
+    ``shape_<name>.png`` and ``model_<name>.sdsef`` to ``out``; returns the
+    result row (metrics in data units, also the average DTWD as a percentage
+    of the data's largest axis range), the policy on the host and the
+    reproductions.
+    """
+    demos = load_demos(source["spec"], dt=source["dt"], columns=source["columns"])
+    result = train(demos, config)
+    evaluation = evaluate(result.policy, demos)
+    t = time.perf_counter()
+    stability = check_convergence(result.policy, demos, n_starts=n_starts)
+    check_seconds = time.perf_counter() - t
+    plot_policy(result.policy, demos, out / f"shape_{name}.png", reproductions=evaluation.reproductions)
+    # The model too, so that a task that fails a check can be looked into without refitting.
+    save(
+        result.policy,
+        out / f"model_{name}.sdsef",
+        config=config,
+        source=source,
+        demos=demos,
+        extra=result.record(),
+    )
+    lo, hi = demos.bounds()
+    largest_range = float(np.max(hi - lo))
+    row = {"shape": name, "n_demos": demos.n_demos, "n_dim": demos.n_dim, "largest_range": largest_range}
+    # How much the demos contradict each other: a floor under any field's error (sdsef.data.consistency).
+    row["demo_disagreement"] = disagreement(demos).relative
+    row.update({m: evaluation.mean(m) for m in METRICS})
+    row["dtwd_percent_of_range"] = 100.0 * evaluation.dtwd / largest_range
+    row.update({f"{m}_per_demo": [d[m] for d in evaluation.per_demo] for m in METRICS})
+    row.update(
+        fit_seconds=result.seconds,
+        n_steps=result.n_steps,
+        best_step=result.best_step,
+        rewinds=result.rewinds,
+        stop_reason=result.stop_reason,
+        best_loss=result.best_loss,
+        stability_fraction_reached=stability.fraction_reached,
+        stability_max_final_distance=stability.max_final_distance,
+        stability_n_starts=stability.n_starts,
+        stability_seconds=check_seconds,
+    )
+    # The policy travels back as numpy arrays, for the overview figure.
+    return {"row": row, "policy": to_host(result).policy, "reproductions": evaluation.reproductions}
+
+
+def run_jobs(jobs: list[tuple], workers: int, progress: bool, desc: str) -> list[dict]:
+    """:func:`bench_task` on each of ``jobs`` (its arguments), in this process or ``workers`` processes."""
+    bar = Progress(progress, len(jobs), desc, unit="shape", leave=True)
+    try:
+        if workers == 1:
+            done = []
+            for job in jobs:
+                done.append(bench_task(*job))
+                bar.update(status=job[0])
+            return done
+        return map_in_workers(bench_task, jobs, workers, on_result=lambda i, _: bar.update(status=jobs[i][0]))
+    finally:
+        bar.close()

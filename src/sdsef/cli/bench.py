@@ -1,0 +1,67 @@
+"""``sdsef bench lasa``: fit, score, stability-check and draw every LASA shape (:mod:`sdsef.bench`)."""
+
+from __future__ import annotations
+
+import argparse
+
+from sdsef.cli.common import fit_default, model_default
+from sdsef.errors import SdsefError
+
+__all__ = ["BENCH_SUITES", "add_parser", "run"]
+
+BENCH_SUITES = ("lasa",)
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("bench", help="fit, score, stability-check and draw a benchmark suite")
+    p.add_argument("suite", metavar="SUITE", help="the benchmark: lasa (all LASA shapes)")
+    p.add_argument("--shapes", nargs="+", metavar="NAME", help="only these shapes (default: all)")
+    p.add_argument("--out", default="runs/lasa", metavar="DIR", help="output folder (default runs/lasa)")
+    p.add_argument(
+        "--steps", type=int, default=fit_default("steps"), help="optimiser steps per fit (default: by the data's size)"
+    )
+    p.add_argument("--seed", type=int, default=fit_default("seed"))
+    p.add_argument("--layers", type=int, default=model_default("n_layers"), help="coupling layers K")
+    p.add_argument("--features", type=int, default=model_default("n_features"), help="Fourier features m")
+    p.add_argument(
+        "--workers", type=int, help="processes working on shapes side by side (default: 2 on a CPU, 1 on a GPU)"
+    )
+    p.add_argument("--starts", type=int, default=1000, help="random starts per stability check")
+    p.add_argument(
+        "--reference",
+        metavar="FILE",
+        help="markdown table of reference numbers to put side by side (default: none)",
+    )
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from sdsef.bench import run_lasa_bench
+    from sdsef.model.policy import ModelConfig
+    from sdsef.training import FitConfig
+
+    if args.suite not in BENCH_SUITES:
+        raise SdsefError(f"unknown benchmark suite {args.suite!r}; the suites are: {', '.join(BENCH_SUITES)}")
+    config = FitConfig(
+        model=ModelConfig(n_layers=args.layers, n_features=args.features), steps=args.steps, seed=args.seed
+    )
+    doc = run_lasa_bench(
+        args.shapes,
+        args.out,
+        config=config,
+        workers=args.workers,
+        n_starts=args.starts,
+        progress=not args.quiet,
+        reference=args.reference,
+    )
+    summary = doc["summary"]
+    print(
+        f"{len(doc['shapes'])} shapes in {doc['timing']['wall_seconds']:.1f} s; "
+        + ", ".join(f"{m} median {summary[m]['median']:.2f} mean {summary[m]['mean']:.2f}" for m in summary)
+        + f" ({doc['units']})"
+    )
+    converged = len(doc["shapes"]) - len(doc["unstable"])
+    print(f"stability: {converged}/{len(doc['shapes'])} shapes converged from every start")
+    print(f"wrote {args.out}/results.md (and .json, .csv, boxplot.png, fields.png, shape_*.png, model_*.sdsef)")
+    return 0

@@ -1,0 +1,39 @@
+"""``sdsef evaluate MODEL [DATA]``: RMSE, average DTW and Fréchet distance of the model's reproductions."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from sdsef.cli.common import add_data_options, data_spec, load_data, print_metrics, wrote
+from sdsef.outputs import check_output, data_inputs
+
+__all__ = ["add_parser", "run"]
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("evaluate", help="RMSE, average DTW and Frechet distance of a model")
+    p.add_argument("model", metavar="MODEL")
+    p.add_argument("data", metavar="DATA", nargs="?", help="default: the data the model was fitted on")
+    p.add_argument("--json", metavar="FILE", help="also write the metrics as JSON")
+    add_data_options(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from sdsef.evaluation import evaluate
+    from sdsef.io import load
+    from sdsef.modelfile import atomic_write_bytes
+
+    spec = data_spec(args)
+    if args.json:
+        check_output(args.json, [args.model, *data_inputs(spec[0])], what="--json")
+    policy = load(args.model)
+    demos = load_data(*spec)
+    evaluation = evaluate(policy, demos)
+    print_metrics(evaluation, demos.name)
+    if args.json:
+        doc = {"model": str(args.model), "data": demos.name, **evaluation.to_json()}
+        atomic_write_bytes(args.json, (json.dumps(doc, indent=2) + "\n").encode())
+        wrote(args.json)
+    return 0

@@ -1,0 +1,278 @@
+"""From what a data file held to :class:`~sdsef.data.demos.Demonstrations`: columns, checks, one time step.
+
+Each format's reader (:mod:`sdsef.data.numpy_files`, :mod:`sdsef.data.csv_files`)
+turns a file into :class:`RawDemo` records; :func:`assemble` applies what every
+format shares, as the user reference in :mod:`sdsef.data.files` states it
+(sections "Time step", "Goal" and "Columns"): the position columns picked,
+each demonstration checked as it comes (so that a message names the file and
+the demo), the demonstrations brought to one uniform time step (resampled where
+their time stamps are not uniform, the last sample kept exactly), and their
+final points checked to share one goal.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from sdsef.data.demos import Demonstrations, check_common_goal
+from sdsef.data.safe_npy import MAX_ARRAY_BYTES
+from sdsef.errors import DataError
+
+__all__ = [
+    "MAX_SAMPLES",
+    "Columns",
+    "RawDemo",
+    "assemble",
+    "check_dt",
+    "check_max_samples",
+    "existing_file",
+    "select_columns",
+]
+
+Columns = slice | Sequence[int] | str | None
+
+#: Default ``max_samples``: the most samples one demonstration may have, as
+#: read or after resampling.
+MAX_SAMPLES = 1_000_000
+
+_MORE_SAMPLES = "pass max_samples=... / --max-samples to allow more"
+# Time stamps whose steps agree to this relative tolerance count as uniform.
+# Loose enough for stamps printed with a few decimals or large epoch offsets,
+# tight enough that real jitter gets resampled.
+_UNIFORM_RTOL = 1e-4
+
+
+@dataclass
+class RawDemo:
+    """One demonstration as read, before columns, checks and resampling."""
+
+    label: str  # message prefix naming file and demo index, e.g. "a.csv: demo 3"
+    positions: np.ndarray
+    time: np.ndarray | None = None
+
+
+# --------------------------------------------------------------------------- files
+
+
+def existing_file(path: str | os.PathLike, kind: str) -> Path:
+    """``path`` as a Path, after checking it is a non-empty file."""
+    path = Path(path)
+    if not path.exists():
+        raise DataError(f"{path}: file not found")
+    if path.is_dir():
+        raise DataError(f"{path.name} is a folder, not a {kind} file")
+    if not path.is_file():  # a FIFO or a device would block or never end
+        raise DataError(f"{path.name} is not a regular file")
+    if path.stat().st_size == 0:
+        raise DataError(f"{path.name} is empty")
+    return path
+
+
+def check_max_samples(max_samples: object) -> int:
+    if isinstance(max_samples, bool) or not isinstance(max_samples, (int, np.integer)) or max_samples <= 0:
+        raise DataError(f"max_samples must be a positive integer, got {max_samples!r}")
+    return int(max_samples)
+
+
+# ------------------------------------------------------------------------- columns
+
+
+def _parse_columns(spec: str) -> slice | list[int]:
+    """``"0:3"`` -> ``slice(0, 3)``; ``"0,2"`` -> ``[0, 2]``."""
+    text = spec.strip()
+    try:
+        if ":" in text:
+            parts = [int(p) if p.strip() else None for p in text.split(":")]
+            if len(parts) > 3:
+                raise ValueError
+            return slice(*parts)
+        return [int(p) for p in text.split(",")]
+    except ValueError:
+        raise DataError(f"columns must look like 0:3 or 0,1,2; got {spec!r}") from None
+
+
+def _column_indices(columns: Columns, n_cols: int, where: str) -> np.ndarray:
+    """The position-column indices that ``columns`` selects out of ``n_cols``."""
+    if isinstance(columns, str):
+        columns = _parse_columns(columns)
+    if isinstance(columns, slice):
+        picked = np.arange(n_cols)[columns]
+    else:
+        try:
+            items = [columns] if isinstance(columns, (int, np.integer)) else list(columns)
+        except TypeError:
+            raise DataError(f"columns must be a slice, a list of ints or a string; got {columns!r}") from None
+        for c in items:
+            if isinstance(c, bool) or not isinstance(c, (int, np.integer)):
+                raise DataError(f"{where}: column index {c!r} is not an integer")
+            if not -n_cols <= c < n_cols:
+                raise DataError(f"{where}: column {c} out of range for {n_cols} position columns")
+        picked = np.asarray(items, dtype=int) % max(n_cols, 1)
+    if picked.size == 0:
+        raise DataError(f"{where}: columns {columns!r} select none of {n_cols} position columns")
+    return picked
+
+
+# ------------------------------------------------------------------ checks and time
+
+
+def check_dt(dt: object, where: str) -> float:
+    try:
+        value = float(np.asarray(dt, dtype=np.float64).reshape(()))
+    except (TypeError, ValueError):
+        raise DataError(f"{where}: time step dt must be a positive number, got {dt!r}") from None
+    if not (np.isfinite(value) and value > 0):
+        raise DataError(f"{where}: time step dt must be a positive number, got {value}")
+    return value
+
+
+def _check_positions(demo: RawDemo, n_dim: int | None, max_samples: int) -> None:
+    """Checks that Demonstrations also makes, repeated so that the message names
+    the file each demonstration came from (in a folder of CSVs, say)."""
+    pos = demo.positions
+    if pos.ndim != 2:
+        raise DataError(f"{demo.label}: expected an array [T, n], got shape {pos.shape}")
+    if pos.shape[0] < 3:
+        raise DataError(f"{demo.label}: has {pos.shape[0]} point(s); at least 3 are needed")
+    if pos.shape[0] > max_samples:
+        raise DataError(f"{demo.label}: has {pos.shape[0]} samples (limit {max_samples}; {_MORE_SAMPLES})")
+    if n_dim is not None and pos.shape[1] != n_dim:
+        raise DataError(f"{demo.label}: has dimension {pos.shape[1]} but demo 0 has {n_dim}")
+    bad = ~np.isfinite(pos)
+    if bad.any():
+        row, col = (int(k) for k in np.argwhere(bad)[0])
+        raise DataError(f"{demo.label}: non-finite value (NaN or inf) at sample {row}, column {col}")
+    if np.all(pos == pos[0]):
+        raise DataError(f"{demo.label} does not move (all {pos.shape[0]} samples equal)")
+
+
+def _check_time(demo: RawDemo) -> None:
+    t = demo.time
+    if t.ndim != 1 or t.shape[0] != demo.positions.shape[0]:
+        raise DataError(f"{demo.label}: time stamps have shape {t.shape} for {demo.positions.shape[0]} samples")
+    bad = np.flatnonzero(~np.isfinite(t))
+    if bad.size:
+        raise DataError(f"{demo.label}: non-finite time stamp at sample {bad[0]}")
+    with np.errstate(over="ignore"):
+        steps = np.diff(t)
+        span = t[-1] - t[0]
+    bad = np.flatnonzero(steps <= 0)
+    if bad.size:
+        k = int(bad[0]) + 1
+        raise DataError(
+            f"{demo.label}: time stamps not strictly increasing at sample {k} (t={t[k]:g} after t={t[k - 1]:g})"
+        )
+    bad = np.flatnonzero(~np.isfinite(steps))
+    if bad.size or not np.isfinite(span):
+        k = int(bad[0]) + 1 if bad.size else len(t) - 1
+        raise DataError(f"{demo.label}: time stamps too far apart at sample {k} (t={t[k]:g}, first t={t[0]:g})")
+
+
+def _resample_count(span: float, step: float) -> int | None:
+    """Samples on the grid of ``step`` over ``span``; None where too many to count."""
+    # The tiny slack keeps the grid from losing its first point to rounding
+    # when the span is an exact multiple of the step.
+    ratio = span / step * (1 + 1e-9)
+    return math.floor(ratio) + 1 if math.isfinite(ratio) else None
+
+
+def _resample(positions: np.ndarray, time: np.ndarray, step: float, count: int) -> np.ndarray:
+    """``positions`` on the uniform grid ``time[-1] - k * step``, ``k < count``, within ``[time[0], time[-1]]``."""
+    grid = time[-1] - step * np.arange(count - 1, -1, -1)
+    grid[0] = max(grid[0], time[0])
+    out = np.empty((count, positions.shape[1]))
+    for k, column in enumerate(positions.T):
+        out[:, k] = np.interp(grid, time, column)
+    return out
+
+
+def _uniform_step(
+    demos: list[RawDemo], name: str, dt: float | None, max_samples: int
+) -> tuple[list[np.ndarray], float]:
+    """The demonstrations' positions at one uniform time step, and that step."""
+    timed = [d.time is not None for d in demos]
+    if not any(timed):
+        if dt is None:
+            raise DataError(f"{name} has no time stamps; pass dt (--dt)")
+        return [d.positions for d in demos], dt
+    if not all(timed):
+        first = demos[timed.index(False)]
+        raise DataError(f"{first.label}: has no time stamps but other demonstrations do")
+
+    for d in demos:
+        _check_time(d)
+    if dt is not None:
+        step = dt
+    else:
+        step = float(np.median(np.concatenate([np.diff(d.time) for d in demos])))
+    out = []
+    resampled_bytes = 0
+    for d in demos:
+        steps = np.diff(d.time)
+        if np.allclose(steps, step, rtol=_UNIFORM_RTOL, atol=0.0):
+            out.append(d.positions)
+            continue
+        # Counted before anything is allocated: a gap in the time stamps of a
+        # tiny file could otherwise ask for any number of samples.
+        span = float(d.time[-1] - d.time[0])
+        count = _resample_count(span, step)
+        over = f"resampling at step {step:g} s over {span:g} s would make"
+        if count is None or count > max_samples:
+            shown = "over 1e308" if count is None else str(count)
+            raise DataError(f"{d.label}: {over} {shown} samples (limit {max_samples}; {_MORE_SAMPLES})")
+        resampled_bytes += count * d.positions.shape[1] * 8
+        if resampled_bytes > MAX_ARRAY_BYTES:
+            raise DataError(
+                f"{d.label}: {over} {count} samples, bringing the resampled demos to "
+                f"{resampled_bytes} bytes, more than the limit of {MAX_ARRAY_BYTES} bytes (MAX_ARRAY_BYTES)"
+            )
+        out.append(_resample(d.positions, d.time, step, count))
+    return out, step
+
+
+def assemble(
+    name: str,
+    demos: Iterable[RawDemo],
+    dt: float | None,
+    columns: Columns,
+    file_dt: float | None = None,
+    max_samples: int = MAX_SAMPLES,
+) -> Demonstrations:
+    """Columns, checks, time step -> Demonstrations. ``dt`` wins over ``file_dt``.
+
+    ``demos`` may be an iterator: each demonstration is checked as it comes, so
+    a bad one stops the reading of those after it.
+    """
+    if isinstance(demos, list) and not demos:
+        raise DataError(f"{name} holds no demonstrations")
+    step = check_dt(dt, name) if dt is not None else file_dt
+    checked: list[RawDemo] = []
+    n_dim = None
+    for d in demos:
+        if d.positions.ndim == 2 and columns is not None:
+            d.positions = d.positions[:, _column_indices(columns, d.positions.shape[1], d.label)]
+        _check_positions(d, n_dim, max_samples)
+        n_dim = d.positions.shape[1] if n_dim is None else n_dim
+        checked.append(d)
+    if not checked:
+        raise DataError(f"{name} holds no demonstrations")
+    trajectories, step = _uniform_step(checked, name, step, max_samples)
+    check_common_goal(trajectories, [d.label for d in checked])
+    return Demonstrations(tuple(trajectories), dt=step, name=name)
+
+
+def select_columns(demos: Demonstrations, columns: Columns) -> Demonstrations:
+    """``demos`` restricted to the position ``columns``."""
+    idx = _column_indices(columns, demos.n_dim, demos.name)
+    return Demonstrations(
+        tuple(t[:, idx] for t in demos.trajectories),
+        dt=demos.dt,
+        name=demos.name,
+        units=demos.units,
+    )

@@ -1,0 +1,67 @@
+"""Numpy-only inference: run a saved policy on a robot without JAX.
+
+    >>> import sdsef.runtime
+    >>> policy = sdsef.runtime.load("angle.sdsef")
+    >>> xdot = policy.velocity([x, y])               # data units per second
+    >>> path = policy.rollout([x, y], dt=0.01, until_goal=0.5)
+    >>> fast = policy.with_goal(new_goal).with_speed(2.0).with_max_speed(40.0)
+
+The field is the one :class:`sdsef.model.policy.Policy` computes,
+
+    ẋ = f(x) = −k · α(x_n) · J_ψ(x_n)⁻¹ ∇Φ(ψ(x_n) − ψ(x*_n)) / scale,
+
+evaluated in float64 with everything that does not depend on x computed once at
+load time (:mod:`~sdsef.runtime.compiled`): the latent goal ψ(x*_n), the
+feature amplitude √(2/m) folded into the weights, and per layer the matrices
+arranged for the two code paths, one state on Python floats and batches in
+whole-array chunks (:mod:`~sdsef.runtime.layers`, :mod:`~sdsef.runtime.sweeps`,
+:mod:`~sdsef.runtime.field`). Importing this package imports numpy and, of
+sdsef, :mod:`~sdsef.modelfile`, :mod:`~sdsef.modelspec`,
+:mod:`~sdsef.model.potentials`, :mod:`~sdsef.chebyshev`,
+:mod:`~sdsef.integrators` and :mod:`~sdsef.errors`: nothing of JAX.
+
+Where a layer's conditioner u ↦ (s(u), t(u)) has one or two inputs (every
+layer of a 2-D model, every layer of a 3-D one) and for the speed of a 2-D
+model, the m-feature sums are evaluated from piecewise Chebyshev tables built
+at load time (:mod:`sdsef.chebyshev`) over the region a 3× box around the
+demonstrations visits: a cell lookup and a dot product instead of m sines and
+cosines, within ~1e-14 of the exact values (relative; the Jacobian terms, the
+tables' own derivatives, within ~1e-11). States outside the tabulated region
+are computed exactly, and ``tables=False`` computes everything exactly. The
+stability argument is untouched: the tables *are* a coupling flow ψ̃ whose
+Jacobian the field inverts exactly, so the field is the natural gradient of
+Φ∘ψ̃, and the goal, computed through the same ψ̃, is still an exact zero.
+
+At a goal position exactly, the velocity is exactly zero (and V = Φ(0))
+whatever the potential: positions are normalised *relative to the current
+goal*, x_n = (x − g)·scale + x*_n, so x = g maps onto x*_n bit for bit.
+
+A :class:`RuntimePolicy` is immutable: :meth:`~RuntimePolicy.with_goal`,
+:meth:`~RuntimePolicy.with_speed` and :meth:`~RuntimePolicy.with_max_speed`
+return new objects, and the evaluation keeps no state between calls, so one
+policy may be used from several threads at once. Its integration (steps,
+steps that decrease V, rollouts) is :mod:`~sdsef.runtime.stepping`.
+"""
+
+from sdsef.integrators import METHODS
+from sdsef.model.potentials import POTENTIALS
+from sdsef.runtime.compiled import CompiledModel
+from sdsef.runtime.layers import TABLE_BOX, TABLE_MARGIN, CompiledLayer, CompiledSpeed
+from sdsef.runtime.numerics import SINCOS_LIMIT, pi_split
+from sdsef.runtime.policy import RuntimePolicy, load
+from sdsef.runtime.stepping import MAX_HALVINGS
+
+__all__ = [
+    "MAX_HALVINGS",
+    "METHODS",
+    "POTENTIALS",
+    "SINCOS_LIMIT",
+    "TABLE_BOX",
+    "TABLE_MARGIN",
+    "CompiledLayer",
+    "CompiledModel",
+    "CompiledSpeed",
+    "RuntimePolicy",
+    "load",
+    "pi_split",
+]

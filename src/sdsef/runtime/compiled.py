@@ -1,0 +1,114 @@
+"""The compiled model: everything a runtime policy evaluates, built once from a :class:`~sdsef.modelspec.ModelSpec`.
+
+Everything that does not depend on the state is computed here: per layer the
+matrices of both code paths (:mod:`sdsef.runtime.layers`), the Chebyshev
+tables, and the latent goal ψ(x*_n). The result, a :class:`CompiledModel`, is
+immutable and public: the runtime evaluates it, and :mod:`sdsef.export_c`
+writes it out as C.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from sdsef.errors import ModelFileError
+from sdsef.model.potentials import Potential, get_potential
+from sdsef.modelspec import ModelSpec
+from sdsef.runtime.checks import as_point, positive_finite
+from sdsef.runtime.layers import CompiledLayer, CompiledSpeed, compile_layer, compile_speed, frozen, with_tables
+from sdsef.runtime.sweeps import forward_one, planar_rows
+
+__all__ = ["MAX_RUNTIME_BYTES", "CompiledModel", "check_runtime_size", "compile_model"]
+
+# What the arrays arranged for evaluation may take in all (a file's own arrays are
+# capped by sdsef.modelspec; the single-state path keeps d-fold copies of them).
+MAX_RUNTIME_BYTES = 1 << 30
+
+
+@dataclass(frozen=True, slots=True)
+class CompiledModel:
+    """What a :class:`~sdsef.runtime.RuntimePolicy` evaluates, arranged for evaluation (read by :mod:`sdsef.export_c`).
+
+    The field is f(x) = −k · α(x_n) · J_ψ(x_n)⁻¹ ∇Φ(ψ(x_n) − latent_goal) / scale
+    with x_n = (x − anchor) · scale + goal_normalized and its zero at ``target``.
+    """
+
+    n_dim: int
+    potential: Potential
+    eps2: float  # ε² of the soft-l2 potential
+    layers: tuple[CompiledLayer, ...]
+    speed: CompiledSpeed | None
+    scale: np.ndarray
+    anchor: np.ndarray  # the goal the normalisation is written relative to
+    goal_normalized: np.ndarray
+    target: np.ndarray  # the attractor (differs from anchor only after with_goal(preserve="field"))
+    latent_goal: np.ndarray
+    speed_factor: float
+    max_speed: float | None
+
+
+def check_runtime_size(spec: ModelSpec, where: str) -> None:
+    """Refuse, before building anything, a model whose evaluation arrays would exceed MAX_RUNTIME_BYTES."""
+    n, total = spec.n_dim, 0
+    for L in spec.layers:
+        m, d = L.phases.shape[0], L.frequencies.shape[1]
+        nb = n - d
+        # A, Aᵀ, angle matrix, weights ×2, contracted ×2, block
+        total += m * (2 * d + 2 * (d + 1) + 2 * 2 * nb + 2 * 2 * nb * d + 2 * (2 * nb + 2 * nb * d))
+    nbytes = 8 * total
+    if nbytes > MAX_RUNTIME_BYTES:
+        raise ModelFileError(
+            f"{where}: evaluating this model would take {nbytes / 2**30:.1f} GiB "
+            f"(the runtime's limit is {MAX_RUNTIME_BYTES / 2**30:.0f} GiB)"
+        )
+
+
+def compile_model(
+    spec: ModelSpec,
+    *,
+    goal=None,
+    speed_factor: float = 1.0,
+    max_speed: float | None = None,
+    tables: bool = True,
+    where: str = "model",
+) -> CompiledModel:
+    """The model of ``spec`` arranged for evaluation, with its goal, speed factor and limit.
+
+    ``goal`` (data units; None: the file's) anchors the normalisation and is the
+    attractor. Raises ModelFileError for a model too large to evaluate or whose
+    flow overflows (on the tables' sample, or at its goal), ValueError for a bad
+    goal and ConfigError for a bad factor or limit.
+    """
+    n = spec.n_dim
+    check_runtime_size(spec, where)
+    layers = [compile_layer(n, L) for L in spec.layers]
+    speed = None if spec.speed is None else compile_speed(spec.speed)
+    if tables:
+        layers, speed = with_tables(layers, speed, n, where)
+    goal = spec.goal if goal is None else as_point(goal, "goal", n)
+    k = positive_finite(speed_factor, "speed factor")
+    limit = None if max_speed is None else positive_finite(max_speed, "max_speed")
+    try:
+        latent = forward_one(layers, planar_rows(n, layers), spec.goal_normalized.tolist())[0]
+    except OverflowError:  # math.exp of a huge scale term
+        latent = [math.inf]
+    if not all(map(math.isfinite, latent)):
+        raise ModelFileError(f"{where}: the model's flow overflows at its own goal (its weights are too large)")
+    goal = frozen(goal)
+    return CompiledModel(
+        n_dim=n,
+        potential=get_potential(spec.potential),
+        eps2=spec.epsilon * spec.epsilon,
+        layers=tuple(layers),
+        speed=speed,
+        scale=frozen(spec.scale),
+        anchor=goal,
+        goal_normalized=frozen(spec.goal_normalized),
+        target=goal,
+        latent_goal=frozen(latent),
+        speed_factor=k,
+        max_speed=limit,
+    )

@@ -1,0 +1,145 @@
+"""How to fit: :class:`FitConfig` and the run length it resolves to for a data set."""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import InitVar, dataclass, field, replace
+
+from sdsef.errors import ConfigError
+from sdsef.model.policy import ModelConfig
+
+__all__ = [
+    "CHECKPOINTS",
+    "LOSSES",
+    "MAX_AUTO_STEPS",
+    "MIN_PASSES",
+    "MIN_STEPS",
+    "SCHEDULES",
+    "SELECTIONS",
+    "FitConfig",
+    "resolve",
+]
+
+LOSSES = ("mse", "smooth-l1")
+SCHEDULES = ("cosine", "constant")
+SELECTIONS = ("reproduction", "loss")
+#: With ``steps=None``: at least this many steps ...
+MIN_STEPS = 1500
+#: ... and at least this many passes over the samples (mini-batch steps × batch / samples) ...
+MIN_PASSES = 85
+#: ... but not more than this many steps.
+MAX_AUTO_STEPS = 4000
+#: With ``chunk=None``: checkpoints judged over a run (one every ``steps / CHECKPOINTS`` steps).
+CHECKPOINTS = 30
+
+
+@dataclass(frozen=True)
+class FitConfig:
+    """How to fit. Defaults were chosen on LASA (see the README, "How the defaults were chosen").
+
+    Attributes:
+        model: the architecture.
+        steps: optimiser steps (the length of the learning-rate schedule).
+            None: by the data's size (:func:`resolve`), 1500 for LASA's 1645
+            samples, 3000 for 9000 samples of robot demonstrations.
+        learning_rate: Adam's peak learning rate.
+        schedule: ``"cosine"`` (decay to 1% of the peak over ``steps``) or ``"constant"``.
+        l2_penalty: λ of the penalty λ·‖θ‖² on the trained weights θ, added to
+            the loss (an L2 penalty, not optax's decoupled weight decay; it
+            bounds the flow's scales, which the far field needs, see the README).
+            ``weight_decay=`` is its former name, still accepted with a
+            :class:`DeprecationWarning`.
+        loss: ``"mse"`` (mean ‖ẋ − f(x)‖², the paper's) or ``"smooth-l1"`` (the
+            authors' code), of the residuals divided by the demos' RMS speed, so
+            that ``l2_penalty`` weighs the same against the fit on fast and
+            slow recordings.
+        clip_norm: clip the gradient to this global norm (None: no clipping).
+        batch_size: samples per step; None for full batch.
+        patience: stop when the training loss (mean over ``chunk`` steps) has not
+            improved by 0.1 % for this many steps (None: never, the default:
+            under a cosine schedule the loss is flat while the learning rate is
+            high and falls as it decays, so a plateau rule stops too early).
+        select: which of the parameters seen (every ``chunk`` steps) are
+            returned: ``"reproduction"``, those whose Euler rollouts from the
+            demos' starts reproduce the demos best
+            (:func:`~sdsef.training.selection.reproduction_score`), or
+            ``"loss"``, those of lowest training loss.
+        restarts: fit this many times (seeds ``seed``, ``seed + 1``, …) and keep
+            the run with the best selection score.
+        seed: seeds the random features and the mini-batches: same seed, same model.
+        chunk: steps between checkpoints (judged for ``select``), progress
+            reports and early-stopping checks; None: ``steps / 30``.
+        progress: show a progress bar with the loss on stderr.
+    """
+
+    model: ModelConfig = field(default_factory=ModelConfig)
+    steps: int | None = None
+    learning_rate: float = 5e-3
+    schedule: str = "cosine"
+    l2_penalty: float = 1e-3
+    loss: str = "mse"
+    clip_norm: float | None = 1.0
+    batch_size: int | None = 256
+    patience: int | None = None
+    select: str = "reproduction"
+    seed: int = 0
+    restarts: int = 1
+    chunk: int | None = None
+    progress: bool = True
+    weight_decay: InitVar[float | None] = None
+
+    def __post_init__(self, weight_decay: float | None):
+        if weight_decay is not None:
+            warnings.warn(
+                "FitConfig(weight_decay=) is now FitConfig(l2_penalty=): it is an L2 penalty added to the loss, "
+                "not a decoupled weight decay",
+                DeprecationWarning,
+                stacklevel=3,
+            )
+            # The frozen dataclass's own __init__ has set the default: the old keyword wins.
+            object.__setattr__(self, "l2_penalty", weight_decay)
+        self._check()
+
+    def _check(self) -> None:
+        if self.steps is not None and self.steps < 1:
+            raise ConfigError(f"steps must be >= 1, got {self.steps}")
+        if not self.learning_rate > 0:
+            raise ConfigError(f"learning_rate must be > 0, got {self.learning_rate}")
+        if self.schedule not in SCHEDULES:
+            raise ConfigError(f"unknown schedule {self.schedule!r}; choose {' or '.join(SCHEDULES)}")
+        if self.loss not in LOSSES:
+            raise ConfigError(f"unknown loss {self.loss!r}; choose {' or '.join(LOSSES)}")
+        if self.l2_penalty < 0:
+            raise ConfigError(f"l2_penalty must be >= 0, got {self.l2_penalty}")
+        if self.clip_norm is not None and not self.clip_norm > 0:
+            raise ConfigError(f"clip_norm must be > 0 or None, got {self.clip_norm}")
+        if self.batch_size is not None and self.batch_size < 1:
+            raise ConfigError(f"batch_size must be >= 1 or None, got {self.batch_size}")
+        if self.patience is not None and self.patience < 1:
+            raise ConfigError(f"patience must be >= 1 or None, got {self.patience}")
+        if self.select not in SELECTIONS:
+            raise ConfigError(f"unknown select {self.select!r}; choose {' or '.join(SELECTIONS)}")
+        if self.restarts < 1:
+            raise ConfigError(f"restarts must be >= 1, got {self.restarts}")
+        if self.chunk is not None and self.chunk < 1:
+            raise ConfigError(f"chunk must be >= 1, got {self.chunk}")
+
+
+def resolve(config: FitConfig, n_samples: int) -> FitConfig:
+    """``config`` with ``steps`` and ``chunk`` filled in for ``n_samples`` training samples.
+
+    ``steps=None`` is ``max(MIN_STEPS, MIN_PASSES passes over the samples)``,
+    at most ``MAX_AUTO_STEPS``. The defaults were chosen on LASA, where 1500
+    steps of 256 samples are ~230 passes over a shape's 1645 samples; robot
+    recordings at 100 Hz have 9000 (RoboTasks), and 1500 steps were only 43
+    passes: with ~3000 the four tasks' average DTWD over two seeds fell from
+    3.55 % to 2.50 % of the range (docs/defaults.md). ``chunk=None`` judges
+    ``CHECKPOINTS`` checkpoints per run whatever its length, so that the cost
+    of judging (one rollout of every demonstration) does not grow with the steps.
+    """
+    steps = config.steps
+    if steps is None:
+        batch = min(config.batch_size or n_samples, n_samples)
+        steps = min(MAX_AUTO_STEPS, max(MIN_STEPS, -(-MIN_PASSES * n_samples // batch)))
+    chunk = config.chunk if config.chunk is not None else max(1, steps // CHECKPOINTS)
+    return replace(config, steps=steps, chunk=chunk)
