@@ -54,6 +54,7 @@ __all__ = [
     "gibbs_rate_from_omega",
     "markley_mean",
     "matrix_from_quat",
+    "namespace",
     "omega_from_gibbs_rate",
     "omega_in_goal_frame",
     "omega_in_world_frame",
@@ -85,7 +86,7 @@ radius ≈ 10¹²; at exactly θ = π (w = 0) g = ±10¹² n, with the sign of t
 _SMALL_ANGLE2 = 1e-8  # (‖ω‖ dt / 2)² below which exp_step uses Taylor series (error < 1e-27)
 
 
-def _namespace(*arrays: Array, xp: ModuleType | None = None) -> ModuleType:
+def namespace(*arrays: Array, xp: ModuleType | None = None) -> ModuleType:
     """The array namespace of the arguments: ``xp`` if given, else a non-numpy one (JAX) if any, else numpy."""
     if xp is not None:
         return xp
@@ -124,7 +125,7 @@ def _safe_norm(v: Array, xp: ModuleType) -> Array:
 
 def to_wxyz(q: Array, order: QuatOrder, *, xp: ModuleType | None = None) -> Array:
     """Quaternions ``[..., 4]`` stored in ``order`` ("wxyz" or "xyzw") as w, x, y, z."""
-    xp = _namespace(q, xp=xp)
+    xp = namespace(q, xp=xp)
     q = xp.asarray(q)
     if order == "wxyz":
         return q
@@ -135,7 +136,7 @@ def to_wxyz(q: Array, order: QuatOrder, *, xp: ModuleType | None = None) -> Arra
 
 def from_wxyz(q: Array, order: QuatOrder, *, xp: ModuleType | None = None) -> Array:
     """Quaternions ``[..., 4]`` stored w, x, y, z, in ``order`` ("wxyz" or "xyzw"): the inverse of :func:`to_wxyz`."""
-    xp = _namespace(q, xp=xp)
+    xp = namespace(q, xp=xp)
     q = xp.asarray(q)
     if order == "wxyz":
         return q
@@ -146,7 +147,7 @@ def from_wxyz(q: Array, order: QuatOrder, *, xp: ModuleType | None = None) -> Ar
 
 def quat_multiply(a: Array, b: Array, *, xp: ModuleType | None = None) -> Array:
     """The Hamilton product a ⊗ b = (a_w b_w − a·b, a_w b + b_w a + a × b); R(a ⊗ b) = R(a) R(b)."""
-    xp = _namespace(a, b, xp=xp)
+    xp = namespace(a, b, xp=xp)
     a, b = xp.asarray(a), xp.asarray(b)
     aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
     bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
@@ -163,14 +164,14 @@ def quat_multiply(a: Array, b: Array, *, xp: ModuleType | None = None) -> Array:
 
 def quat_conjugate(q: Array, *, xp: ModuleType | None = None) -> Array:
     """q* = (w, −v): the inverse of a unit quaternion."""
-    xp = _namespace(q, xp=xp)
+    xp = namespace(q, xp=xp)
     q = xp.asarray(q)
     return xp.concatenate([q[..., 0:1], -q[..., 1:4]], axis=-1)
 
 
 def quat_normalize(q: Array, *, xp: ModuleType | None = None) -> Array:
     """q / ‖q‖ (NaN for q = 0, which is no rotation)."""
-    xp = _namespace(q, xp=xp)
+    xp = namespace(q, xp=xp)
     q = xp.asarray(q)
     return q / xp.sqrt(_dot(q, q, xp))
 
@@ -181,7 +182,7 @@ def onto_hemisphere(q: Array, ref: Array, *, xp: ModuleType | None = None) -> Ar
     Applied sample by sample this can break a demo's continuity where it passes a rotation by
     π away from ``ref``; make a demo :func:`continuous` first and flip it as a whole instead.
     """
-    xp = _namespace(q, ref, xp=xp)
+    xp = namespace(q, ref, xp=xp)
     q, ref = xp.asarray(q), xp.asarray(ref)
     return xp.where(_dot(q, ref, xp) < 0.0, -q, q)
 
@@ -193,7 +194,7 @@ def continuous(qs: Array, *, xp: ModuleType | None = None) -> Array:
     (a cumulative product), so a recording whose quaternions jump to −q midway comes out
     continuous. The rotations are unchanged.
     """
-    xp = _namespace(qs, xp=xp)
+    xp = namespace(qs, xp=xp)
     qs = xp.asarray(qs)
     d = xp.sum(qs[..., 1:, :] * qs[..., :-1, :], axis=-1)
     ones = xp.ones_like(qs[..., :, 0])
@@ -209,7 +210,7 @@ def markley_mean(qs: Array, weights: Array | None = None, *, xp: ModuleType | No
     first; ``weights`` ``[..., N]``, default all 1): the quaternion maximising Σ_i w_i ⟨q, q_i⟩²,
     which is invariant to the sign of every q_i. Returned on the hemisphere w ≥ 0.
     """
-    xp = _namespace(qs, weights, xp=xp)
+    xp = namespace(qs, weights, xp=xp)
     qs = quat_normalize(xp.asarray(qs), xp=xp)
     w = xp.ones_like(qs[..., 0]) if weights is None else xp.asarray(weights)
     m = xp.einsum("...n,...ni,...nj->...ij", w, qs, qs)
@@ -225,27 +226,27 @@ def geodesic_angle(a: Array, b: Array, *, xp: ModuleType | None = None) -> Array
     (where arccos loses half the digits), symmetric, invariant to the signs of a and b and to
     their norms. Gradient 0 (not NaN) at a = ±b.
     """
-    xp = _namespace(a, b, xp=xp)
+    xp = namespace(a, b, xp=xp)
     r = quat_multiply(quat_conjugate(a, xp=xp), b, xp=xp)
     return 2.0 * xp.arctan2(_safe_norm(r[..., 1:4], xp), xp.abs(r[..., 0:1]))[..., 0]
 
 
 def rotation_angle(q: Array, *, xp: ModuleType | None = None) -> Array:
     """The angle θ ∈ [0, π] of the rotation q, 2 atan2(‖v‖, |w|), shape ``[...]``: its geodesic angle from the identity."""
-    xp = _namespace(q, xp=xp)
+    xp = namespace(q, xp=xp)
     q = xp.asarray(q)
     return 2.0 * xp.arctan2(_safe_norm(q[..., 1:4], xp), xp.abs(q[..., 0:1]))[..., 0]
 
 
 def relative(q: Array, goal: Array, *, xp: ModuleType | None = None) -> Array:
     """q_rel = goal⁻¹ ⊗ q: q seen from the goal's axes, the identity at the goal (unit quaternions)."""
-    xp = _namespace(q, goal, xp=xp)
+    xp = namespace(q, goal, xp=xp)
     return quat_multiply(quat_conjugate(goal, xp=xp), q, xp=xp)
 
 
 def absolute(q_rel: Array, goal: Array, *, xp: ModuleType | None = None) -> Array:
     """q = goal ⊗ q_rel: the inverse of :func:`relative`."""
-    xp = _namespace(q_rel, goal, xp=xp)
+    xp = namespace(q_rel, goal, xp=xp)
     return quat_multiply(goal, q_rel, xp=xp)
 
 
@@ -256,7 +257,7 @@ def gibbs_from_quat(q_rel: Array, *, xp: ModuleType | None = None) -> Array:
     q_rel. |w| is clipped at :data:`GIBBS_W_MIN` = 10⁻¹², so g is finite everywhere: ‖g‖ ≤ 10¹²
     for a unit q_rel, and at exactly θ = π (w = 0) g = ±10¹² n with the sign of the stored v.
     """
-    xp = _namespace(q_rel, xp=xp)
+    xp = namespace(q_rel, xp=xp)
     q_rel = xp.asarray(q_rel)
     w, v = q_rel[..., 0:1], q_rel[..., 1:4]
     v = xp.where(w < 0.0, -v, v)
@@ -269,7 +270,7 @@ def quat_from_gibbs(g: Array, *, xp: ModuleType | None = None) -> Array:
     Computed with g scaled by max(1, max_i |g_i|) so that ‖g‖² cannot overflow; the inverse of
     :func:`gibbs_from_quat` for every rotation by θ < π.
     """
-    xp = _namespace(g, xp=xp)
+    xp = namespace(g, xp=xp)
     g = xp.asarray(g)
     scale = xp.maximum(xp.max(xp.abs(g), axis=-1, keepdims=True), 1.0)
     w, v = 1.0 / scale, g / scale
@@ -284,7 +285,7 @@ def gibbs_rate_from_omega(g: Array, omega: Array, frame: Frame = "world", *, xp:
     :func:`omega_in_goal_frame`): ġ = ½ (I − [g]× + g gᵀ) ω = ½ (ω − g × ω + g (g·ω)).
     ``frame="body"`` (q̇_rel = ½ q_rel ⊗ ω): ġ = ½ (I + [g]× + g gᵀ) ω.
     """
-    xp = _namespace(g, omega, xp=xp)
+    xp = namespace(g, omega, xp=xp)
     g, omega = xp.asarray(g), xp.asarray(omega)
     cross = _cross(g, omega, xp)
     if frame == "world":
@@ -302,7 +303,7 @@ def omega_from_gibbs_rate(g: Array, gdot: Array, frame: Frame = "world", *, xp: 
     ``frame="body"``: ω = 2 (ġ − g × ġ) / (1 + ‖g‖²).
     (I ∓ [g]× + g gᵀ)(I ± [g]×) = (1 + ‖g‖²) I, since [g]×² = g gᵀ − ‖g‖² I and gᵀ[g]× = 0.
     """
-    xp = _namespace(g, gdot, xp=xp)
+    xp = namespace(g, gdot, xp=xp)
     g, gdot = xp.asarray(g), xp.asarray(gdot)
     cross = _cross(g, gdot, xp)
     if frame == "world":
@@ -316,7 +317,7 @@ def omega_from_gibbs_rate(g: Array, gdot: Array, frame: Frame = "world", *, xp: 
 
 def rotate(q: Array, v: Array, *, xp: ModuleType | None = None) -> Array:
     """R(q) v = q ⊗ (0, v) ⊗ q* for a unit q, ``[..., 3]``: v + w t + u × t with t = 2 u × v, q = (w, u)."""
-    xp = _namespace(q, v, xp=xp)
+    xp = namespace(q, v, xp=xp)
     q, v = xp.asarray(q), xp.asarray(v)
     w, u = q[..., 0:1], q[..., 1:4]
     t = 2.0 * _cross(u, v, xp)
@@ -325,19 +326,19 @@ def rotate(q: Array, v: Array, *, xp: ModuleType | None = None) -> Array:
 
 def omega_in_goal_frame(omega: Array, goal: Array, *, xp: ModuleType | None = None) -> Array:
     """ω' = R(goal)ᵀ ω: a world-frame ω in the goal's axes, the rate of q_rel = goal⁻¹ ⊗ q (q̇_rel = ½ ω' ⊗ q_rel)."""
-    xp = _namespace(omega, goal, xp=xp)
+    xp = namespace(omega, goal, xp=xp)
     return rotate(quat_conjugate(goal, xp=xp), omega, xp=xp)
 
 
 def omega_in_world_frame(omega_goal: Array, goal: Array, *, xp: ModuleType | None = None) -> Array:
     """ω = R(goal) ω': the inverse of :func:`omega_in_goal_frame`."""
-    xp = _namespace(omega_goal, goal, xp=xp)
+    xp = namespace(omega_goal, goal, xp=xp)
     return rotate(goal, omega_goal, xp=xp)
 
 
 def matrix_from_quat(q: Array, *, xp: ModuleType | None = None) -> Array:
     """The rotation matrix R(q), ``[..., 3, 3]``, of a unit q = (w, x, y, z): R v = :func:`rotate` (q, v)."""
-    xp = _namespace(q, xp=xp)
+    xp = namespace(q, xp=xp)
     q = xp.asarray(q)
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     rows = [
@@ -356,7 +357,7 @@ def exp_step(q: Array, omega: Array, dt: Array, *, xp: ModuleType | None = None)
     a² < 10⁻⁸ cos a and sin a / a are their Taylor series in a², so ω → 0 is exact and its
     gradient finite. ``dt``: a float or an array ``[...]`` broadcasting with the batch axes.
     """
-    xp = _namespace(q, omega, dt, xp=xp)
+    xp = namespace(q, omega, dt, xp=xp)
     q, omega = xp.asarray(q), xp.asarray(omega)
     # A Python dt stays a Python float: a 0-d float64 array would promote float32 inputs.
     half_dt = 0.5 * float(dt) if isinstance(dt, int | float) else 0.5 * xp.asarray(dt)[..., None]
