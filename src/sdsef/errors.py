@@ -5,6 +5,8 @@ configuration value) raises a subclass of :class:`SdsefError` whose message is a
 single line naming the problem, so that the CLI can print it as it is.
 """
 
+import math
+
 
 class SdsefError(Exception):
     """Base class of every error sdsef reports to the user."""
@@ -24,3 +26,17 @@ class ConfigError(SdsefError, ValueError):
 
 class TrainingError(SdsefError, RuntimeError):
     """Training could not produce a usable model."""
+
+
+def positive_finite(value: object, what: str) -> float:
+    """``value`` as a float; ConfigError (naming ``what``) unless it is a finite number > 0.
+
+    The one rule for speed factors and limits, shared by the JAX policy and the runtime.
+    """
+    try:
+        v = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise ConfigError(f"{what} must be a number, got {value!r}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise ConfigError(f"{what} must be a finite number > 0, got {value!r}")
+    return v

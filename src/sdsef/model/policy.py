@@ -13,7 +13,6 @@ and :meth:`Policy.potential` take and return data units.
 
 from __future__ import annotations
 
-import math
 import warnings
 from dataclasses import dataclass, field, replace
 
@@ -21,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sdsef.errors import ConfigError
+from sdsef.errors import ConfigError, positive_finite
 from sdsef.model.flow import Flow
 from sdsef.model.potentials import POTENTIALS, potential_gradient, potential_value
 from sdsef.model.speed import SpeedScaling
@@ -105,9 +104,9 @@ class Policy:
 
     def __post_init__(self):
         # Static fields only: the leaves may be tracers, masks or None inside JAX transformations.
-        _positive_finite(self.speed_factor, "speed_factor")
+        positive_finite(self.speed_factor, "speed_factor")
         if self.max_speed is not None:
-            _positive_finite(self.max_speed, "max_speed")
+            positive_finite(self.max_speed, "max_speed")
 
     @classmethod
     def init(
@@ -264,8 +263,8 @@ class Policy:
         recompiles); a model file does not record it, so :func:`sdsef.io.save`
         refuses a policy whose factor is not 1 (apply it after loading).
         """
-        k = self.speed_factor * _positive_finite(factor, "speed factor")
-        return replace(self, speed_factor=_positive_finite(k, "the combined speed factor"))
+        k = self.speed_factor * positive_finite(factor, "speed factor")
+        return replace(self, speed_factor=positive_finite(k, "the combined speed factor"))
 
     def with_max_speed(self, max_speed: float | None) -> Policy:
         """Clamp ‖ẋ‖ (data units / s) to ``max_speed`` (None: no clamp), as the runtime does.
@@ -275,19 +274,8 @@ class Policy:
         Like the speed factor it is a static field that model files do not
         record (:func:`sdsef.io.save` refuses a policy with a limit).
         """
-        limit = None if max_speed is None else _positive_finite(max_speed, "max_speed")
+        limit = None if max_speed is None else positive_finite(max_speed, "max_speed")
         return replace(self, max_speed=limit)
-
-
-def _positive_finite(value, what: str) -> float:
-    """``value`` as a float; ConfigError unless it is a finite number > 0 (the runtime's rule)."""
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ConfigError(f"{what} must be a number, got {value!r}") from None
-    if not (math.isfinite(v) and v > 0):
-        raise ConfigError(f"{what} must be a finite number > 0, got {value!r}")
-    return v
 
 
 def _clamped(v_n: jax.Array, scale: jax.Array, max_speed: float) -> jax.Array:

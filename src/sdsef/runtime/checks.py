@@ -9,18 +9,7 @@ import numpy as np
 from sdsef.errors import ConfigError
 from sdsef.integrators import METHODS
 
-__all__ = ["as_point", "as_states", "check_method", "overflow", "positive_finite"]
-
-
-def positive_finite(value, what: str) -> float:
-    """``value`` as a float; ConfigError unless it is a finite number > 0."""
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ConfigError(f"{what} must be a number, got {value!r}") from None
-    if not (math.isfinite(v) and v > 0):
-        raise ConfigError(f"{what} must be a finite number > 0, got {value!r}")
-    return v
+__all__ = ["as_point", "as_states", "check_method", "overflow"]
 
 
 def check_method(method: str) -> None:

@@ -14,10 +14,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sdsef.errors import ModelFileError
+from sdsef.errors import ModelFileError, positive_finite
 from sdsef.model.potentials import Potential, get_potential
 from sdsef.modelspec import ModelSpec
-from sdsef.runtime.checks import as_point, positive_finite
+from sdsef.runtime.checks import as_point
 from sdsef.runtime.layers import CompiledLayer, CompiledSpeed, compile_layer, compile_speed, frozen, with_tables
 from sdsef.runtime.sweeps import forward_one, planar_rows
 

@@ -7,12 +7,12 @@ import os
 
 import numpy as np
 
-from sdsef.errors import ConfigError
+from sdsef.errors import ConfigError, positive_finite
 from sdsef.integrators import integrator_step
 from sdsef.modelfile import read_model_file
 from sdsef.modelspec import model_spec
 from sdsef.runtime import stepping
-from sdsef.runtime.checks import as_point, as_states, check_method, overflow, positive_finite
+from sdsef.runtime.checks import as_point, as_states, check_method, overflow
 from sdsef.runtime.compiled import CompiledModel, compile_model
 from sdsef.runtime.field import Field
 from sdsef.runtime.layers import frozen
@@ -94,17 +94,10 @@ class RuntimePolicy:
     def with_goal(self, goal, preserve: str = "shape") -> RuntimePolicy:
         """A policy whose attractor is ``goal`` (data units); globally stable either way.
 
-        ``preserve="shape"`` (default) translates the learned field rigidly,
-        f_g(x) = f(x − g + x*): every path keeps its shape and speed profile,
-        shifted by g − x*, so a motion started at its demonstration's start
-        shifted by g − x* reproduces the demonstration, shifted.
-
-        ``preserve="field"`` keeps the learned diffeomorphism where it is and
-        moves only the potential's minimum: V_g(x) = Φ(ψ(x_n) − ψ(g_n)). The
-        latent paths are straight lines to ψ(g_n) instead of ψ(x*_n), so from
-        the demonstrations' starts the motion first moves much like the
-        demonstrations and then bends to end at g; the farther g is from x*,
-        the more the paths differ from the demonstrations.
+        ``preserve="shape"`` (default) translates the learned field rigidly;
+        ``preserve="field"`` keeps ψ and moves only the potential's minimum:
+        the same two policies as :meth:`sdsef.model.policy.Policy.with_goal`,
+        whose docstring says what each does to the paths.
         """
         field = self._field
         m = field.model
