@@ -12,6 +12,7 @@ from sdsef.metrics import (
     average_dtw_distance,
     dtw_distance,
     frechet_distance,
+    orientation_metrics,
     rmse,
     trajectory_metrics,
 )
@@ -280,3 +281,43 @@ def test_length_mismatch_is_fine_for_warping_metrics():
     a, b = _curves(9, 4, 5, 2)
     for func in (dtw_distance, average_dtw_distance, frechet_distance):
         assert math.isfinite(func(a, b))
+
+
+# -- orientations -------------------------------------------------------------
+
+
+def _about_z(degrees: np.ndarray) -> np.ndarray:
+    half = np.radians(degrees) / 2
+    return np.stack([np.cos(half), np.zeros_like(half), np.zeros_like(half), np.sin(half)], axis=1)
+
+
+def test_orientation_metrics_about_one_axis_are_the_metrics_of_the_angles():
+    # Rotations about one axis, less than 180 degrees apart: the geodesic angle between two
+    # of them is the difference of their angles, so every metric is that of the angle curves.
+    rng = np.random.default_rng(3)
+    a = np.cumsum(rng.uniform(0, 2, 40)) - 20
+    b = np.cumsum(rng.uniform(0, 2, 40)) - 25
+    got = orientation_metrics(_about_z(a), _about_z(b))
+    want = trajectory_metrics(a[:, None], b[:, None])
+    assert got["angle_rmse"] == pytest.approx(want["rmse"], rel=1e-9)
+    assert got["angle_dtwd"] == pytest.approx(want["dtwd"], rel=1e-9)
+    assert got["angle_frechet"] == pytest.approx(want["frechet"], rel=1e-9)
+
+
+def test_orientation_metrics_ignore_quaternion_signs_and_see_90_degrees():
+    q = _about_z(np.array([0.0, 30.0, 60.0]))
+    flipped = q * np.array([[1.0], [-1.0], [1.0]])
+    assert orientation_metrics(q, flipped) == {"angle_rmse": 0.0, "angle_dtwd": 0.0, "angle_frechet": 0.0}
+    x90 = np.tile([np.cos(np.pi / 4), np.sin(np.pi / 4), 0.0, 0.0], (3, 1))
+    identity = np.tile([1.0, 0.0, 0.0, 0.0], (3, 1))
+    assert orientation_metrics(x90, identity)["angle_frechet"] == pytest.approx(90.0, rel=1e-12)
+
+
+def test_orientation_metrics_refuse_non_unit_quaternions_and_other_shapes():
+    good = _about_z(np.zeros(5))
+    bad = good.copy()
+    bad[2] *= 1.01
+    with pytest.raises(DataError, match=r"qb: quaternion at sample 2 has norm 1\.01"):
+        orientation_metrics(good, bad)
+    with pytest.raises(DataError, match=r"quaternions \[T, 4\]"):
+        orientation_metrics(good[:, :3], good[:, :3])

@@ -41,6 +41,12 @@ cell of an anti-diagonal depends only on the two previous anti-diagonals, so
 each step is a handful of vectorised operations on a strided view of the cost
 matrix (``Ta + Tb - 1`` steps in total, no Python loop over cells).
 
+``orientation_metrics(qa, qb)``
+    The same three for orientations, unit quaternions ``[T, 4]`` (w, x, y, z), with
+    the geodesic angle ``d(i, j) = 2 atan2(||vec(qa_i* ⊗ qb_j)||, |w(qa_i* ⊗ qb_j)|)``
+    (the angle of the rotation between them, in [0°, 180°], the same for q and −q)
+    as the point distance, in degrees.
+
 Invalid input (not 2-D, empty, non-finite, mismatched dimensions, and for RMSE
 mismatched lengths) raises :class:`sdsef.errors.DataError`, a ``ValueError``.
 """
@@ -49,12 +55,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from sdsef import rotations
 from sdsef.errors import DataError
 
 __all__ = [
     "average_dtw_distance",
     "dtw_distance",
     "frechet_distance",
+    "orientation_metrics",
     "rmse",
     "trajectory_metrics",
 ]
@@ -189,4 +197,38 @@ def trajectory_metrics(a, b) -> dict[str, float]:
         "rmse": err,
         "dtwd": _warp_dp(cost, np.add) / b.shape[0],
         "frechet": _warp_dp(cost, np.maximum),
+    }
+
+
+#: How far from unit norm a quaternion given to :func:`orientation_metrics` may be.
+QUATERNION_NORM_TOLERANCE = 1e-3
+
+
+def _as_quaternions(q, name: str) -> np.ndarray:
+    q = _as_curve(q, name)
+    if q.shape[1] != 4:
+        raise DataError(f"{name} must be quaternions [T, 4] (w, x, y, z), got shape {q.shape}")
+    norms = np.linalg.norm(q, axis=1)
+    bad = np.flatnonzero(np.abs(norms - 1.0) > QUATERNION_NORM_TOLERANCE)
+    if bad.size:
+        k = int(bad[0])
+        raise DataError(f"{name}: quaternion at sample {k} has norm {norms[k]:.6g}; expected unit quaternions")
+    return q / norms[:, None]
+
+
+def orientation_metrics(qa, qb) -> dict[str, float]:
+    """``{"angle_rmse", "angle_dtwd", "angle_frechet"}`` in degrees, of orientations ``qa`` against ``qb``.
+
+    The metrics of :func:`trajectory_metrics` with the geodesic angle between
+    orientations as the point distance (module docstring); ``qa`` and ``qb`` are
+    unit quaternions ``[T, 4]`` (w, x, y, z) of the same length, each sample's sign free.
+    """
+    qa, qb = _as_quaternions(qa, "qa"), _as_quaternions(qb, "qb")
+    if qa.shape[0] != qb.shape[0]:
+        raise DataError(f"orientation metrics need curves of equal length, got shapes {qa.shape} and {qb.shape}")
+    cost = np.degrees(rotations.geodesic_angle(qa[:, None, :], qb[None, :, :]))
+    return {
+        "angle_rmse": float(np.sqrt(np.mean(np.square(np.diagonal(cost))))),
+        "angle_dtwd": _warp_dp(cost, np.add) / qb.shape[0],
+        "angle_frechet": _warp_dp(cost, np.maximum),
     }
