@@ -456,3 +456,11 @@ def test_jax_gradients_are_finite_at_the_singular_points():
         expected = 0.5 * 0.1 * np.asarray(rot.quat_multiply(basis, np.asarray(q))) @ np.asarray(weights)
         np.testing.assert_allclose(grad_step, expected, atol=1e-15)
         np.testing.assert_allclose(jac_from_gibbs, np.eye(4)[:, 1:], atol=1e-15)
+
+
+def test_relative_is_exactly_the_identity_at_the_goal_for_either_sign():
+    # An l2 field moves at unit latent speed at any g != 0: a goal pose must map to g = 0 exactly.
+    goals = rot.quat_normalize(np.random.default_rng(11).normal(size=(500, 4)))
+    for q in (goals, -goals):
+        rel = rot.relative(q, goals)
+        assert not np.any(rel[:, 1:]) and not np.any(rot.gibbs_from_quat(rel))

@@ -239,9 +239,18 @@ def rotation_angle(q: Array, *, xp: ModuleType | None = None) -> Array:
 
 
 def relative(q: Array, goal: Array, *, xp: ModuleType | None = None) -> Array:
-    """q_rel = goal⁻¹ ⊗ q: q seen from the goal's axes, the identity at the goal (unit quaternions)."""
+    """q_rel = goal⁻¹ ⊗ q: q seen from the goal's axes, the identity at the goal (unit quaternions).
+
+    Written out as (g_w q_w + g·u, (g_w u − q_w g) − g × u) for goal = (g_w, g), q = (q_w, u), so
+    that at q = ±goal the vector part is exactly zero (each term cancels its twin bit for bit);
+    the Hamilton product summed left to right leaves ~1e-17 there, and with the ``l2`` potential
+    that is a unit latent speed in an arbitrary direction at the goal instead of rest.
+    """
     xp = namespace(q, goal, xp=xp)
-    return quat_multiply(quat_conjugate(goal, xp=xp), q, xp=xp)
+    q, goal = xp.asarray(q), xp.asarray(goal)
+    gw, g, qw, u = goal[..., 0:1], goal[..., 1:4], q[..., 0:1], q[..., 1:4]
+    w = gw * qw + _dot(g, u, xp)
+    return xp.concatenate([w, (gw * u - qw * g) - _cross(g, u, xp)], axis=-1)
 
 
 def absolute(q_rel: Array, goal: Array, *, xp: ModuleType | None = None) -> Array:

@@ -1,0 +1,129 @@
+"""The C functions of a pose skill: the chart of :mod:`sdsef.posechart` around ``<name>_velocity``.
+
+A pose model is a 6-D field on z = (p, g), g the Gibbs vector of q*⁻¹ ⊗ q (docs/pose.md). In C::
+
+    int <name>_pose_velocity(const double p[3], const double q[4], double v[3], double w[3]);
+    int <name>_pose_step(double p[3], double q[4], double dt);  /* in place */
+
+``q`` is (w, x, y, z), of any non-zero norm for the velocity (g does not depend on it); ``w``
+is the world-frame angular velocity (q̇ = ½ ω ⊗ q). ``<name>_pose_velocity`` computes
+z = (p, g), ż = f(z) with ``<name>_velocity``, then v = ṗ and ω = R(q*) · 2 (ġ + g × ġ) / (1 + ‖g‖²);
+``<name>_pose_step`` takes p ← p + v dt and q ← exp(½ ω dt) ⊗ q, renormalised. Both follow
+:mod:`sdsef.rotations` operation for operation (the hemisphere, |w| clipped at 10⁻¹², the
+Taylor branch of the exponential below (½ ‖ω‖ dt)² = 10⁻⁸) and return the codes of
+``<name>_velocity``; on an error v and ω are zero and the step leaves p and q unchanged.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from sdsef.export_c.literals import number
+from sdsef.rotations import GIBBS_W_MIN
+
+__all__ = ["pose_functions", "pose_prototypes"]
+
+# The threshold of rotations.exp_step's Taylor branch (its _SMALL_ANGLE2).
+_SMALL_ANGLE2 = 1e-8
+
+
+def pose_prototypes(p: str) -> str:
+    """The declarations ``<name>_model.h`` gets for a pose model."""
+    return f"""
+/* Pose skill: p (3), q = (w, x, y, z); v (3) and the world-frame angular velocity w (3), q' = w q / 2.
+   Returns 0, or the codes of {p}_velocity with v and w all zeros. */
+int {p}_pose_velocity(const double *p, const double *q, double *v, double *w);
+/* p += v dt, q = exp(w dt / 2) q renormalised, in place; unchanged on an error. */
+int {p}_pose_step(double *p, double *q, double dt);
+"""
+
+
+def pose_functions(p: str, P: str, goal_quaternion: Sequence[float]) -> str:
+    """The C source of the pose functions for the goal orientation ``goal_quaternion`` (w, x, y, z)."""
+    g = ", ".join(number(float(c)) for c in goal_quaternion)
+    return f"""
+/* -- pose skill (sdsef.posechart) -- */
+static const double {P}_GOAL_Q[4] = {{{g}}};
+
+static void {p}_quat_mul(const double *a, const double *b, double *out)
+{{
+    /* term for term as sdsef.rotations.quat_multiply */
+    out[0] = a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3];
+    out[1] = a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2];
+    out[2] = a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1];
+    out[3] = a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0];
+}}
+
+static void {p}_cross(const double *a, const double *b, double *out)
+{{
+    out[0] = a[1] * b[2] - a[2] * b[1];
+    out[1] = a[2] * b[0] - a[0] * b[2];
+    out[2] = a[0] * b[1] - a[1] * b[0];
+}}
+
+{_velocity(p, P)}
+{_step(p, P)}"""
+
+
+def _velocity(p: str, P: str) -> str:
+    return f"""int {p}_pose_velocity(const double *p, const double *q, double *v, double *w)
+{{
+    const double *goal = {P}_GOAL_Q;
+    double rel[4], gu[3], z[6], zd[6], num[3], ug[3], t[3], ut[3], rw, n2;
+    int i, rc;
+    for (i = 0; i < 3; ++i) v[i] = w[i] = 0.0;
+    for (i = 0; i < 4; ++i)
+        if (!isfinite(q[i])) return {P}_ERR_NONFINITE;
+    /* q*^-1 (x) q as sdsef.rotations.relative: exactly the identity at q = +-q* */
+    {p}_cross(goal + 1, q + 1, gu);
+    rel[0] = goal[0] * q[0] + (goal[1] * q[1] + goal[2] * q[2] + goal[3] * q[3]);
+    for (i = 0; i < 3; ++i) rel[1 + i] = (goal[0] * q[1 + i] - q[0] * goal[1 + i]) - gu[i];
+    rw = fabs(rel[0]) > {number(GIBBS_W_MIN)} ? fabs(rel[0]) : {number(GIBBS_W_MIN)};
+    for (i = 0; i < 3; ++i) {{
+        z[i] = p[i];
+        z[3 + i] = (rel[0] < 0.0 ? -rel[1 + i] : rel[1 + i]) / rw; /* the hemisphere w >= 0 */
+    }}
+    if ((rc = {p}_velocity(z, zd)) != 0) return rc;
+    {p}_cross(z + 3, zd + 3, num);
+    n2 = z[3] * z[3] + z[4] * z[4] + z[5] * z[5];
+    for (i = 0; i < 3; ++i) num[i] = 2.0 * (zd[3 + i] + num[i]) / (1.0 + n2); /* w in goal axes */
+    /* R(q*) w: w + q*_w t + u x t with t = 2 u x w, u the vector part of q* */
+    {p}_cross(goal + 1, num, ug);
+    for (i = 0; i < 3; ++i) t[i] = 2.0 * ug[i];
+    {p}_cross(goal + 1, t, ut);
+    for (i = 0; i < 3; ++i) {{
+        v[i] = zd[i];
+        w[i] = num[i] + goal[0] * t[i] + ut[i];
+    }}
+    return 0;
+}}
+"""
+
+
+def _step(p: str, P: str) -> str:
+    return f"""int {p}_pose_step(double *p, double *q, double dt)
+{{
+    double v[3], w[3], h[3], dq[4], out[4], s, a, c, sc, n;
+    int i, rc;
+    if (!isfinite(dt)) return {P}_ERR_NONFINITE;
+    if ((rc = {p}_pose_velocity(p, q, v, w)) != 0) return rc;
+    for (i = 0; i < 3; ++i) h[i] = 0.5 * dt * w[i];
+    s = h[0] * h[0] + h[1] * h[1] + h[2] * h[2];
+    if (s > {number(_SMALL_ANGLE2)}) {{
+        a = sqrt(s);
+        c = cos(a);
+        sc = sin(a) / a;
+    }} else {{ /* Taylor series: exact at w = 0 */
+        c = 1.0 - s / 2.0 + s * s / 24.0;
+        sc = 1.0 - s / 6.0 + s * s / 120.0;
+    }}
+    dq[0] = c;
+    for (i = 0; i < 3; ++i) dq[1 + i] = sc * h[i];
+    {p}_quat_mul(dq, q, out);
+    n = sqrt(out[0] * out[0] + out[1] * out[1] + out[2] * out[2] + out[3] * out[3]);
+    if (!isfinite(n) || !(n > 0.0)) return {P}_ERR_OVERFLOW;
+    for (i = 0; i < 3; ++i) p[i] += dt * v[i];
+    for (i = 0; i < 4; ++i) q[i] = out[i] / n;
+    return 0;
+}}
+"""

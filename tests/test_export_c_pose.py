@@ -1,0 +1,102 @@
+"""The C pose functions (sdsef.export_c.pose) against the numpy chart around the runtime policy."""
+
+from __future__ import annotations
+
+import ctypes
+import subprocess
+
+import numpy as np
+import pytest
+
+from helpers import CC, NO_CC, rel_err, saved
+from sdsef import posechart, rotations
+from sdsef.export_c import export_c
+from sdsef.export_c.pose import pose_functions, pose_prototypes
+from sdsef.runtime import load
+
+pytestmark = pytest.mark.skipif(CC is None, reason=NO_CC)
+
+GOAL_Q = rotations.quat_normalize(np.array([0.3, -0.5, 0.7, 0.2]))
+DOUBLES = ctypes.POINTER(ctypes.c_double)
+
+
+@pytest.fixture(scope="module")
+def compiled(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("pose_c")
+    path, demos = saved(tmp, 6, seed=4)
+    # A pose model's goal is (p*, g = 0): the goal orientation is the chart's origin.
+    policy = load(path)
+    policy = policy.with_goal(np.concatenate([policy.goal[:3], np.zeros(3)]))
+    export_c(policy, tmp, name="pm")
+    (tmp / "pose.c").write_text(
+        '#include <math.h>\n#include "pm_model.h"\n' + pose_prototypes("pm") + pose_functions("pm", "PM", GOAL_Q)
+    )
+    lib = tmp / "libpm.so"
+    subprocess.run(
+        [CC, "-O2", "-std=c99", "-shared", "-fPIC", "-o", lib, tmp / "pm_model.c", tmp / "pose.c", "-lm"], check=True
+    )
+    c = ctypes.CDLL(str(lib))
+    c.pm_pose_velocity.argtypes = [DOUBLES] * 4
+    c.pm_pose_step.argtypes = [DOUBLES, DOUBLES, ctypes.c_double]
+    return c, policy, demos
+
+
+def _poses(demos, n: int, max_angle_deg: float, seed: int = 0):
+    rng = np.random.default_rng(seed)
+    box = np.concatenate(demos.trajectories)[:, :3]
+    p = rng.uniform(box.min(0), box.max(0), (n, 3))
+    axis = rng.normal(size=(n, 3))
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    half = np.radians(rng.uniform(0, max_angle_deg, n)) / 2
+    q_rel = np.concatenate([np.cos(half)[:, None], np.sin(half)[:, None] * axis], axis=1)
+    q = rotations.absolute(q_rel, GOAL_Q) * rng.choice([-1.0, 1.0], (n, 1))  # either sign
+    return p, q
+
+
+def _c_velocity(c, p, q):
+    v, w = np.zeros(3), np.zeros(3)
+    rc = c.pm_pose_velocity(*(np.ascontiguousarray(a).ctypes.data_as(DOUBLES) for a in (p, q, v, w)))
+    return rc, v, w
+
+
+def _numpy_velocity(policy, p, q):
+    z = posechart.to_chart(p, q, GOAL_Q)
+    return posechart.pose_velocity(z, policy.velocity(z), GOAL_Q)
+
+
+def test_c_pose_velocity_matches_the_numpy_chart_around_the_runtime(compiled):
+    c, policy, demos = compiled
+    p, q = _poses(demos, 200, max_angle_deg=150.0)
+    v_ref, w_ref = _numpy_velocity(policy, p, q)
+    got = [_c_velocity(c, p[i], q[i]) for i in range(len(p))]
+    assert all(rc == 0 for rc, _, _ in got)
+    assert rel_err(np.stack([v for _, v, _ in got]), v_ref).max() < 1e-9
+    assert rel_err(np.stack([w for _, _, w in got]), w_ref).max() < 1e-9
+
+
+def test_c_pose_step_matches_euler_and_the_quaternion_exponential(compiled):
+    c, policy, demos = compiled
+    p, q = _poses(demos, 50, max_angle_deg=120.0, seed=1)
+    dt = 0.01
+    v, w = _numpy_velocity(policy, p, q)
+    p_ref, q_ref = p + dt * v, rotations.exp_step(q, w, dt)
+    for i in range(len(p)):
+        pi, qi = p[i].copy(), q[i].copy()
+        assert c.pm_pose_step(pi.ctypes.data_as(DOUBLES), qi.ctypes.data_as(DOUBLES), dt) == 0
+        assert np.max(np.abs(pi - p_ref[i])) <= 1e-9 * (1 + np.max(np.abs(p_ref[i])))
+        assert np.degrees(rotations.geodesic_angle(qi, q_ref[i])) < 1e-9
+        assert abs(np.linalg.norm(qi) - 1.0) < 1e-15
+
+
+def test_c_pose_velocity_is_zero_at_the_goal_finite_near_pi_and_refuses_nan(compiled):
+    c, policy, demos = compiled
+    goal_p = policy.goal[:3]
+    rc, v, w = _c_velocity(c, goal_p, GOAL_Q)
+    assert rc == 0 and not v.any() and not w.any()
+    # Rotations within 1e-6 of pi from the goal: g is huge, the velocity finite.
+    p, q = _poses(demos, 20, max_angle_deg=180.0 - 1e-4, seed=2)
+    for i in range(len(p)):
+        rc, v, w = _c_velocity(c, p[i], q[i])
+        assert rc in (0, 2) and np.all(np.isfinite(v)) and np.all(np.isfinite(w))
+    rc, v, w = _c_velocity(c, goal_p, np.array([np.nan, 0.0, 0.0, 1.0]))
+    assert rc == 1 and not v.any() and not w.any()
