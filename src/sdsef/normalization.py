@@ -4,7 +4,9 @@ Learning happens in a normalised space where every axis spans [-0.5, 0.5]
 (Rana et al. 2020, Sec. 5): that is what lets one set of hyper-parameters
 (length scale 0.45, learning rate) serve 2-D handwriting and 7-D joint data
 alike. :class:`Normalizer` is that map together with its inverse, so every
-number reported to a user is in data units.
+number reported to a user is in data units. Axes may be grouped to share one
+scale (``Normalizer.fit(points, groups=...)``): the Gibbs components of a pose
+skill are, so that an axis the demos barely rotate about keeps its small span.
 
 A leaf module (numpy only): the data loaders, the model and the training loop
 all use it, and none of them needs the others for it.
@@ -12,18 +14,48 @@ all use it, and none of them needs the others for it.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from sdsef.errors import DataError
 
-__all__ = ["Normalizer"]
+__all__ = ["Normalizer", "check_groups"]
+
+
+def check_groups(groups: Sequence[Sequence[int]] | None, n_dim: int) -> tuple[tuple[int, ...], ...]:
+    """``groups`` as a tuple of int tuples, after checking each is non-empty, in ``range(n_dim)`` and disjoint.
+
+    Raises:
+        DataError: naming the offending group.
+    """
+    if groups is None:
+        return ()
+    out: list[tuple[int, ...]] = []
+    seen: set[int] = set()
+    for group in groups:
+        try:
+            axes = tuple(group)
+        except TypeError:
+            raise DataError(f"axis group {group!r} is not a tuple of axis indices") from None
+        if not axes:
+            raise DataError("an axis group is empty; every group names at least one axis")
+        for k in axes:
+            if isinstance(k, bool) or not isinstance(k, int | np.integer):
+                raise DataError(f"axis group {axes!r}: {k!r} is not an axis index")
+            if not 0 <= k < n_dim:
+                raise DataError(f"axis group {axes!r}: axis {k} out of range for {n_dim} axes")
+            if k in seen:
+                raise DataError(f"axis group {axes!r}: axis {k} appears more than once (groups must be disjoint)")
+            seen.add(int(k))
+        out.append(tuple(int(k) for k in axes))
+    return tuple(out)
 
 
 @dataclass(frozen=True)
 class Normalizer:
-    """Per-axis affine map ``x_n = x * scale + offset`` onto [-0.5, 0.5].
+    """Affine map ``x_n = x * scale + offset`` onto [-0.5, 0.5], per axis or with groups of axes sharing a scale.
 
     Velocities transform with the linear part only: ``v_n = v * scale``.
     """
@@ -32,8 +64,15 @@ class Normalizer:
     offset: np.ndarray
 
     @classmethod
-    def fit(cls, points: np.ndarray) -> Normalizer:
-        """The map that sends the bounding box of ``points`` ``[N, n]`` to [-0.5, 0.5]^n."""
+    def fit(cls, points: np.ndarray, groups: Sequence[Sequence[int]] | None = None) -> Normalizer:
+        """The map that sends the bounding box of ``points`` ``[N, n]`` to [-0.5, 0.5]^n.
+
+        ``groups``: tuples of axis indices (disjoint) whose axes share **one** scale, 1 / the
+        largest span among them, so that an axis the data barely covers is not blown up to a
+        unit span (the three Gibbs components of a pose skill, say). Each grouped axis is still
+        centred: its [lo, hi] lands on the sub-interval of [-0.5, 0.5] of width span / largest
+        span centred at 0. Axes in no group (all of them for ``None``) are scaled one by one.
+        """
         points = np.asarray(points, dtype=np.float64)
         lo, hi = points.min(axis=0), points.max(axis=0)
         with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
@@ -43,6 +82,12 @@ class Normalizer:
             span = np.where(span > 0.0, span, 1.0)
             scale = 1.0 / span
             offset = -lo * scale - 0.5
+            for group in check_groups(groups, points.shape[1]):
+                axes = list(group)
+                widest = np.max(hi[axes] - lo[axes])
+                shared = 1.0 / widest if widest > 0.0 else 1.0
+                scale[axes] = shared
+                offset[axes] = -(0.5 * lo[axes] + 0.5 * hi[axes]) * shared
         # A range too wide (hi - lo overflows) or too narrow (1 / span
         # overflows) for float64 would give a scale of 0 or inf: refuse it.
         bad = np.flatnonzero(~(np.isfinite(scale) & (scale > 0.0) & np.isfinite(offset)))

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -28,6 +28,7 @@ __all__ = [
     "MAX_SAMPLES",
     "Columns",
     "RawDemo",
+    "ReadHook",
     "assemble",
     "check_dt",
     "check_max_samples",
@@ -55,6 +56,20 @@ class RawDemo:
     label: str  # message prefix naming file and demo index, e.g. "a.csv: demo 3"
     positions: np.ndarray
     time: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class ReadHook:
+    """What a loader of data that is not only positions adds to :func:`assemble` (the pose loader, :mod:`sdsef.data.pose`).
+
+    ``prepare`` is called on each demonstration after its columns are picked and the shared
+    checks passed, before any resampling: it may refuse it (a :class:`DataError` naming
+    ``demo.label`` and a sample as read) or rewrite ``demo.positions`` in place (same shape).
+    ``goal_columns``: only the first that many columns must share one goal (``None``: all).
+    """
+
+    prepare: Callable[[RawDemo], None] | None = None
+    goal_columns: int | None = None
 
 
 # --------------------------------------------------------------------------- files
@@ -243,12 +258,14 @@ def assemble(
     columns: Columns,
     file_dt: float | None = None,
     max_samples: int = MAX_SAMPLES,
+    hook: ReadHook | None = None,
 ) -> Demonstrations:
     """Columns, checks, time step -> Demonstrations. ``dt`` wins over ``file_dt``.
 
     ``demos`` may be an iterator: each demonstration is checked as it comes, so
-    a bad one stops the reading of those after it.
+    a bad one stops the reading of those after it. ``hook``: see :class:`ReadHook`.
     """
+    hook = hook or ReadHook()
     if isinstance(demos, list) and not demos:
         raise DataError(f"{name} holds no demonstrations")
     step = check_dt(dt, name) if dt is not None else file_dt
@@ -258,12 +275,15 @@ def assemble(
         if d.positions.ndim == 2 and columns is not None:
             d.positions = d.positions[:, _column_indices(columns, d.positions.shape[1], d.label)]
         _check_positions(d, n_dim, max_samples)
+        if hook.prepare is not None:
+            hook.prepare(d)
         n_dim = d.positions.shape[1] if n_dim is None else n_dim
         checked.append(d)
     if not checked:
         raise DataError(f"{name} holds no demonstrations")
     trajectories, step = _uniform_step(checked, name, step, max_samples)
-    check_common_goal(trajectories, [d.label for d in checked])
+    goal_part = trajectories if hook.goal_columns is None else [t[:, : hook.goal_columns] for t in trajectories]
+    check_common_goal(goal_part, [d.label for d in checked])
     return Demonstrations(tuple(trajectories), dt=step, name=name)
 
 

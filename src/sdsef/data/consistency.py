@@ -51,7 +51,7 @@ def disagreement(demos: Demonstrations, radius: float = 0.03) -> Disagreement:
 
     if not radius > 0:
         raise ConfigError(f"radius must be > 0, got {radius}")
-    normalizer = Normalizer.fit(np.concatenate(demos.trajectories))
+    normalizer = Normalizer.fit(np.concatenate(demos.trajectories), demos.axis_groups or None)
     x = normalizer.normalize(np.concatenate(demos.trajectories))
     v = normalizer.normalize_velocity(np.concatenate(demos.velocities))
     owner = np.concatenate([np.full(n, i) for i, n in enumerate(demos.lengths)])

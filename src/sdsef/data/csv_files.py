@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sdsef.data.assemble import MAX_SAMPLES, Columns, RawDemo, assemble, check_max_samples, existing_file
+from sdsef.data.assemble import MAX_SAMPLES, Columns, RawDemo, ReadHook, assemble, check_max_samples, existing_file
 from sdsef.data.demos import Demonstrations
 from sdsef.data.safe_npy import one_line
 from sdsef.errors import DataError
@@ -197,6 +197,7 @@ def load_csv(
     columns: Columns = None,
     *,
     max_samples: int = MAX_SAMPLES,
+    hook: ReadHook | None = None,
 ) -> Demonstrations:
     """Demonstrations from one CSV file, or from a folder of CSV files (see module doc)."""
     max_samples = check_max_samples(max_samples)
@@ -210,4 +211,4 @@ def load_csv(
                 yield RawDemo(f"{prefix}{file.name}: demo {index}", pos, t)
                 index += 1
 
-    return assemble(path.name, demos(), dt, columns, max_samples=max_samples)
+    return assemble(path.name, demos(), dt, columns, max_samples=max_samples, hook=hook)

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sdsef.errors import DataError
-from sdsef.normalization import Normalizer
+from sdsef.normalization import Normalizer, check_groups
 
 __all__ = ["GOAL_SPREAD_LIMIT", "Demonstrations", "Normalizer", "blend_onto_goal", "check_common_goal"]
 
@@ -42,12 +42,16 @@ class Demonstrations:
         dt: the time step between samples, in seconds.
         name: a label for reports (``"lasa:Angle"``, a file name, ...).
         units: the positions' unit, for reports (``"LASA units"``, ``"cm"``).
+        axis_groups: groups of axis indices (disjoint) whose axes share one normalisation
+            scale (:meth:`Normalizer.fit`'s ``groups``), e.g. ``((3, 4, 5),)`` for the Gibbs
+            components of a pose skill's chart; ``()``: every axis scaled on its own.
     """
 
     trajectories: tuple[np.ndarray, ...]
     dt: float
     name: str = ""
     units: str = "data units"
+    axis_groups: tuple[tuple[int, ...], ...] = ()
 
     def __post_init__(self) -> None:
         trajs = tuple(np.asarray(t, dtype=np.float64) for t in self.trajectories)
@@ -75,6 +79,11 @@ class Demonstrations:
                 raise DataError(f"{where}demo {i}: non-finite value (NaN or inf) at sample {row}")
             if np.all(t == t[0]):
                 raise DataError(f"{where}demo {i} does not move (all {t.shape[0]} samples equal)")
+        try:
+            groups = check_groups(self.axis_groups, trajs[0].shape[1])
+        except DataError as exc:
+            raise DataError(f"{where}{exc}") from None
+        object.__setattr__(self, "axis_groups", groups)
 
     @property
     def n_demos(self) -> int:

@@ -106,7 +106,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from sdsef.data.assemble import MAX_SAMPLES, Columns, check_max_samples, select_columns
+from sdsef.data.assemble import MAX_SAMPLES, Columns, ReadHook, check_max_samples, select_columns
 from sdsef.data.csv_files import MAX_CSV_BYTES, load_csv
 from sdsef.data.demos import Demonstrations
 from sdsef.data.lasa import load_lasa
@@ -134,6 +134,7 @@ def load_demos(
     columns: Columns = None,
     *,
     max_samples: int = MAX_SAMPLES,
+    hook: ReadHook | None = None,
 ) -> Demonstrations:
     """Load demonstrations from ``spec``.
 
@@ -142,7 +143,8 @@ def load_demos(
     files (formats in this module's docstring). ``dt`` is the time step for
     files without time stamps; ``columns`` selects position coordinates;
     ``max_samples`` is the most samples a demonstration may have, as read or
-    after resampling. Files are read as data only, never unpickled.
+    after resampling; ``hook`` (:class:`~sdsef.data.assemble.ReadHook`) is what a loader of
+    poses adds (:func:`sdsef.data.pose.load_pose_demos`). Files are read as data only, never unpickled.
     """
     max_samples = check_max_samples(max_samples)
     text = os.fspath(spec)
@@ -151,16 +153,18 @@ def load_demos(
     if text.startswith("lasa:"):
         if dt is not None:
             raise DataError(f"{text}: dt does not apply to LASA data, which has its own time step")
+        if hook is not None:
+            raise DataError(f"{text}: LASA shapes are 2-D positions only")
         demos = load_lasa(text[len("lasa:") :])
         return demos if columns is None else select_columns(demos, columns)
 
     path = Path(text)
     if path.is_dir():
-        return load_csv(path, dt=dt, columns=columns, max_samples=max_samples)
+        return load_csv(path, dt=dt, columns=columns, max_samples=max_samples, hook=hook)
     loader = _LOADERS.get(path.suffix.lower())
     if loader is None:
         expected = "expected lasa:NAME, a .npy, .npz or .csv file, or a folder of .csv files"
         if not path.exists():
             raise DataError(f"{text}: not found ({expected})")
         raise DataError(f"cannot read {path.name}: {expected}")
-    return loader(path, dt=dt, columns=columns, max_samples=max_samples)
+    return loader(path, dt=dt, columns=columns, max_samples=max_samples, hook=hook)

@@ -12,7 +12,16 @@ import re
 
 import numpy as np
 
-from sdsef.data.assemble import MAX_SAMPLES, Columns, RawDemo, assemble, check_dt, check_max_samples, existing_file
+from sdsef.data.assemble import (
+    MAX_SAMPLES,
+    Columns,
+    RawDemo,
+    ReadHook,
+    assemble,
+    check_dt,
+    check_max_samples,
+    existing_file,
+)
 from sdsef.data.demos import Demonstrations
 from sdsef.data.safe_npy import NpzArchive, read_npy
 from sdsef.errors import DataError
@@ -33,6 +42,7 @@ def load_npy(
     columns: Columns = None,
     *,
     max_samples: int = MAX_SAMPLES,
+    hook: ReadHook | None = None,
 ) -> Demonstrations:
     """Demonstrations from a ``.npy`` array ``[demos, T, n]``; ``dt`` is required."""
     max_samples = check_max_samples(max_samples)
@@ -47,7 +57,7 @@ def load_npy(
             f"{path.name}: expected an array [demos, T, n], got shape {arr.shape} (save one demonstration as [1, T, n])"
         )
     demos = [RawDemo(f"{path.name}: demo {i}", _as_float(d)) for i, d in enumerate(arr)]
-    return assemble(path.name, demos, dt, columns, max_samples=max_samples)
+    return assemble(path.name, demos, dt, columns, max_samples=max_samples, hook=hook)
 
 
 def _first(keys: dict[int, str]) -> str:
@@ -131,6 +141,7 @@ def load_npz(
     columns: Columns = None,
     *,
     max_samples: int = MAX_SAMPLES,
+    hook: ReadHook | None = None,
 ) -> Demonstrations:
     """Demonstrations from a ``.npz``: ``positions`` [demos, T, n] and optional
     ``time``, or ``positions_0, positions_1, ...`` and optional ``time_0, ...``;
@@ -156,4 +167,4 @@ def load_npz(
             if raw_dt.size != 1:
                 raise DataError(f"{path.name}: 'dt' must be one number, got shape {raw_dt.shape}")
             file_dt = check_dt(raw_dt, f"{path.name}: 'dt'")
-    return assemble(path.name, demos, dt, columns, file_dt=file_dt, max_samples=max_samples)
+    return assemble(path.name, demos, dt, columns, file_dt=file_dt, max_samples=max_samples, hook=hook)

@@ -71,7 +71,7 @@ def training_data(demos: Demonstrations, normalizer: Normalizer) -> TrainingData
 
 def initial_policy(demos: Demonstrations, config: FitConfig) -> Policy:
     """The untrained policy fitting will start from (ψ = identity)."""
-    normalizer = Normalizer.fit(np.concatenate(demos.trajectories))
+    normalizer = Normalizer.fit(np.concatenate(demos.trajectories), demos.axis_groups or None)
     return Policy.init(jax.random.PRNGKey(config.seed), config.model, normalizer, demos.goal)
 
 
