@@ -30,8 +30,10 @@ _EXPORTS = {
     "Evaluation": "sdsef.evaluation",
     "evaluate": "sdsef.evaluation",
     "check_convergence": "sdsef.stability",
+    "PosePolicy": "sdsef.pose",
     "save": "sdsef.io",
     "load": "sdsef.io",
+    "load_pose": "sdsef.io",
 }
 
 __all__ = sorted(_EXPORTS)

@@ -3,6 +3,12 @@
 The file (see :mod:`sdsef.modelfile`) names every array of the policy and
 records its structure, the fitting configuration and where the training data
 came from, so that ``sdsef evaluate MODEL`` can find it again.
+
+A :class:`~sdsef.pose.PosePolicy` is saved as its 6-D chart policy plus a
+``pose`` record in the header (:func:`pose_header`, checked by
+:func:`sdsef.modelspec.pose_record`); :func:`load` returns a PosePolicy for
+such a file and a Policy for any other (:func:`load_pose` insists on a pose
+file). A plain policy's file is byte for byte what it was before pose skills.
 """
 
 from __future__ import annotations
@@ -22,9 +28,10 @@ from sdsef.model.policy import Policy
 from sdsef.model.speed import SpeedScaling
 from sdsef.modelfile import read_model_file, write_model_file
 from sdsef.modelspec import ModelSpec, model_spec
+from sdsef.pose import PosePolicy
 from sdsef.region import DataRegion
 
-__all__ = ["load", "policy_arrays", "read_info", "save"]
+__all__ = ["load", "load_pose", "policy_arrays", "pose_header", "read_info", "save"]
 
 
 def policy_arrays(policy: Policy) -> tuple[dict, dict[str, np.ndarray]]:
@@ -78,8 +85,28 @@ def _check_storable(policy: Policy) -> None:
         )
 
 
+def pose_header(pose: PosePolicy) -> dict:
+    """The ``pose`` record of a pose policy's file: chart, goal quaternion (w, x, y, z) and the data's order.
+
+    The goal quaternion is written as the policy holds it (float64, of unit norm within the
+    file's 1e-9: :class:`~sdsef.pose.PosePolicy` checks it). A chart policy that is not 6-D or
+    whose goal has an orientation part g ≠ 0 is refused with a ConfigError
+    (:meth:`~sdsef.pose.PosePolicy.from_policy` makes it so).
+    """
+    if pose.max_linear_speed is not None or pose.max_angular_speed is not None:
+        raise ConfigError(
+            "a model file stores the learned field, not this pose policy's speed limits (with_max_speed): "
+            "save the policy before that call and apply it again after loading (sdsef.load or sdsef.runtime.load_pose)"
+        )
+    if pose.policy.n_dim != 6 or np.any(np.asarray(pose.policy.goal[3:], np.float64) != 0.0):
+        raise ConfigError(
+            "a pose policy's chart policy must be 6-D with goal (p*, 0); build it with PosePolicy.from_policy"
+        )
+    return {"chart": "gibbs", "goal_quaternion": list(pose.goal_quaternion), "quaternion_order": pose.quaternion_order}
+
+
 def save(
-    policy: Policy,
+    policy: Policy | PosePolicy,
     path: str | os.PathLike,
     *,
     config=None,
@@ -89,6 +116,9 @@ def save(
 ) -> None:
     """Write ``policy`` to ``path`` atomically; one with a speed factor or limit is refused (:func:`policy_arrays`).
 
+    A :class:`~sdsef.pose.PosePolicy` is written as its chart policy with a ``pose`` record
+    (:func:`pose_header`); ``demos`` are then its chart demonstrations (6-D).
+
     Args:
         config: the :class:`~sdsef.training.FitConfig` it was fitted with (recorded).
         source: where the data came from, e.g. ``{"spec": "lasa:Angle", "dt": None}``.
@@ -97,7 +127,8 @@ def save(
             box, time step and longest length are recorded as ``data``, so that
             ``sdsef check`` needs nothing but the file.
     """
-    structure, arrays = policy_arrays(policy)
+    pose = pose_header(policy) if isinstance(policy, PosePolicy) else None
+    structure, arrays = policy_arrays(policy.policy if isinstance(policy, PosePolicy) else policy)
     header = {
         "data": DataRegion.from_demos(demos).to_json() if demos is not None else None,
         "format": "sdsef-model",
@@ -107,6 +138,8 @@ def save(
         "source": source,
         "extra": extra or {},
     }
+    if pose is not None:  # only then: a plain policy's header is what it always was
+        header["pose"] = pose
     write_model_file(path, header, arrays)
 
 
@@ -156,11 +189,30 @@ def read_info(path: str | os.PathLike) -> dict:
     return header
 
 
-def load(path: str | os.PathLike) -> Policy:
+def load(path: str | os.PathLike) -> Policy | PosePolicy:
     """Restore a policy saved with :func:`save`; its outputs are identical.
 
-    Every file is checked by :func:`sdsef.modelspec.model_spec` first (the same
-    checks as :func:`sdsef.runtime.load`); a bad one raises ModelFileError.
+    A pose model (a file with a ``pose`` record) comes back as a
+    :class:`~sdsef.pose.PosePolicy`, any other file as a :class:`Policy` (code that
+    needs one kind says so with :func:`load_pose`, or ``isinstance``). Every file is
+    checked by :func:`sdsef.modelspec.model_spec` first (the same checks as
+    :func:`sdsef.runtime.load`); a bad one raises ModelFileError.
     """
     header, arrays = read_model_file(path)
-    return _policy_from_spec(model_spec(header, arrays, str(path)), path)
+    spec = model_spec(header, arrays, str(path))
+    policy = _policy_from_spec(spec, path)
+    if spec.pose is None:
+        return policy
+    return PosePolicy(
+        policy=policy,
+        goal_quaternion=tuple(spec.pose["goal_quaternion"]),
+        quaternion_order=spec.pose["quaternion_order"],
+    )
+
+
+def load_pose(path: str | os.PathLike) -> PosePolicy:
+    """:func:`load` for a pose model; a file without a ``pose`` record is refused (ModelFileError)."""
+    policy = load(path)
+    if not isinstance(policy, PosePolicy):
+        raise ModelFileError(f"{path}: not a pose model (no 'pose' record); load it with sdsef.load")
+    return policy

@@ -10,6 +10,16 @@ normalisation's scale positive. :func:`sdsef.io.load` (JAX), the numpy runtime,
 of them refuses is refused by all, with the same one-line
 :class:`~sdsef.errors.ModelFileError`.
 
+A **pose model** (position and orientation, docs/pose.md) is a 6-D model whose
+header also holds a ``pose`` record (:func:`pose_record`)::
+
+    "pose": {"chart": "gibbs", "goal_quaternion": [w, x, y, z], "quaternion_order": "wxyz"}
+
+the field living on z = (p, g), g the Gibbs vector of q*⁻¹ ⊗ q with q* the goal
+quaternion (always stored w, x, y, z: ``quaternion_order`` records the order of
+the data it was fitted on, for reference). A file without the record is a plain
+policy, as every file written before pose skills existed.
+
 Caps (a file that declares more is refused before anything is allocated for it):
 dimension ``n ≤ MAX_DIM``, layers ``K ≤ MAX_LAYERS``, features per layer
 ``m ≤ MAX_FEATURES``, ``MAX_PARAMETERS`` numbers in all, each within
@@ -27,20 +37,26 @@ import numpy as np
 
 from sdsef.errors import ModelFileError
 from sdsef.model.potentials import POTENTIALS, get_potential
+from sdsef.rotations import QUAT_ORDERS
 
 __all__ = [
+    "GOAL_ORIENTATION_TOLERANCE",
     "MAX_DIM",
     "MAX_FEATURES",
     "MAX_LAYERS",
     "MAX_MAGNITUDE",
     "MAX_PARAMETERS",
     "MAX_RECORDED_SAMPLES",
+    "POSE_CHARTS",
+    "POSE_KEYS",
     "POTENTIALS",
+    "UNIT_QUATERNION_TOLERANCE",
     "LayerSpec",
     "ModelSpec",
     "SpeedSpec",
     "data_record",
     "model_spec",
+    "pose_record",
     "source_record",
 ]
 
@@ -53,6 +69,14 @@ MAX_PARAMETERS = 10**8
 MAX_MAGNITUDE = 1e12
 #: Longest demonstration a model's ``data`` record may declare (the certificate's horizon scales with it).
 MAX_RECORDED_SAMPLES = 10**6
+#: The charts a pose model's field may live in (its ``pose.chart``).
+POSE_CHARTS = ("gibbs",)
+#: The keys of a ``pose`` record, all required; any other is refused.
+POSE_KEYS = ("chart", "goal_quaternion", "quaternion_order")
+#: How far from 1 the norm of a stored goal quaternion may be (sdsef writes it normalised in float64).
+UNIT_QUATERNION_TOLERANCE = 1e-9
+#: The largest ‖g‖ of a chart policy's goal that a pose policy moves onto g = 0 (larger ones are refused).
+GOAL_ORIENTATION_TOLERANCE = 1e-6
 
 
 @dataclass(frozen=True)
@@ -91,6 +115,7 @@ class ModelSpec:
     scale: np.ndarray
     data: dict | None = None  # the training data's box, step and longest demo (:func:`data_record`)
     source: dict | None = None  # where the training data came from (:func:`source_record`)
+    pose: dict | None = None  # a pose model's chart and goal orientation (:func:`pose_record`); None: a plain policy
 
     @property
     def n_parameters(self) -> int:
@@ -237,18 +262,20 @@ def model_spec(header: dict, arrays: dict, where: str = "model") -> ModelSpec:
     scale = _array(arrays, "scale", (n,), where)
     if not np.all(scale > 0):
         raise ModelFileError(f"{where}: array 'scale' must be > 0 in every entry")
+    goal = _array(arrays, "goal", (n,), where)
     return ModelSpec(
         n_dim=n,
         potential=potential,
         epsilon=epsilon,
         layers=tuple(layers),
         speed=speed,
-        goal=_array(arrays, "goal", (n,), where),
+        goal=goal,
         goal_normalized=_array(arrays, "goal_normalized", (n,), where),
         scale=scale,
         # The other records are checked here too, so that every reader refuses the same files.
         data=data_record(header, n, where),
         source=source_record(header, where),
+        pose=pose_record(header, n, goal, where),
     )
 
 
@@ -301,3 +328,49 @@ def source_record(header: dict, where: str) -> dict | None:
     if columns is not None and (not isinstance(columns, str) or len(columns) > 256):
         raise ModelFileError(f"{where}: 'source.columns' must be a string like 0:3, got {_show(columns)}")
     return {"spec": spec, "dt": dt, "columns": columns}
+
+
+def pose_record(header: dict, n_dim: int, goal: np.ndarray, where: str) -> dict | None:
+    """The header's ``pose`` record, checked; None if absent (a plain policy).
+
+    Every key of :data:`POSE_KEYS` is required and no other is allowed; ``chart`` is one of
+    :data:`POSE_CHARTS`, ``goal_quaternion`` a list of four numbers (w, x, y, z) whose norm is
+    within :data:`UNIT_QUATERNION_TOLERANCE` of 1, ``quaternion_order`` ``"wxyz"`` or ``"xyzw"``.
+    The model must be 6-D (z = (p, g)) and its goal's orientation part exactly zero: g = 0 *is*
+    the goal orientation, so a goal elsewhere would make the attractor a different rotation
+    than the one recorded. Every reader uses the quaternion as stored (sdsef writes it
+    normalised in float64, within ~1e-16 of unit norm; a norm 1e-9 off would scale ω by 2e-9),
+    so that a save/load round trip gives the file back byte for byte.
+    """
+    pose = header.get("pose")
+    if pose is None:
+        return None
+    pose = _dict(pose, "'pose'", where)
+    unknown = sorted(set(pose) - set(POSE_KEYS), key=str)
+    if unknown:
+        raise ModelFileError(
+            f"{where}: 'pose' holds unknown key {_show(unknown[0])}; a pose record has {', '.join(POSE_KEYS)}"
+        )
+    chart = _field(pose, "chart", "'pose'", where)
+    if not isinstance(chart, str) or chart not in POSE_CHARTS:
+        raise ModelFileError(f"{where}: unknown pose chart {_show(chart)}; this sdsef knows {', '.join(POSE_CHARTS)}")
+    if n_dim != 6:
+        raise ModelFileError(f"{where}: a pose model has n_dim 6 (position and Gibbs vector), got {n_dim}")
+    q = _vector(_field(pose, "goal_quaternion", "'pose'", where), "pose.goal_quaternion", 4, where)
+    norm = math.sqrt(math.fsum(v * v for v in q))
+    if not abs(norm - 1.0) <= UNIT_QUATERNION_TOLERANCE:
+        raise ModelFileError(
+            f"{where}: pose.goal_quaternion must be a unit quaternion (norm within "
+            f"{UNIT_QUATERNION_TOLERANCE:g} of 1), got norm {norm:.12g}"
+        )
+    order = _field(pose, "quaternion_order", "'pose'", where)
+    if not isinstance(order, str) or order not in QUAT_ORDERS:
+        raise ModelFileError(
+            f"{where}: pose.quaternion_order must be one of {', '.join(QUAT_ORDERS)}, got {_show(order)}"
+        )
+    if np.any(goal[3:6] != 0.0):
+        raise ModelFileError(
+            f"{where}: a pose model's goal must have orientation part g = 0 (the goal orientation is "
+            f"pose.goal_quaternion), got {goal[3:6].tolist()}"
+        )
+    return {"chart": chart, "goal_quaternion": q, "quaternion_order": order}

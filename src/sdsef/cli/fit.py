@@ -25,6 +25,12 @@ def add_parser(sub) -> None:
     p.add_argument("data", metavar="DATA", help="lasa:NAME or a data file / folder")
     p.add_argument("--out", required=True, metavar="MODEL", help="model file to write (.sdsef)")
     add_data_options(p)
+    p.add_argument(
+        "--quat",
+        choices=("wxyz", "xyzw"),
+        help="fit a pose skill: DATA's 7 columns (after --columns) are x, y, z and a unit quaternion in "
+        "this order (never guessed; docs/pose.md)",
+    )
     g = p.add_argument_group("training (defaults are the library's)")
     g.add_argument(
         "--steps", type=int, default=fit_default("steps"), help="optimiser steps (default: by the data's size)"
@@ -82,18 +88,25 @@ def _fit_config(args: argparse.Namespace):
     )
 
 
-def fit_and_save(demos, config, out: str, source: dict, checkpoint: str | None = None) -> TrainingResult:
-    """Fit ``demos``, save the policy to ``out`` (and the best so far to ``checkpoint`` as it goes)."""
+def fit_and_save(demos, config, out: str, source: dict, checkpoint: str | None = None, wrap=None) -> TrainingResult:
+    """Fit ``demos``, save the policy to ``out`` (and the best so far to ``checkpoint`` as it goes).
+
+    ``wrap`` turns the fitted policy into what is saved (a pose skill's chart policy into its
+    :class:`~sdsef.pose.PosePolicy`); None saves it as it is.
+    """
     from sdsef.io import save
     from sdsef.training import train
 
+    def saved(policy):
+        return policy if wrap is None else wrap(policy)
+
     def write_checkpoint(policy):
-        save(policy, checkpoint, config=config, source=source, demos=demos, extra={"checkpoint": True})
+        save(saved(policy), checkpoint, config=config, source=source, demos=demos, extra={"checkpoint": True})
         wrote(checkpoint, " (the best parameters so far)")
 
     result = train(demos, config, checkpoint=write_checkpoint if checkpoint else None)
     save(
-        result.policy,
+        saved(result.policy),
         out,
         config=config,
         source=source,
@@ -104,15 +117,29 @@ def fit_and_save(demos, config, out: str, source: dict, checkpoint: str | None =
     return result
 
 
+def _load(args: argparse.Namespace) -> tuple:
+    """``(demos to fit, wrap)``: the data as it is, or a pose skill's chart demos and the wrapping into a PosePolicy."""
+    if args.quat is None:
+        return load_data(args.data, args.dt, args.columns, args.max_samples), None
+    from sdsef.data.files import MAX_SAMPLES
+    from sdsef.data.pose import chart_demos, load_pose_demos
+    from sdsef.pose import PosePolicy
+
+    max_samples = MAX_SAMPLES if args.max_samples is None else args.max_samples
+    poses = load_pose_demos(args.data, args.quat, columns=args.columns, dt=args.dt, max_samples=max_samples)
+    goal = poses.goal_quaternion
+    return chart_demos(poses), lambda policy: PosePolicy.from_policy(policy, goal, args.quat)
+
+
 def run(args: argparse.Namespace) -> int:
     inputs = data_inputs(args.data)
     check_output(args.out, inputs, what="--out")
     if args.checkpoint:
         check_output(args.checkpoint, [*inputs, args.out], what="--checkpoint")
     config = _fit_config(args)
-    demos = load_data(args.data, args.dt, args.columns, args.max_samples)
+    demos, wrap = _load(args)
     source = {"spec": spec_for_record(args.data), "dt": args.dt, "columns": args.columns}
-    result = fit_and_save(demos, config, args.out, source, checkpoint=args.checkpoint)
+    result = fit_and_save(demos, config, args.out, source, checkpoint=args.checkpoint, wrap=wrap)
     print(
         f"fitted {demos.name}: {demos.n_demos} demos, n={demos.n_dim}, "
         f"{result.n_steps} steps in {result.seconds:.1f} s ({result.stop_reason}), "

@@ -18,7 +18,8 @@ whole-array chunks (:mod:`~sdsef.runtime.layers`, :mod:`~sdsef.runtime.sweeps`,
 :mod:`~sdsef.runtime.field`). Importing this package imports numpy and, of
 sdsef, :mod:`~sdsef.modelfile`, :mod:`~sdsef.modelspec`,
 :mod:`~sdsef.model.potentials`, :mod:`~sdsef.chebyshev`,
-:mod:`~sdsef.integrators` and :mod:`~sdsef.errors`: nothing of JAX.
+:mod:`~sdsef.integrators`, :mod:`~sdsef.rotations`, :mod:`~sdsef.posechart`
+and :mod:`~sdsef.errors`: nothing of JAX.
 
 Where a layer's conditioner u ↦ (s(u), t(u)) has one or two inputs (every
 layer of a 2-D model, every layer of a 3-D one) and for the speed of a 2-D
@@ -36,6 +37,17 @@ At a goal position exactly, the velocity is exactly zero (and V = Φ(0))
 whatever the potential: positions are normalised *relative to the current
 goal*, x_n = (x − g)·scale + x*_n, so x = g maps onto x*_n bit for bit.
 
+Pose skills (position and orientation, docs/pose.md) load with :func:`load_pose`
+as a :class:`RuntimePosePolicy` (:mod:`~sdsef.runtime.pose`):
+
+    >>> pose = sdsef.runtime.load_pose("pour.sdsef")
+    >>> v, omega = pose.pose_velocity(p, q)          # q = (w, x, y, z); ω world frame, rad/s
+    >>> ps, qs = pose.rollout(p, q, dt=0.01, until_goal=1e-3, until_angle=1e-3)
+
+:func:`load` loads plain policies and refuses a pose model's file (naming
+:func:`load_pose`), so that code written for position fields never runs a pose
+model's chart field as one.
+
 A :class:`RuntimePolicy` is immutable: :meth:`~RuntimePolicy.with_goal`,
 :meth:`~RuntimePolicy.with_speed` and :meth:`~RuntimePolicy.with_max_speed`
 return new objects, and the evaluation keeps no state between calls, so one
@@ -48,13 +60,16 @@ from sdsef.model.potentials import POTENTIALS
 from sdsef.runtime.compiled import CompiledModel
 from sdsef.runtime.layers import TABLE_BOX, TABLE_MARGIN, CompiledLayer, CompiledSpeed
 from sdsef.runtime.numerics import SINCOS_LIMIT, pi_split
-from sdsef.runtime.policy import RuntimePolicy, load
+from sdsef.runtime.policy import RuntimePolicy
+from sdsef.runtime.pose import RuntimePosePolicy, load, load_pose
+from sdsef.runtime.posemath import QUATERNION_NORM_TOLERANCE
 from sdsef.runtime.stepping import MAX_HALVINGS
 
 __all__ = [
     "MAX_HALVINGS",
     "METHODS",
     "POTENTIALS",
+    "QUATERNION_NORM_TOLERANCE",
     "SINCOS_LIMIT",
     "TABLE_BOX",
     "TABLE_MARGIN",
@@ -62,6 +77,8 @@ __all__ = [
     "CompiledModel",
     "CompiledSpeed",
     "RuntimePolicy",
+    "RuntimePosePolicy",
     "load",
+    "load_pose",
     "pi_split",
 ]

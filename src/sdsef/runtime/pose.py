@@ -1,0 +1,377 @@
+"""Pose skills in numpy: :class:`RuntimePosePolicy`, a saved pose model evaluated and integrated in float64.
+
+A pose model file (:func:`sdsef.modelspec.pose_record`) holds a 6-D policy on the chart
+z = (p, g), g = gibbs(q*⁻¹ ⊗ q), and the goal quaternion q* (docs/pose.md). At a pose
+(p, q) — position ``[3]``, unit quaternion ``[4]`` stored w, x, y, z — the policy answers
+
+    z = to_chart(p, q, q*),   ż = f(z),   v = ṗ,   ω = R(q*) · 2 (ġ + g × ġ) / (1 + ‖g‖²),
+
+v in data units / s, ω in rad/s in the world frame (q̇ = ½ ω ⊗ q), exactly as
+:class:`sdsef.pose.PosePolicy` does in JAX (:mod:`sdsef.posechart`). One pose is computed
+on Python floats (:mod:`~sdsef.runtime.posemath`: the rotation algebra costs a few µs, the
+chart field's single-state path dominates), a batch ``[B, 3]`` / ``[B, 4]`` with whole-array
+numpy (:mod:`sdsef.rotations`). At the goal pose the velocity is exactly zero; q and −q give
+the same (v, ω); a quaternion whose norm is not within 1e-3 of 1 (or any non-finite number)
+is refused with a ValueError, as a NaN state is.
+
+Near θ = π the chart point is far out (‖g‖ = tan(θ/2)), where a learned field grows: (v, ω)
+stay finite but can be large. :meth:`RuntimePosePolicy.with_max_speed` bounds ‖v‖ and ‖ω‖ by
+one positive factor (the field stays globally stable), and ``monotone=True`` steps are halved
+until they decrease V.
+
+:func:`load_pose` loads a pose model; :func:`load` (``sdsef.runtime.load``) loads a plain one
+and refuses a pose file, so that code written for plain policies (the C export among it)
+never takes a pose model's chart field for a position field unawares.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from sdsef import posechart, rotations
+from sdsef.errors import ConfigError, ModelFileError, positive_finite
+from sdsef.modelspec import GOAL_ORIENTATION_TOLERANCE, pose_record
+from sdsef.runtime.checks import as_point
+from sdsef.runtime.policy import RuntimePolicy
+from sdsef.runtime.posemath import (
+    Limits,
+    Quat,
+    as_poses,
+    chart_one,
+    clamp_batch,
+    clamp_one,
+    exp_step_one,
+    omega_one,
+    unit_quaternion,
+)
+from sdsef.runtime.stepping import MAX_HALVINGS
+
+__all__ = ["RuntimePosePolicy", "load", "load_pose"]
+
+
+class RuntimePosePolicy:
+    """A saved pose skill evaluated with numpy in float64.
+
+    Build it with :func:`load_pose`, or ``RuntimePosePolicy(policy, goal_quaternion)`` from a
+    6-D :class:`~sdsef.runtime.RuntimePolicy` on the chart. Its vocabulary is that of the JAX
+    :class:`~sdsef.pose.PosePolicy`: :meth:`pose_velocity`, :meth:`potential`, :meth:`step`,
+    :meth:`rollout`, :meth:`with_goal`, :meth:`with_speed`, :meth:`with_max_speed`,
+    ``goal_position``, ``goal_quaternion``, ``policy`` (the wrapped chart policy) and
+    ``quaternion_order``. Immutable, and thread-safe like the RuntimePolicy it wraps.
+    """
+
+    __slots__ = ("_goal_q", "_goal_q_array", "_limits", "_order", "_policy")
+    _policy: RuntimePolicy
+    _goal_q: Quat
+    _goal_q_array: np.ndarray
+    _order: str
+    _limits: Limits
+
+    def __init__(self, policy: RuntimePolicy, goal_quaternion, quaternion_order: str = "wxyz"):
+        """The pose policy of a 6-D chart ``policy`` and goal orientation ``goal_quaternion`` (w, x, y, z).
+
+        The quaternion's norm must be within 1e-3 of 1 (it is normalised). The chart policy's
+        goal must have orientation part g = 0; one within ``GOAL_ORIENTATION_TOLERANCE``
+        (1e-6) of it is moved there exactly (a rigid ``with_goal``), a larger one is refused:
+        the rules of :meth:`sdsef.pose.PosePolicy.from_policy`.
+        """
+        if not isinstance(policy, RuntimePolicy) or policy.n_dim != 6:
+            raise ConfigError("a pose policy needs a 6-D chart RuntimePolicy (position and Gibbs vector)")
+        if quaternion_order not in rotations.QUAT_ORDERS:
+            raise ConfigError(
+                f"quaternion_order must be one of {', '.join(rotations.QUAT_ORDERS)}, got {quaternion_order!r}"
+            )
+        goal = policy.goal
+        offset = float(np.linalg.norm(goal[3:]))
+        if not offset <= GOAL_ORIENTATION_TOLERANCE:
+            raise ConfigError(
+                "the chart policy's goal must have orientation part g = 0 (the goal orientation), "
+                f"got g = {goal[3:].tolist()}"
+            )
+        if offset > 0.0:
+            policy = policy.with_goal(np.concatenate([goal[:3], np.zeros(3)]))
+        self._init(policy, unit_quaternion(goal_quaternion, "goal_quaternion"), quaternion_order, (None, None))
+
+    def _init(self, policy: RuntimePolicy, goal_q: Quat, order: str, limits: Limits) -> None:
+        # The one place the attributes are set (__setattr__ refuses everyone else).
+        array = np.array(goal_q)
+        array.flags.writeable = False
+        attributes = {"_policy": policy, "_goal_q": goal_q, "_goal_q_array": array, "_order": order, "_limits": limits}
+        for name, value in attributes.items():
+            object.__setattr__(self, name, value)
+
+    def _with(
+        self, policy: RuntimePolicy | None = None, goal_q: Quat | None = None, limits: Limits | None = None
+    ) -> RuntimePosePolicy:
+        new = object.__new__(RuntimePosePolicy)
+        new._init(
+            self._policy if policy is None else policy,
+            self._goal_q if goal_q is None else goal_q,
+            self._order,
+            self._limits if limits is None else limits,
+        )
+        return new
+
+    @classmethod
+    def from_file(cls, path: str | os.PathLike, *, tables: bool = True) -> RuntimePosePolicy:
+        """The pose model in ``path``; ModelFileError for a file without a ``pose`` record (or a bad one)."""
+        policy = RuntimePolicy.from_file(path, tables=tables)
+        record = pose_record(policy.header, policy.n_dim, policy.goal, str(path))
+        if record is None:
+            raise ModelFileError(f"{path}: not a pose model (no 'pose' record); load it with sdsef.runtime.load")
+        w, x, y, z = record["goal_quaternion"]  # as stored, as the JAX loader takes it
+        new = object.__new__(cls)
+        new._init(policy, (w, x, y, z), record["quaternion_order"], (None, None))
+        return new
+
+    def __setattr__(self, name, value):
+        raise AttributeError("RuntimePosePolicy is immutable; use with_goal / with_speed / with_max_speed")
+
+    def __repr__(self) -> str:
+        limits = "".join(f", {k}={x:g}" for k, x in zip(("max_linear_speed", "max_angular_speed"), self._limits) if x)
+        return (
+            f"RuntimePosePolicy(goal_position={self.goal_position.tolist()}, "
+            f"goal_quaternion={list(self._goal_q)}{limits}, policy={self._policy!r})"
+        )
+
+    # -- properties -----------------------------------------------------------
+    @property
+    def policy(self) -> RuntimePolicy:
+        """The 6-D chart policy on z = (p, g), goal (p*, 0)."""
+        return self._policy
+
+    @property
+    def goal_position(self) -> np.ndarray:
+        """p*, data units."""
+        return self._policy.goal[:3]
+
+    @property
+    def goal_quaternion(self) -> np.ndarray:
+        """q* (w, x, y, z), unit norm."""
+        return self._goal_q_array.copy()
+
+    @property
+    def quaternion_order(self) -> str:
+        """The quaternion order of the data the model was fitted on (for reference; every method takes w, x, y, z)."""
+        return self._order
+
+    @property
+    def speed_factor(self) -> float:
+        return self._policy.speed_factor
+
+    @property
+    def max_linear_speed(self) -> float | None:
+        return self._limits[0]
+
+    @property
+    def max_angular_speed(self) -> float | None:
+        return self._limits[1]
+
+    @property
+    def header(self) -> dict:
+        return self._policy.header
+
+    # -- derived policies -----------------------------------------------------
+    def with_goal(self, p=None, q=None, preserve: str = "shape") -> RuntimePosePolicy:
+        """A pose policy whose goal is position ``p`` and orientation ``q`` (None: keep each).
+
+        As :meth:`sdsef.pose.PosePolicy.with_goal`: the position goal moves as
+        :meth:`RuntimePolicy.with_goal <sdsef.runtime.RuntimePolicy.with_goal>` moves it (on the
+        chart point (p, 0), ``preserve`` "shape" or "field"); a new q* turns every orientation
+        path by Δ = q*_new ⊗ q*⁻¹ in the world frame. Globally stable either way.
+        """
+        policy = self._policy
+        if p is not None:
+            goal = as_point(p, "the goal position", 3)
+            policy = policy.with_goal(np.concatenate([goal, np.zeros(3)]), preserve)
+        elif preserve not in ("shape", "field"):
+            raise ConfigError(f"preserve must be 'shape' or 'field', got {preserve!r}")
+        return self._with(policy, None if q is None else unit_quaternion(q, "the goal quaternion"))
+
+    def with_speed(self, factor: float) -> RuntimePosePolicy:
+        """The field times ``factor`` > 0: the same paths in position and orientation, ``factor`` times faster."""
+        return self._with(self._policy.with_speed(factor))
+
+    def with_max_speed(self, linear: float | None = None, angular: float | None = None) -> RuntimePosePolicy:
+        """Bound ‖v‖ by ``linear`` (data units / s) and ‖ω‖ by ``angular`` (rad/s); None: no bound (replaces any set).
+
+        Where a bound is exceeded both v and ω are scaled by the one factor
+        c = min(1, v_max / ‖v‖, ω_max / ‖ω‖) > 0: the chart velocity ż times c, so V still
+        decreases along every path and the field stays globally stable; the paths are the
+        same, traversed more slowly where the field is fast (near θ = π, say).
+        """
+        v_max = None if linear is None else positive_finite(linear, "the linear speed limit")
+        w_max = None if angular is None else positive_finite(angular, "the angular speed limit")
+        return self._with(limits=(v_max, w_max))
+
+    # -- evaluation -----------------------------------------------------------
+    def to_chart(self, p, q) -> np.ndarray:
+        """z = (p, gibbs(q*⁻¹ ⊗ q)) of a pose (``[6]``) or a batch (``[B, 6]``)."""
+        p, q, single = as_poses(p, q)
+        if single:
+            return np.array(chart_one(p.tolist(), q.tolist(), self._goal_q))
+        return posechart.to_chart(p, q, self._goal_q_array, xp=np)
+
+    def pose_velocity(self, p, q) -> tuple[np.ndarray, np.ndarray]:
+        """``(v, ω)`` at a pose ``[3]``, ``[4]`` or a batch ``[B, 3]``, ``[B, 4]``: data units / s, rad/s (world frame)."""
+        p, q, single = as_poses(p, q)
+        if single:
+            v, omega = self._velocity_one(p.tolist(), q.tolist())
+            return np.array(v), np.array(omega)
+        return self._velocity_batch(p, q)
+
+    __call__ = pose_velocity
+
+    def potential(self, p, q) -> np.ndarray | float:
+        """V of the chart policy at a pose (a float) or a batch (``[B]``): minimal at the goal, decreasing along the field."""
+        return self._policy.potential(self.to_chart(p, q))
+
+    def _velocity_one(self, p: list[float], q: list[float]) -> tuple[list[float], list[float]]:
+        z = chart_one(p, q, self._goal_q)
+        zdot = self._policy.velocity(np.array(z)).tolist()
+        v, omega = zdot[:3], omega_one(z[3:], zdot[3:], self._goal_q)
+        return (v, omega) if self._limits == (None, None) else clamp_one(v, omega, self._limits)
+
+    def _velocity_batch(self, p: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        z = posechart.to_chart(p, q, self._goal_q_array, xp=np)
+        v, omega = posechart.pose_velocity(z, self._policy.velocity(z), self._goal_q_array, xp=np)
+        return (v, omega) if self._limits == (None, None) else clamp_batch(v, omega, self._limits)
+
+    # -- integration ----------------------------------------------------------
+    def step(self, p, q, dt: float, *, monotone: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """One step from a pose or a batch: p ← p + v dt (explicit Euler), q ← exp(½ ω dt) ⊗ q, renormalised.
+
+        With ``monotone=True`` the step is halved, per pose, until it decreases V (at most
+        ``MAX_HALVINGS`` times; a pose no step of which decreases V stays put), as
+        :meth:`RuntimePolicy.step <sdsef.runtime.RuntimePolicy.step>` does.
+        """
+        p, q, single = as_poses(p, q)
+        dt = positive_finite(dt, "dt")
+        if monotone:
+            p1, q1, _ = self._monotone(np.atleast_2d(p), np.atleast_2d(q), np.full(1 if single else len(p), dt))
+            return (p1[0], q1[0]) if single else (p1, q1)
+        if single:
+            p_new, q_new = self._step_one(p.tolist(), q.tolist(), dt)
+            return np.array(p_new), np.array(q_new)
+        v, omega = self._velocity_batch(p, q)
+        return p + dt * v, rotations.exp_step(q, omega, dt, xp=np)
+
+    def _step_one(self, p: list[float], q: list[float], dt: float) -> tuple[list[float], list[float]]:
+        v, omega = self._velocity_one(p, q)
+        return [pi + dt * vi for pi, vi in zip(p, v)], exp_step_one(q, omega, dt)
+
+    def _monotone(self, p: np.ndarray, q: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Steps of lengths ``h`` ``[B]`` from ``p``, ``q``, each halved until it decreases V; also the lengths used."""
+        h = h.copy()
+        v, omega = self._velocity_batch(p, q)
+        V0 = np.asarray(self.potential(p, q))
+        out_p, out_q = p.copy(), q.copy()
+        todo = np.arange(len(p))
+        for _ in range(MAX_HALVINGS + 1):
+            new_p = p[todo] + h[todo, None] * v[todo]
+            new_q = rotations.exp_step(q[todo], omega[todo], h[todo], xp=np)
+            ok = np.asarray(self.potential(new_p, new_q)) < V0[todo]
+            ok |= np.all(new_p == p[todo], axis=1) & np.all(new_q == q[todo], axis=1)
+            out_p[todo[ok]], out_q[todo[ok]] = new_p[ok], new_q[ok]
+            todo = todo[~ok]
+            if todo.size == 0:
+                break
+            h[todo] *= 0.5
+        return out_p, out_q, h
+
+    def rollout(
+        self,
+        p0,
+        q0,
+        dt: float,
+        steps: int | None = None,
+        *,
+        until_goal: float | None = None,
+        until_angle: float | None = None,
+        max_steps: int = 100_000,
+        monotone: bool = False,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Integrate from a pose (or a batch of poses) with :meth:`step`; returns ``(positions, quaternions)``.
+
+        Args:
+            p0, q0: the start ``[3]``, ``[4]`` (the paths are ``[T + 1, 3]``, ``[T + 1, 4]``) or
+                starts ``[B, 3]``, ``[B, 4]`` (``[T + 1, B, 3]``, ``[T + 1, B, 4]``; a start that
+                arrived stays where it arrived).
+            dt: the time step, seconds.
+            steps: the number of steps; None: as many as needed to arrive, at most ``max_steps``.
+            until_goal: arrived once within this distance of the goal position (data units).
+            until_angle: arrived once within this geodesic angle of the goal orientation
+                (radians). With both, a start has arrived when both hold; with neither, never.
+            monotone: halve steps that would not decrease V (:meth:`step`), so that V decreases
+                along the returned path; each start's step length then adapts (halved where
+                needed, doubled back up to ``dt``).
+        """
+        p, q, single = as_poses(p0, q0)
+        dt = positive_finite(dt, "dt")
+        if steps is None and until_goal is None and until_angle is None:
+            raise ConfigError("rollout needs steps, until_goal / until_angle, or both")
+        n_steps = int(max_steps if steps is None else steps)
+        if n_steps < 0:
+            raise ConfigError(f"steps must be >= 0, got {n_steps}")
+        radius = None if until_goal is None else positive_finite(until_goal, "until_goal")
+        angle = None if until_angle is None else positive_finite(until_angle, "until_angle")
+        if single and not monotone and radius is None and angle is None:
+            return self._rollout_one(p.tolist(), q.tolist(), dt, n_steps)
+        ps, qs = self._rollout_batch(np.atleast_2d(p), np.atleast_2d(q), dt, n_steps, (radius, angle), monotone)
+        return (ps[:, 0], qs[:, 0]) if single else (ps, qs)
+
+    def _rollout_one(self, p: list[float], q: list[float], dt: float, n_steps: int) -> tuple[np.ndarray, np.ndarray]:
+        ps, qs = [p], [q]
+        for _ in range(n_steps):
+            p, q = self._step_one(p, q, dt)
+            ps.append(p)
+            qs.append(q)
+        return np.array(ps), np.array(qs)
+
+    def _rollout_batch(self, p, q, dt: float, n_steps: int, until: Limits, monotone: bool) -> tuple:
+        ps, qs = [p.copy()], [q.copy()]
+        active = np.ones(len(p), bool)
+        h = np.full(len(p), dt)
+        goal_p = self.goal_position
+        for _ in range(n_steps):
+            if until != (None, None):
+                arrived = np.ones(len(p), bool)
+                if until[0] is not None:
+                    arrived &= np.linalg.norm(p - goal_p, axis=1) <= until[0]
+                if until[1] is not None:
+                    arrived &= rotations.geodesic_angle(q, self._goal_q_array, xp=np) <= until[1]
+                active &= ~arrived
+                if not active.any():
+                    break
+            p, q = p.copy(), q.copy()
+            if monotone:
+                p[active], q[active], used = self._monotone(p[active], q[active], h[active])
+                h[active] = np.minimum(dt, 2.0 * used)
+            else:
+                p[active], q[active] = self.step(p[active], q[active], dt)
+            ps.append(p)
+            qs.append(q)
+        return np.array(ps), np.array(qs)
+
+
+def load_pose(path: str | os.PathLike, *, tables: bool = True) -> RuntimePosePolicy:
+    """Load a pose model file (one with a ``pose`` record) for numpy inference; ModelFileError for any other."""
+    return RuntimePosePolicy.from_file(path, tables=tables)
+
+
+def load(path: str | os.PathLike, *, tables: bool = True) -> RuntimePolicy:
+    """Load a ``.sdsef`` model file for numpy inference (no JAX needed); a pose model is refused.
+
+    ``tables=False`` evaluates every feature sum exactly instead of from the
+    Chebyshev tables (slower; the two agree to ~1e-11 relative). A pose model's file
+    raises ModelFileError naming :func:`load_pose`: its field lives on the chart
+    z = (p, g), not on positions, and code that takes a RuntimePolicy (the C export
+    among it) would use it as a position field. (``RuntimePolicy.from_file`` still
+    gives the chart policy of any file, and :attr:`RuntimePosePolicy.policy` of a pose one.)
+    """
+    policy = RuntimePolicy.from_file(path, tables=tables)
+    if policy.header.get("pose") is not None:
+        raise ModelFileError(f"{path}: a pose model (position and orientation); load it with sdsef.runtime.load_pose")
+    return policy

@@ -1,0 +1,180 @@
+"""The pose runtime's arithmetic: its input checks and one pose on Python floats (numpy only).
+
+One pose is evaluated on Python floats, the formulas of :mod:`sdsef.rotations` and
+:mod:`sdsef.posechart` written out term for term (the same products in the same order, so the
+single-state path agrees with the batch path to rounding): a few µs where numpy's per-call
+overhead on arrays of three or four numbers would cost tens.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from sdsef import rotations
+from sdsef.errors import ConfigError
+
+__all__ = [
+    "QUATERNION_NORM_TOLERANCE",
+    "Limits",
+    "Quat",
+    "as_poses",
+    "chart_one",
+    "clamp_batch",
+    "clamp_one",
+    "exp_step_one",
+    "omega_one",
+    "unit_quaternion",
+]
+
+#: How far from 1 the norm of a quaternion handed to the runtime may be (the data's rule).
+QUATERNION_NORM_TOLERANCE = 1e-3
+_SMALL_ANGLE2 = 1e-8  # (‖ω‖ dt / 2)² below which a step uses Taylor series, as sdsef.rotations.exp_step
+_ROUNDING = 4 * np.finfo(np.float64).eps  # a norm this close to 1 is unit already: the quaternion is kept as given
+
+Quat = tuple[float, float, float, float]
+Limits = tuple[float | None, float | None]
+
+
+# -- checks -------------------------------------------------------------------------
+
+
+def unit_quaternion(q, what: str) -> Quat:
+    """``q`` as four floats of unit norm; ConfigError unless 4 finite numbers of norm within 1e-3 of 1.
+
+    It is normalised unless its norm is 1 to rounding already (then it is kept bit for bit,
+    so that a goal handed in comes back as it was: with the ``l2`` potential an ulp matters).
+    """
+    try:
+        values = np.array(q, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{what} must be 4 numbers (w, x, y, z), got {q!r}") from None
+    if values.shape != (4,):
+        raise ConfigError(f"{what} has shape {values.shape}; a quaternion (w, x, y, z) has (4,)")
+    norm = float(np.linalg.norm(values))
+    if not (np.all(np.isfinite(values)) and abs(norm - 1.0) <= QUATERNION_NORM_TOLERANCE):
+        raise ConfigError(f"{what} must be a unit quaternion (norm within 1e-3 of 1), got {values.tolist()}")
+    if abs(norm - 1.0) > _ROUNDING:
+        values = values / norm
+    w, x, y, z = values.tolist()
+    return w, x, y, z
+
+
+def as_poses(p, q) -> tuple[np.ndarray, np.ndarray, bool]:
+    """``(p, q, single)`` as float64: one pose ``[3]``, ``[4]`` or a batch ``[B, 3]``, ``[B, 4]``; ValueError otherwise.
+
+    Every number must be finite and every quaternion of unit norm within 1e-3 (a sensor's
+    NaN or a zeroed quaternion must stop a control loop, not become a command).
+    """
+    try:
+        p, q = np.asarray(p, dtype=np.float64), np.asarray(q, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError("expected a position of 3 numbers and a quaternion of 4 (w, x, y, z)") from None
+    if p.shape == (3,) and q.shape == (4,):
+        values = p.tolist() + q.tolist()
+        if not all(map(math.isfinite, values)):
+            raise ValueError(f"the pose {values[:3]}, {values[3:]} is not finite (NaN or inf)")
+        norm = math.sqrt(sum(v * v for v in values[3:]))
+        if not abs(norm - 1.0) <= QUATERNION_NORM_TOLERANCE:
+            raise ValueError(f"the quaternion {values[3:]} is not of unit norm (within 1e-3): norm {norm:.6g}")
+        return p, q, True
+    if p.ndim == 2 and q.ndim == 2 and p.shape[1] == 3 and q.shape[1] == 4 and len(p) == len(q):
+        bad = ~(np.isfinite(p).all(axis=1) & np.isfinite(q).all(axis=1))
+        if bad.any():
+            row = int(np.argmax(bad))
+            raise ValueError(f"pose {row} of the batch, {p[row].tolist()}, {q[row].tolist()}, is not finite")
+        off = np.abs(np.linalg.norm(q, axis=1) - 1.0) > QUATERNION_NORM_TOLERANCE
+        if off.any():
+            row = int(np.argmax(off))
+            raise ValueError(f"quaternion {row} of the batch, {q[row].tolist()}, is not of unit norm (within 1e-3)")
+        return p, q, False
+    raise ValueError(
+        f"expected a pose (position (3,), quaternion (4,)) or a batch ((B, 3), (B, 4)), got shapes {p.shape}, {q.shape}"
+    )
+
+
+# -- speed limits -------------------------------------------------------------------------
+
+
+def clamp_one(v: list[float], omega: list[float], limits: Limits) -> tuple[list[float], list[float]]:
+    """``(v, ω)`` times c = min(1, v_max / ‖v‖, ω_max / ‖ω‖): one positive factor for both."""
+    c = 1.0
+    for vector, limit in zip((v, omega), limits):
+        if limit is not None:
+            norm = math.sqrt(sum(x * x for x in vector))
+            if norm > limit:
+                c = min(c, limit / norm)
+    if c == 1.0:
+        return v, omega
+    return [c * x for x in v], [c * x for x in omega]
+
+
+def clamp_batch(v: np.ndarray, omega: np.ndarray, limits: Limits) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`clamp_one` for ``[B, 3]`` rows."""
+    c = np.ones((len(v), 1))
+    for vector, limit in zip((v, omega), limits):
+        if limit is not None:
+            norm = np.linalg.norm(vector, axis=1, keepdims=True)
+            c = np.minimum(c, np.where(norm > limit, limit / np.where(norm > limit, norm, 1.0), 1.0))
+    return c * v, c * omega
+
+
+# -- one pose on Python floats (the formulas of sdsef.rotations, term for term) -----------
+
+
+def chart_one(p: list[float], q: list[float], goal: Quat) -> list[float]:
+    """z = (p, g) with g = gibbs(goal⁻¹ ⊗ q): :func:`sdsef.rotations.relative`, then ``gibbs_from_quat``.
+
+    The relative rotation is (g_w q_w + g·u, (g_w u − q_w g) − g × u), written so that at
+    q = ±goal its vector part is exactly zero (so is the C export's): with the ``l2``
+    potential an ulp there would be a unit latent speed at the goal.
+    """
+    gw, gx, gy, gz = goal
+    qw, ux, uy, uz = q
+    w = gw * qw + (gx * ux + gy * uy + gz * uz)
+    x = (gw * ux - qw * gx) - (gy * uz - gz * uy)
+    y = (gw * uy - qw * gy) - (gz * ux - gx * uz)
+    z = (gw * uz - qw * gz) - (gx * uy - gy * ux)
+    if w < 0.0:
+        x, y, z = -x, -y, -z
+    d = max(abs(w), rotations.GIBBS_W_MIN)
+    return [*p, x / d, y / d, z / d]
+
+
+def omega_one(g: list[float], gdot: list[float], goal: Quat) -> list[float]:
+    """ω = R(goal) · 2 (ġ + g × ġ) / (1 + ‖g‖²), world frame (:func:`sdsef.posechart.pose_velocity`)."""
+    gx, gy, gz = g
+    dx, dy, dz = gdot
+    den = 1.0 + (gx * gx + gy * gy + gz * gz)
+    vx = 2.0 * (dx + (gy * dz - gz * dy)) / den
+    vy = 2.0 * (dy + (gz * dx - gx * dz)) / den
+    vz = 2.0 * (dz + (gx * dy - gy * dx)) / den
+    # R(goal) v = v + w t + u × t with t = 2 u × v (:func:`sdsef.rotations.rotate`)
+    w, ux, uy, uz = goal
+    tx, ty, tz = 2.0 * (uy * vz - uz * vy), 2.0 * (uz * vx - ux * vz), 2.0 * (ux * vy - uy * vx)
+    return [
+        vx + w * tx + (uy * tz - uz * ty),
+        vy + w * ty + (uz * tx - ux * tz),
+        vz + w * tz + (ux * ty - uy * tx),
+    ]
+
+
+def exp_step_one(q: list[float], omega: list[float], dt: float) -> list[float]:
+    """exp(½ ω dt) ⊗ q, renormalised (:func:`sdsef.rotations.exp_step`)."""
+    half_dt = 0.5 * dt
+    hx, hy, hz = half_dt * omega[0], half_dt * omega[1], half_dt * omega[2]
+    s = hx * hx + hy * hy + hz * hz
+    if s > _SMALL_ANGLE2:
+        a = math.sqrt(s)
+        cos_a, sinc_a = math.cos(a), math.sin(a) / a
+    else:
+        cos_a, sinc_a = 1.0 - s / 2.0 + s * s / 24.0, 1.0 - s / 6.0 + s * s / 120.0
+    aw, ax, ay, az = cos_a, sinc_a * hx, sinc_a * hy, sinc_a * hz
+    bw, bx, by, bz = q
+    w = aw * bw - ax * bx - ay * by - az * bz
+    x = aw * bx + ax * bw + ay * bz - az * by
+    y = aw * by - ax * bz + ay * bw + az * bx
+    z = aw * bz + ax * by - ay * bx + az * bw
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    return [w / n, x / n, y / n, z / n]
