@@ -54,3 +54,20 @@ def test_fit_refuses_pose_data_whose_quaternions_are_not_unit(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert err.startswith("sdsef: error: ") and "demo 1" in err and "sample 17" in err
     assert not out.exists()
+
+
+def test_commands_without_pose_support_say_so_in_one_line(tmp_path, capsys):
+    data, model = tmp_path / "poses.npy", tmp_path / "pose.sdsef"
+    _pose_file(data, "wxyz")
+    fit = ["fit", str(data), "--quat", "wxyz", "--dt", "0.02", "--out", str(model), "--steps", "5"]
+    assert main([*fit, "--layers", "1", "--features", "4", "-q", "--no-check"]) == 0
+    capsys.readouterr()
+    for command in (
+        ["check", str(model)],
+        ["evaluate", str(model)],
+        ["plot", str(model), "--out", str(tmp_path / "f.png")],
+        ["export", str(model), "--c", str(tmp_path / "c")],
+    ):
+        assert main(command) == 2, command
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("sdsef: error: ") and "pose model" in err[0], command

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from sdsef.cli.common import add_data_options, data_spec, load_data, wrote
+from sdsef.cli.common import add_data_options, data_spec, load_data, load_position_model, wrote
 from sdsef.errors import SdsefError
 from sdsef.outputs import check_output, data_inputs
 
@@ -25,13 +25,13 @@ def add_parser(sub) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from sdsef.certificate import certify
-    from sdsef.io import load, read_info
+    from sdsef.io import read_info
     from sdsef.modelfile import atomic_write_bytes
     from sdsef.region import DataRegion
 
     if args.starts < 1 or args.far < 0:
         raise SdsefError(f"--starts must be >= 1 and --far >= 0, got {args.starts} and {args.far}")
-    policy = load(args.model)
+    policy = load_position_model(args.model, "check")
     region = None if args.data else DataRegion.from_header(read_info(args.model), args.model)
     spec = None if region is not None else data_spec(args)
     if args.json:

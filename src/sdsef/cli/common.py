@@ -16,6 +16,7 @@ __all__ = [
     "data_spec",
     "fit_default",
     "load_data",
+    "load_position_model",
     "model_default",
     "print_metrics",
     "spec_for_record",
@@ -44,6 +45,24 @@ def add_data_options(p: argparse.ArgumentParser) -> None:
         metavar="N",
         help=f"most samples a demo may have, as read or resampled (default {MAX_SAMPLES:,})",
     )
+
+
+def load_position_model(path: str, command: str) -> Any:
+    """The :class:`~sdsef.Policy` of ``path`` for a command that does not handle pose skills yet.
+
+    A pose model's field lives on the chart (p, g), not on positions: checking, evaluating or
+    plotting it as a position field would report numbers about the wrong thing.
+    """
+    from sdsef.io import load
+    from sdsef.pose import PosePolicy
+
+    policy = load(path)
+    if isinstance(policy, PosePolicy):
+        raise SdsefError(
+            f"{path}: a pose model (position and orientation); `sdsef {command}` does not handle pose models "
+            "yet (docs/pose.md): use sdsef.load / sdsef.runtime.load_pose in Python"
+        )
+    return policy
 
 
 def load_data(spec: str, dt: float | None, columns: str | None, max_samples: int | None = None) -> Demonstrations:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from sdsef.cli.common import add_data_options, data_spec, load_data, print_metrics, wrote
+from sdsef.cli.common import add_data_options, data_spec, load_data, load_position_model, print_metrics, wrote
 from sdsef.outputs import check_output, data_inputs
 
 __all__ = ["add_parser", "run"]
@@ -22,13 +22,12 @@ def add_parser(sub) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from sdsef.evaluation import evaluate
-    from sdsef.io import load
     from sdsef.modelfile import atomic_write_bytes
 
     spec = data_spec(args)
     if args.json:
         check_output(args.json, [args.model, *data_inputs(spec[0])], what="--json")
-    policy = load(args.model)
+    policy = load_position_model(args.model, "evaluate")
     demos = load_data(*spec)
     evaluation = evaluate(policy, demos)
     print_metrics(evaluation, demos.name)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from sdsef.cli.common import add_data_options, data_spec, load_data, wrote
+from sdsef.cli.common import add_data_options, data_spec, load_data, load_position_model, wrote
 from sdsef.outputs import check_output, data_inputs
 
 __all__ = ["add_parser", "run"]
@@ -20,12 +20,11 @@ def add_parser(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from sdsef.io import load
     from sdsef.plot import plot_policy
 
     spec = data_spec(args)
     check_output(args.out, [args.model, *data_inputs(spec[0])], what="--out")
-    policy = load(args.model)
+    policy = load_position_model(args.model, "plot")
     demos = load_data(*spec)
     plot_policy(policy, demos, args.out)
     wrote(args.out)
