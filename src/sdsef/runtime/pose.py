@@ -46,7 +46,7 @@ from sdsef.runtime.posemath import (
     omega_one,
     unit_quaternion,
 )
-from sdsef.runtime.stepping import MAX_HALVINGS
+from sdsef.runtime.stepping import monotone_steps
 
 __all__ = ["RuntimePosePolicy", "load", "load_pose"]
 
@@ -264,22 +264,18 @@ class RuntimePosePolicy:
 
     def _monotone(self, p: np.ndarray, q: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Steps of lengths ``h`` ``[B]`` from ``p``, ``q``, each halved until it decreases V; also the lengths used."""
-        h = h.copy()
-        v, omega = self._velocity_batch(p, q)
-        V0 = np.asarray(self.potential(p, q))
-        out_p, out_q = p.copy(), q.copy()
-        todo = np.arange(len(p))
-        for _ in range(MAX_HALVINGS + 1):
-            new_p = p[todo] + h[todo, None] * v[todo]
-            new_q = rotations.exp_step(q[todo], omega[todo], h[todo], xp=np)
-            ok = np.asarray(self.potential(new_p, new_q)) < V0[todo]
-            ok |= np.all(new_p == p[todo], axis=1) & np.all(new_q == q[todo], axis=1)
-            out_p[todo[ok]], out_q[todo[ok]] = new_p[ok], new_q[ok]
-            todo = todo[~ok]
-            if todo.size == 0:
-                break
-            h[todo] *= 0.5
-        return out_p, out_q, h
+
+        def step(rows: np.ndarray, hs: np.ndarray) -> np.ndarray:
+            v, omega = self._velocity_batch(rows[:, :3], rows[:, 3:])
+            new_q = rotations.exp_step(rows[:, 3:], omega, hs, xp=np)
+            return np.concatenate([rows[:, :3] + hs[:, None] * v, new_q], axis=1)
+
+        def potential(rows: np.ndarray) -> np.ndarray:
+            return np.asarray(self.potential(rows[:, :3], rows[:, 3:]))
+
+        states = np.concatenate([p, q], axis=1)
+        out, _, used = monotone_steps(step, potential, states, h, potential(states))
+        return out[:, :3], out[:, 3:], used
 
     def rollout(
         self,

@@ -20,7 +20,7 @@ import numpy as np
 
 from sdsef.integrators import integrator_step
 
-__all__ = ["MAX_HALVINGS", "monotone_step", "rollout"]
+__all__ = ["MAX_HALVINGS", "monotone_step", "monotone_steps", "rollout"]
 
 MAX_HALVINGS = 40  # of a monotone step: 2^-40 dt is ~1e-12 dt
 
@@ -43,11 +43,26 @@ def monotone_step(velocity: Velocity, potential: Potential, x: np.ndarray, h, me
 def _monotone_batch(
     velocity: Velocity, potential: Potential, x: np.ndarray, h, method: str, V0
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def step(rows: np.ndarray, hs: np.ndarray) -> np.ndarray:
+        return integrator_step(velocity, rows, hs[:, None], method)
+
+    return monotone_steps(step, potential, x, h, V0)
+
+
+def monotone_steps(
+    step: Callable[[np.ndarray, np.ndarray], np.ndarray], potential: Potential, x: np.ndarray, h, V0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per row of ``x`` ``[B, d]``, the first of ``step(x, h)``, ``step(x, h/2)``, … whose V is below ``V0``.
+
+    ``step(rows, lengths)`` advances some rows by their own step lengths; a row whose step
+    no longer moves it (h below its resolution) is taken as it is. Returns the new rows,
+    their V and the lengths used; at most :data:`MAX_HALVINGS` halvings.
+    """
     hs = np.broadcast_to(np.asarray(h, dtype=np.float64), x.shape[:1]).copy()
     out, V_out = x.copy(), np.array(V0, dtype=np.float64)
     todo = np.arange(x.shape[0])
     for _ in range(MAX_HALVINGS + 1):
-        new = integrator_step(velocity, x[todo], hs[todo, None], method)
+        new = step(x[todo], hs[todo])
         V1 = np.asarray(potential(new))
         ok = (V1 < V0[todo]) | np.all(new == x[todo], axis=1)
         out[todo[ok]], V_out[todo[ok]] = new[ok], V1[ok]
