@@ -2,15 +2,20 @@
 
 from __future__ import annotations
 
+import ctypes
+import subprocess
+
 import numpy as np
 import pytest
 
 import sdsef
+from helpers import CC, NO_CC
 from sdsef import rotations
 from sdsef.cli import main
 from sdsef.pose import PosePolicy
 from sdsef.runtime import load_pose
 
+DOUBLES = ctypes.POINTER(ctypes.c_double)
 GOAL_Q = rotations.quat_normalize(np.array([0.9, 0.1, -0.3, 0.2]))
 
 
@@ -66,8 +71,31 @@ def test_commands_without_pose_support_say_so_in_one_line(tmp_path, capsys):
         ["check", str(model)],
         ["evaluate", str(model)],
         ["plot", str(model), "--out", str(tmp_path / "f.png")],
-        ["export", str(model), "--c", str(tmp_path / "c")],
     ):
         assert main(command) == 2, command
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and err[0].startswith("sdsef: error: ") and "pose model" in err[0], command
+
+
+@pytest.mark.skipif(CC is None, reason=NO_CC)
+def test_export_of_a_pose_model_gives_c_pose_functions_that_agree_with_the_runtime(tmp_path):
+    data, model, out = tmp_path / "poses.npy", tmp_path / "pose.sdsef", tmp_path / "c"
+    arr = _pose_file(data, "wxyz")
+    fit = ["fit", str(data), "--quat", "wxyz", "--dt", "0.02", "--out", str(model), "--steps", "20"]
+    assert main([*fit, "--layers", "2", "--features", "8", "-q", "--no-check"]) == 0
+    assert main(["export", str(model), "--c", str(out), "--name", "pz"]) == 0
+    assert "int pz_pose_velocity(" in (out / "pz_model.h").read_text()
+    lib = out / "libpz.so"
+    subprocess.run([CC, "-O2", "-std=c99", "-shared", "-fPIC", "-o", lib, out / "pz_model.c", "-lm"], check=True)
+    c = ctypes.CDLL(str(lib))
+    c.pz_pose_velocity.argtypes = [DOUBLES] * 4
+    runtime = load_pose(model)
+    # Not the demos' last samples: they are the goal pose up to rounding, where the l2 field
+    # jumps (a unit latent speed in whatever direction the rounding points).
+    for k, sample in enumerate(arr[:, :-1].reshape(-1, 7)[::17]):
+        p, q = sample[:3].copy(), sample[3:].copy()
+        v, w = np.zeros(3), np.zeros(3)
+        assert c.pz_pose_velocity(*(a.ctypes.data_as(DOUBLES) for a in (p, q, v, w))) == 0
+        v_ref, w_ref = runtime.pose_velocity(p, q)
+        np.testing.assert_allclose(v, v_ref, rtol=1e-9, atol=1e-12, err_msg=f"sample {17 * k}")
+        np.testing.assert_allclose(w, w_ref, rtol=1e-9, atol=1e-12)

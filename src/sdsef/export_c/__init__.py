@@ -19,6 +19,13 @@ The C API (``<name>`` is the ``name`` argument, ``<NAME>`` its upper case)::
     int    <name>_step(double *x, double dt);               /* Euler, in place */
     int    <name>_step_rk4(double *x, double dt);           /* RK4, in place */
 
+and, for a pose skill (a model file with a ``pose`` record, docs/pose.md), also::
+
+    int <name>_pose_velocity(const double *p, const double *q, double *v, double *w);
+    int <name>_pose_step(double *p, double *q, double dt);   /* in place */
+
+(:mod:`sdsef.export_c.pose`: q is (w, x, y, z), w the world-frame angular velocity).
+
 The ``int`` functions return 0 on success, ``<NAME>_ERR_NONFINITE`` (1) when a
 component of ``x`` (or ``dt``) is NaN or infinite, and ``<NAME>_ERR_OVERFLOW``
 (2) when ``x`` is finite but the field overflows there (a state far outside
@@ -71,8 +78,9 @@ from sdsef.export_c.kernels import (
     sincos_function,
 )
 from sdsef.export_c.literals import comment_text, finite
+from sdsef.export_c.pose import pose_functions, pose_prototypes
 from sdsef.modelfile import atomic_write_files
-from sdsef.runtime import CompiledModel, RuntimePolicy, load
+from sdsef.runtime import CompiledModel, RuntimePolicy, RuntimePosePolicy
 
 __all__ = ["comment_text", "export_c"]
 
@@ -150,7 +158,7 @@ def _check_name(name) -> None:
 
 
 def export_c(
-    model: str | os.PathLike | RuntimePolicy | CompiledModel,
+    model: str | os.PathLike | RuntimePolicy | RuntimePosePolicy | CompiledModel,
     outdir: str | os.PathLike,
     name: str = "sdsef",
     source: str = "",
@@ -167,7 +175,10 @@ def export_c(
     Args:
         model: a ``.sdsef`` file, a :class:`~sdsef.runtime.RuntimePolicy`
             (whose goal, speed factor and speed limit are exported) or its
-            :attr:`~sdsef.runtime.RuntimePolicy.compiled` model.
+            :attr:`~sdsef.runtime.RuntimePolicy.compiled` model, or a pose
+            skill (a pose model file, a :class:`~sdsef.runtime.RuntimePosePolicy`),
+            whose files also get ``<name>_pose_velocity`` and ``<name>_pose_step``
+            (:mod:`sdsef.export_c.pose`) around its chart field.
         outdir: the folder to write to (created if missing). Both files are
             generated first and written only if that succeeds; each is
             written atomically (either the old one or the whole new one), and
@@ -196,9 +207,11 @@ def export_c(
     if not isinstance(source, str):
         raise ConfigError(f"source must be text, got {type(source).__name__}")
     outdir, h_path, c_path = _output_paths(outdir, name)
-    compiled, source, where = _compiled(model, source)
+    compiled, goal_q, source, where = _compiled(model, source)
     try:
         header, source_c = _generate(compiled, name, source)
+        if goal_q is not None:
+            header, source_c = _with_pose(header, source_c, name, goal_q)
     except SdsefError as e:
         raise type(e)(f"{where}{e}") from None
     try:
@@ -232,13 +245,36 @@ def _output_paths(outdir, name: str) -> tuple[Path, Path, Path]:
     return outdir, h_path, c_path
 
 
-def _compiled(model, source: str) -> tuple[CompiledModel, str, str]:
-    """The compiled model to export, the source to name (a file's name by default) and the errors' prefix."""
+def _compiled(model, source: str) -> tuple[CompiledModel, tuple[float, ...] | None, str, str]:
+    """The compiled model to export, a pose skill's goal quaternion (else None), the source to name
+    (a file's name by default) and the errors' prefix."""
     if isinstance(model, CompiledModel):
-        return model, source, ""
+        return model, None, source, ""
     if isinstance(model, RuntimePolicy):
-        return model.compiled, source, ""
+        return model.compiled, None, source, ""
+    if isinstance(model, RuntimePosePolicy):
+        return _pose_parts(model) + (source, "")
     if isinstance(model, (str, bytes, os.PathLike)):
         model_path = os.fsdecode(model)
-        return load(model_path).compiled, source or Path(model_path).name, f"{_shown(model_path)}: "
-    raise ConfigError(f"model must be a model file, a RuntimePolicy or a CompiledModel, got {type(model).__name__}")
+        where, source = f"{_shown(model_path)}: ", source or Path(model_path).name
+        policy = RuntimePolicy.from_file(model_path)
+        if policy.header.get("pose") is None:
+            return policy.compiled, None, source, where
+        return _pose_parts(RuntimePosePolicy.from_file(model_path)) + (source, where)
+    raise ConfigError(
+        f"model must be a model file, a RuntimePolicy, a RuntimePosePolicy or a CompiledModel, got {type(model).__name__}"
+    )
+
+
+def _pose_parts(pose: RuntimePosePolicy) -> tuple[CompiledModel, tuple[float, ...]]:
+    if pose.max_linear_speed is not None or pose.max_angular_speed is not None:
+        raise ConfigError("the C export has no pose speed limits (with_max_speed) yet; export the policy without them")
+    return pose.policy.compiled, tuple(float(c) for c in pose.goal_quaternion)
+
+
+def _with_pose(header: str, source_c: str, name: str, goal_q: tuple[float, ...]) -> tuple[str, str]:
+    """The two texts with a pose skill's declarations and functions added."""
+    closing = "\n#ifdef __cplusplus\n}"
+    at = header.rindex(closing)
+    header = header[:at] + pose_prototypes(name) + header[at:]
+    return header, source_c + pose_functions(name, name.upper(), goal_q)
