@@ -57,6 +57,7 @@ import numpy as np
 
 from sdsef import rotations
 from sdsef.errors import DataError
+from sdsef.rotations import QUATERNION_NORM_TOLERANCE
 
 __all__ = [
     "average_dtw_distance",
@@ -198,10 +199,6 @@ def trajectory_metrics(a, b) -> dict[str, float]:
         "dtwd": _warp_dp(cost, np.add) / b.shape[0],
         "frechet": _warp_dp(cost, np.maximum),
     }
-
-
-#: How far from unit norm a quaternion given to :func:`orientation_metrics` may be.
-QUATERNION_NORM_TOLERANCE = 1e-3
 
 
 def _as_quaternions(q, name: str) -> np.ndarray:

@@ -44,7 +44,9 @@ import numpy as np
 
 __all__ = [
     "GIBBS_W_MIN",
+    "QUATERNION_NORM_TOLERANCE",
     "QUAT_ORDERS",
+    "SMALL_ANGLE2",
     "absolute",
     "continuous",
     "exp_step",
@@ -83,7 +85,11 @@ radius ≈ 10¹²; at exactly θ = π (w = 0) g = ±10¹² n, with the sign of t
 (both signs are the same rotation: the chart's boundary).
 """
 
-_SMALL_ANGLE2 = 1e-8  # (‖ω‖ dt / 2)² below which exp_step uses Taylor series (error < 1e-27)
+#: (‖ω‖ dt / 2)² below which :func:`exp_step` uses Taylor series (error < 1e-27); the runtime's
+#: single-pose step and the C export branch at the same value.
+SMALL_ANGLE2 = 1e-8
+#: How far from 1 the norm of a quaternion handed to sdsef (data, runtime, metrics) may be.
+QUATERNION_NORM_TOLERANCE = 1e-3
 
 
 def namespace(*arrays: Array, xp: ModuleType | None = None) -> ModuleType:
@@ -372,7 +378,7 @@ def exp_step(q: Array, omega: Array, dt: Array, *, xp: ModuleType | None = None)
     half_dt = 0.5 * float(dt) if isinstance(dt, int | float) else 0.5 * xp.asarray(dt)[..., None]
     h = half_dt * omega
     s = _dot(h, h, xp)  # a²
-    big = s > _SMALL_ANGLE2
+    big = s > SMALL_ANGLE2
     a = xp.sqrt(xp.where(big, s, 1.0))
     cos_a = xp.where(big, xp.cos(a), 1.0 - s / 2.0 + s * s / 24.0)
     sinc_a = xp.where(big, xp.sin(a) / a, 1.0 - s / 6.0 + s * s / 120.0)

@@ -45,6 +45,7 @@ from sdsef.data.assemble import MAX_SAMPLES, Columns, RawDemo, ReadHook, assembl
 from sdsef.data.demos import Demonstrations, blend_onto_goal
 from sdsef.data.files import load_demos
 from sdsef.errors import ConfigError, DataError
+from sdsef.rotations import QUATERNION_NORM_TOLERANCE
 
 __all__ = [
     "GIBBS_AXES",
@@ -63,7 +64,6 @@ __all__ = [
 ORIENTATION_GOAL_TOLERANCE_DEG = 25.0
 
 #: How far a recorded quaternion's norm may differ from 1 before it is refused.
-QUATERNION_NORM_TOLERANCE = 1e-3
 _NORM_TOLERANCE_TEXT = f"{QUATERNION_NORM_TOLERANCE:.0e}".replace("e-0", "e-")  # "1e-3"
 
 #: The largest angle (degrees) a demo sample may lie from the goal orientation: the Gibbs

@@ -19,12 +19,9 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from sdsef.export_c.literals import number
-from sdsef.rotations import GIBBS_W_MIN
+from sdsef.rotations import GIBBS_W_MIN, SMALL_ANGLE2
 
 __all__ = ["pose_functions", "pose_prototypes"]
-
-# The threshold of rotations.exp_step's Taylor branch (its _SMALL_ANGLE2).
-_SMALL_ANGLE2 = 1e-8
 
 
 def pose_prototypes(p: str) -> str:
@@ -109,7 +106,7 @@ def _step(p: str, P: str) -> str:
     if ((rc = {p}_pose_velocity(p, q, v, w)) != 0) return rc;
     for (i = 0; i < 3; ++i) h[i] = 0.5 * dt * w[i];
     s = h[0] * h[0] + h[1] * h[1] + h[2] * h[2];
-    if (s > {number(_SMALL_ANGLE2)}) {{
+    if (s > {number(SMALL_ANGLE2)}) {{
         a = sqrt(s);
         c = cos(a);
         sc = sin(a) / a;

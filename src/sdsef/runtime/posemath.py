@@ -14,6 +14,7 @@ import numpy as np
 
 from sdsef import rotations
 from sdsef.errors import ConfigError
+from sdsef.rotations import QUATERNION_NORM_TOLERANCE, SMALL_ANGLE2
 
 __all__ = [
     "QUATERNION_NORM_TOLERANCE",
@@ -29,8 +30,6 @@ __all__ = [
 ]
 
 #: How far from 1 the norm of a quaternion handed to the runtime may be (the data's rule).
-QUATERNION_NORM_TOLERANCE = 1e-3
-_SMALL_ANGLE2 = 1e-8  # (‖ω‖ dt / 2)² below which a step uses Taylor series, as sdsef.rotations.exp_step
 _ROUNDING = 4 * np.finfo(np.float64).eps  # a norm this close to 1 is unit already: the quaternion is kept as given
 
 Quat = tuple[float, float, float, float]
@@ -165,7 +164,7 @@ def exp_step_one(q: list[float], omega: list[float], dt: float) -> list[float]:
     half_dt = 0.5 * dt
     hx, hy, hz = half_dt * omega[0], half_dt * omega[1], half_dt * omega[2]
     s = hx * hx + hy * hy + hz * hz
-    if s > _SMALL_ANGLE2:
+    if s > SMALL_ANGLE2:
         a = math.sqrt(s)
         cos_a, sinc_a = math.cos(a), math.sin(a) / a
     else:
