@@ -12,6 +12,7 @@ from helpers import CC, NO_CC, rel_err, saved
 from sdsef import posechart, rotations
 from sdsef.export_c import export_c
 from sdsef.export_c.pose import pose_functions, pose_prototypes
+from sdsef import runtime as rt
 from sdsef.runtime import load
 
 pytestmark = pytest.mark.skipif(CC is None, reason=NO_CC)
@@ -100,3 +101,26 @@ def test_c_pose_velocity_is_zero_at_the_goal_finite_near_pi_and_refuses_nan(comp
         assert rc in (0, 2) and np.all(np.isfinite(v)) and np.all(np.isfinite(w))
     rc, v, w = _c_velocity(c, goal_p, np.array([np.nan, 0.0, 0.0, 1.0]))
     assert rc == 1 and not v.any() and not w.any()
+
+
+@pytest.mark.parametrize("scale", [0.0, 0.5, 1.0 - 2e-3, 1.0 + 2e-3, 2.0])
+def test_c_pose_functions_refuse_a_quaternion_the_runtime_refuses(compiled, scale):
+    c, policy, demos = compiled
+    p, q = _poses(demos, 1, max_angle_deg=90.0, seed=3)
+    rc, v, w = _c_velocity(c, p[0], scale * q[0])
+    assert rc == 3 and not v.any() and not w.any()  # PM_ERR_QUATERNION
+    pi, qi = p[0].copy(), scale * q[0]
+    before = (pi.copy(), qi.copy())
+    assert c.pm_pose_step(pi.ctypes.data_as(DOUBLES), qi.ctypes.data_as(DOUBLES), 0.01) == 3
+    assert np.array_equal(pi, before[0]) and np.array_equal(qi, before[1])
+    runtime = rt.RuntimePosePolicy(policy, GOAL_Q)
+    with pytest.raises(ValueError, match="unit"):
+        runtime.pose_velocity(p[0], scale * q[0])
+
+
+def test_c_pose_functions_accept_a_quaternion_within_the_tolerance(compiled):
+    c, policy, demos = compiled
+    p, q = _poses(demos, 1, max_angle_deg=90.0, seed=3)
+    rc, v, w = _c_velocity(c, p[0], (1.0 + 9e-4) * q[0])
+    v_ref, w_ref = _numpy_velocity(policy, p[0], q[0])
+    assert rc == 0 and rel_err(v, v_ref).max() < 1e-9 and rel_err(w, w_ref).max() < 1e-9

@@ -5,8 +5,10 @@ A pose model is a 6-D field on z = (p, g), g the Gibbs vector of q*⁻¹ ⊗ q (
     int <name>_pose_velocity(const double p[3], const double q[4], double v[3], double w[3]);
     int <name>_pose_step(double p[3], double q[4], double dt);  /* in place */
 
-``q`` is (w, x, y, z), of any non-zero norm for the velocity (g does not depend on it); ``w``
-is the world-frame angular velocity (q̇ = ½ ω ⊗ q). ``<name>_pose_velocity`` computes
+``q`` is (w, x, y, z) of unit norm within 10⁻³, the rule of the numpy runtime
+(:data:`sdsef.rotations.QUATERNION_NORM_TOLERANCE`): a zeroed or corrupted sensor quaternion
+returns ``<NAME>_ERR_QUATERNION`` rather than a command (g itself would not notice the norm);
+``w`` is the world-frame angular velocity (q̇ = ½ ω ⊗ q). ``<name>_pose_velocity`` computes
 z = (p, g), ż = f(z) with ``<name>_velocity``, then v = ṗ and ω = R(q*) · 2 (ġ + g × ġ) / (1 + ‖g‖²);
 ``<name>_pose_step`` takes p ← p + v dt and q ← exp(½ ω dt) ⊗ q, renormalised. Both follow
 :mod:`sdsef.rotations` operation for operation (the hemisphere, |w| clipped at 10⁻¹², the
@@ -19,16 +21,20 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from sdsef.export_c.literals import number
-from sdsef.rotations import GIBBS_W_MIN, SMALL_ANGLE2
+from sdsef.rotations import GIBBS_W_MIN, QUATERNION_NORM_TOLERANCE, SMALL_ANGLE2
 
 __all__ = ["pose_functions", "pose_prototypes"]
 
 
 def pose_prototypes(p: str) -> str:
     """The declarations ``<name>_model.h`` gets for a pose model."""
+    P = p.upper()
     return f"""
-/* Pose skill: p (3), q = (w, x, y, z); v (3) and the world-frame angular velocity w (3), q' = w q / 2.
-   Returns 0, or the codes of {p}_velocity with v and w all zeros. */
+#define {P}_ERR_QUATERNION 3 /* q is not a unit quaternion (norm off by more than {QUATERNION_NORM_TOLERANCE:g}) */
+
+/* Pose skill: p (3), q = (w, x, y, z) of unit norm; v (3) and the world-frame angular velocity
+   w (3), q' = w q / 2. Returns 0, or {P}_ERR_QUATERNION or the codes of {p}_velocity, with v and
+   w all zeros. */
 int {p}_pose_velocity(const double *p, const double *q, double *v, double *w);
 /* p += v dt, q = exp(w dt / 2) q renormalised, in place; unchanged on an error. */
 int {p}_pose_step(double *p, double *q, double dt);
@@ -71,6 +77,8 @@ def _velocity(p: str, P: str) -> str:
     for (i = 0; i < 3; ++i) v[i] = w[i] = 0.0;
     for (i = 0; i < 4; ++i)
         if (!isfinite(q[i])) return {P}_ERR_NONFINITE;
+    n2 = sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
+    if (!(fabs(n2 - 1.0) <= {number(QUATERNION_NORM_TOLERANCE)})) return {P}_ERR_QUATERNION;
     /* q*^-1 (x) q as sdsef.rotations.relative: exactly the identity at q = +-q* */
     {p}_cross(goal + 1, q + 1, gu);
     rel[0] = goal[0] * q[0] + (goal[1] * q[1] + goal[2] * q[2] + goal[3] * q[3]);
