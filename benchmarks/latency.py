@@ -93,8 +93,8 @@ done:
 """
 
 
-def default_model(path: Path, seed: int = 0) -> None:
-    """A 2-D, K = 10, m = 200 policy with random weights, saved to ``path``."""
+def default_model(path: Path, seed: int = 0, n_dim: int = 2) -> None:
+    """An ``n_dim``-D (default 2), K = 10, m = 200 policy with random weights, saved to ``path``."""
     import jax.numpy as jnp
 
     from sdsef import io
@@ -104,9 +104,8 @@ def default_model(path: Path, seed: int = 0) -> None:
 
     rng = np.random.default_rng(seed)
     t = np.linspace(0.0, 1.0, 100)[:, None]
-    trajs = tuple(
-        np.array([-30.0, 10.0]) * (1 - t) ** 2 + rng.uniform(-8, 8, 2) * np.sin(np.pi * t) * (1 - t) for _ in range(7)
-    )
+    start = np.resize(np.array([-30.0, 10.0]), n_dim)
+    trajs = tuple(start * (1 - t) ** 2 + rng.uniform(-8, 8, n_dim) * np.sin(np.pi * t) * (1 - t) for _ in range(7))
     demos = Demonstrations(trajs, dt=0.02, name="synthetic")
     config = FitConfig(model=ModelConfig(n_layers=10, n_features=200), progress=False, seed=seed)
     policy = initial_policy(demos, config)

@@ -226,8 +226,10 @@ def test_rotations_near_pi_stay_finite(model):
     "potential, weights, limit, monotone",
     [
         ("soft-l2", 0.2, None, False),  # explicit steps as they are
-        ("quadratic", 0.2, None, False),
-        ("quadratic", 0.3, 2.0, False),  # far out too fast for explicit steps of 10 ms: they need the speed limit
+        # Far out too fast for explicit steps of 10 ms (up to ~75° per step at 170°, where plain steps
+        # converge or not by the last bits of the weights): they need the speed limit.
+        ("quadratic", 0.2, 2.0, False),
+        ("quadratic", 0.3, 2.0, False),
         ("l2", 0.2, None, True),  # unit latent speed: explicit steps chatter about the goal, monotone ones do not
     ],
 )

@@ -2,9 +2,10 @@
 
 Per layer, the conditioner u ↦ [s(u), t(u), −∂s/∂u, −∂t/∂u] is a sum of m
 random Fourier features, evaluated three ways: at one state on Python floats
-around m-sized numpy products (one product for the 2m angles θ + π/2 and θ, so
-that one ``np.sin`` yields cosines and sines, and one by a block matrix that
-gives s, t and the Jacobian term ``[W_s; W_t] diag(sin θ) A`` at once); for a
+around m-sized numpy products (the m angles θ, then ``[W_s; W_t] cos θ`` and the
+Jacobian term ``([W_s; W_t] ⊗ A) sin θ``, each a matrix with contiguous rows
+times a vector: the layer's arrays are read once, which matters because ten
+layers' arrays do not stay in a core's cache between queries); for a
 batch with sin θ and cos θ together from :func:`~sdsef.runtime.numerics.sincos`;
 and, where the conditioner has one or two inputs, from a piecewise Chebyshev
 table (:mod:`sdsef.chebyshev`) over the region a 3× box around the
@@ -34,6 +35,7 @@ __all__ = [
     "compile_layer",
     "compile_speed",
     "conditioner_one",
+    "conditioner_tape_one",
     "frozen",
     "layer_forward",
     "with_tables",
@@ -59,9 +61,10 @@ class CompiledLayer(NamedTuple):
     scale_weights: np.ndarray  # √(2/m)·W_s [n_b, m]
     shift_weights: np.ndarray  # √(2/m)·W_t [n_b, m]
     # single-state path
-    angle_matrix: np.ndarray  # [2m] (d = 1) or [2m, d + 1] (bias column last)
-    angle_bias: np.ndarray | None  # [2m] (d = 1), else None
-    block: np.ndarray  # [2 n_b + 2 n_b d, 2m]
+    angle_matrix: np.ndarray  # [m] (d = 1) or [m, d + 1] (bias column last)
+    angle_bias: np.ndarray | None  # [m] (d = 1), else None
+    weights: np.ndarray  # [W_s; W_t] [2 n_b, m]
+    contracted: np.ndarray  # [W_s; W_t] ⊗ A [2 n_b d, m]
     # batch path
     frequencies_t: np.ndarray  # Aᵀ [d, m]
     weights_t: np.ndarray  # [W_s; W_t]ᵀ [m, 2 n_b]
@@ -114,15 +117,10 @@ def compile_layer(n_dim: int, spec: LayerSpec) -> CompiledLayer:
     W = np.concatenate([Ws, Wt])  # [2nb, m]
     # contracted[k, i, j] = W[k, j]·A[j, i]: the backward pass's [W_s; W_t] diag(sin θ) A.
     contracted = (W[:, None, :] * A.T[None, :, :]).reshape(2 * nb * d, m)
-    block = np.zeros((2 * nb + 2 * nb * d, 2 * m))
-    block[: 2 * nb, :m] = W
-    block[2 * nb :, m:] = contracted
-    angle_phases = np.concatenate([b + 0.5 * math.pi, b])  # sin(θ + π/2) = cos θ
     if d == 1:
-        angle_matrix, angle_bias = np.concatenate([A[:, 0], A[:, 0]]), angle_phases
+        angle_matrix, angle_bias = A[:, 0], b
     else:
-        angle_matrix = np.concatenate([np.concatenate([A, A]), angle_phases[:, None]], axis=1)
-        angle_bias = None
+        angle_matrix, angle_bias = np.concatenate([A, b[:, None]], axis=1), None
     return CompiledLayer(
         a0,
         a1,
@@ -134,7 +132,8 @@ def compile_layer(n_dim: int, spec: LayerSpec) -> CompiledLayer:
         shift_weights=frozen(Wt),
         angle_matrix=frozen(angle_matrix),
         angle_bias=None if angle_bias is None else frozen(angle_bias),
-        block=frozen(block),
+        weights=frozen(W),
+        contracted=frozen(contracted),
         frequencies_t=frozen(A.T),
         weights_t=frozen(W.T),
         contracted_t=frozen(contracted.T),
@@ -213,13 +212,33 @@ def conditioner_one(L: CompiledLayer, za: list) -> list:
         r = evaluate_one(L.table, za)
         if r is not None:
             return r
+    st, M = _exact_one(L, za)
+    return st.tolist() + M.tolist()
+
+
+def conditioner_tape_one(L: CompiledLayer, za: list) -> tuple[list, list | np.ndarray]:
+    """``([s, t], M)`` at one state, M = [−∂s/∂z_a; −∂t/∂z_a]: a list from a table, else ``[2 n_b, d]``.
+
+    Without a table (three or more inputs) M stays a numpy array, so that the backward
+    sweep's M v_a is one ``np.dot`` rather than 2 n_b sums of d products on floats.
+    """
+    if L.table is not None:
+        r = evaluate_one(L.table, za)
+        if r is not None:
+            k = 2 * L.n_upd
+            return r[:k], r[k:]
+    st, M = _exact_one(L, za)
+    return st.tolist(), M.reshape(-1, L.n_cond)
+
+
+def _exact_one(L: CompiledLayer, za: list) -> tuple[np.ndarray, np.ndarray]:
+    """``([s, t], [−∂s/∂z_a; −∂t/∂z_a])`` at one state from the m features, as flat arrays."""
     if L.angle_bias is not None:
         th = L.angle_matrix * za[0]
         th += L.angle_bias
     else:
-        th = np.dot(L.angle_matrix, np.array(za + [1.0]))
-    np.sin(th, out=th)
-    return np.dot(L.block, th).tolist()
+        th = np.dot(L.angle_matrix, za + [1.0])
+    return np.dot(L.weights, np.cos(th)), np.dot(L.contracted, np.sin(th))
 
 
 def alpha_one(sp: CompiledSpeed | None, xn: list) -> float:

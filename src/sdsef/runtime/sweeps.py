@@ -21,7 +21,7 @@ from operator import mul
 
 import numpy as np
 
-from sdsef.runtime.layers import CompiledLayer, conditioner_one, layer_forward
+from sdsef.runtime.layers import CompiledLayer, conditioner_one, conditioner_tape_one, layer_forward
 
 __all__ = ["Planar", "backward_batch", "backward_one", "forward_batch", "forward_one", "planar_rows"]
 
@@ -69,12 +69,13 @@ def forward_one(layers: Sequence[CompiledLayer], planar: Planar | None, z: list)
             append((zb, e, ms, mt))
         return z, tape
     for L in layers:
-        r = conditioner(L, z[L.a0 : L.a1])
-        nb = L.n_upd
-        zb = z[L.b0 : L.b1]
-        e = [exp(s) for s in r[:nb]]
-        z[L.b0 : L.b1] = [zj * ej + tj for zj, ej, tj in zip(zb, e, r[nb : 2 * nb])]
-        tape.append((zb, e, r[2 * nb :]))
+        b0, b1 = L.b0, L.b1
+        st, M = conditioner_tape_one(L, z[L.a0 : L.a1])
+        nb = b1 - b0
+        zb = z[b0:b1]
+        e = list(map(exp, st[:nb]))
+        z[b0:b1] = [zj * ej + tj for zj, ej, tj in zip(zb, e, st[nb:])]
+        tape.append((zb, e, M))
     return z, tape
 
 
@@ -87,14 +88,16 @@ def backward_one(layers: Sequence[CompiledLayer], planar: Planar | None, v: list
             v[b0] = (v[b0] + mt * va) / e + zb * (ms * va)
         return v
     for L, (zb, e, M) in zip(reversed(layers), reversed(tape)):
-        nb, d = L.n_upd, L.n_cond
-        if d == 1:
+        nb, d, b0, b1 = L.n_upd, L.n_cond, L.b0, L.b1
+        if type(M) is not list:  # [2 n_b, d] from the exact sums
+            q = np.dot(M, v[L.a0 : L.a1]).tolist()
+        elif d == 1:
             va = v[L.a0]
             q = [mk * va for mk in M]
         else:
             va = v[L.a0 : L.a1]
             q = [sum(map(mul, M[k * d : (k + 1) * d], va)) for k in range(2 * nb)]
-        v[L.b0 : L.b1] = [(vj + qt) / ej + zj * qs for vj, qt, ej, zj, qs in zip(v[L.b0 : L.b1], q[nb:], e, zb, q[:nb])]
+        v[b0:b1] = [(vj + qt) / ej + zj * qs for vj, qt, ej, zj, qs in zip(v[b0:b1], q[nb:], e, zb, q[:nb])]
     return v
 
 
