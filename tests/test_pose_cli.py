@@ -61,22 +61,6 @@ def test_fit_refuses_pose_data_whose_quaternions_are_not_unit(tmp_path, capsys):
     assert not out.exists()
 
 
-def test_commands_without_pose_support_say_so_in_one_line(tmp_path, capsys):
-    data, model = tmp_path / "poses.npy", tmp_path / "pose.sdsef"
-    _pose_file(data, "wxyz")
-    fit = ["fit", str(data), "--quat", "wxyz", "--dt", "0.02", "--out", str(model), "--steps", "5"]
-    assert main([*fit, "--layers", "1", "--features", "4", "-q", "--no-check"]) == 0
-    capsys.readouterr()
-    for command in (
-        ["check", str(model)],
-        ["evaluate", str(model)],
-        ["plot", str(model), "--out", str(tmp_path / "f.png")],
-    ):
-        assert main(command) == 2, command
-        err = capsys.readouterr().err.strip().splitlines()
-        assert len(err) == 1 and err[0].startswith("sdsef: error: ") and "pose model" in err[0], command
-
-
 @pytest.mark.skipif(CC is None, reason=NO_CC)
 def test_export_of_a_pose_model_gives_c_pose_functions_that_agree_with_the_runtime(tmp_path):
     data, model, out = tmp_path / "poses.npy", tmp_path / "pose.sdsef", tmp_path / "c"

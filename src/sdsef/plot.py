@@ -35,12 +35,14 @@ from sdsef.modelfile import atomic_write_bytes
 from sdsef.rollouts import rollout
 
 __all__ = [
+    "data_label",
     "field_on_grid",
     "plot_grid",
     "plot_metric_boxplot",
     "plot_policy",
     "plot_policy_2d",
     "plot_policy_nd",
+    "save_png",
 ]
 
 DPI = 150
@@ -57,7 +59,7 @@ _STREAMS = dict(color="0.92", linewidth=0.6, arrowsize=0.7, density=1.2)
 _METRIC_NAMES = {"rmse": "RMSE", "dtwd": "average DTWD", "frechet": "Fréchet distance"}
 
 
-def _label(name: str) -> str:
+def data_label(name: str) -> str:
     """A data set's name as text a figure can draw: a file name that is not UTF-8 is shown escaped."""
     return os.fsencode(name).decode("utf-8", "backslashreplace")
 
@@ -179,7 +181,7 @@ def plot_policy_2d(
     ax.set_ylim(lo[1], hi[1])
     ax.set_xlabel(_axis_label(0, demos.units))
     ax.set_ylabel(_axis_label(1, demos.units))
-    ax.set_title(_label(demos.name) if title is None else title)
+    ax.set_title(data_label(demos.name) if title is None else title)
     if colorbar:
         ax.figure.colorbar(mesh, ax=ax, label="potential V(x)")
     if legend:
@@ -245,7 +247,7 @@ def plot_policy_nd(
     else:
         axes[0].legend(loc="best", fontsize="small")
         _plot_3d_view(left, policy, demos, reproductions, goal, perturbed_starts)
-    fig.suptitle(_label(demos.name))
+    fig.suptitle(data_label(demos.name))
     return fig
 
 
@@ -302,7 +304,7 @@ def _plot_3d_view(
     ax3.legend(loc="upper left", fontsize="small")
 
 
-def _save(fig: Figure, path) -> str:
+def save_png(fig: Figure, path) -> str:
     """Render ``fig`` to PNG bytes, then write them atomically to ``path``."""
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=DPI)
@@ -320,7 +322,7 @@ def plot_policy(policy: Policy, demos: Demonstrations, path, **kw) -> str:
         fig = plot_policy_2d(policy, demos, **kw).figure
     else:
         fig = plot_policy_nd(policy, demos, **kw)
-    return _save(fig, path)
+    return save_png(fig, path)
 
 
 def plot_grid(
@@ -353,7 +355,7 @@ def plot_grid(
         for ax in axes[len(items) :]:
             ax.set_visible(False)
         fig.legend(*axes[0].get_legend_handles_labels(), loc="outside upper center", ncols=3)
-        _save(fig, path)
+        save_png(fig, path)
     return fig
 
 
@@ -382,5 +384,5 @@ def plot_metric_boxplot(values: dict[str, Sequence[float]], path, units: str = "
         ax.set_xticks([])
         ax.set_title(_METRIC_NAMES.get(name, name))
         ax.set_ylabel(f"[{units}]" if units else "value")
-    _save(fig, path)
+    save_png(fig, path)
     return fig

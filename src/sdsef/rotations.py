@@ -68,6 +68,7 @@ __all__ = [
     "relative",
     "rotate",
     "rotation_angle",
+    "rotation_vector",
     "to_wxyz",
 ]
 
@@ -242,6 +243,23 @@ def rotation_angle(q: Array, *, xp: ModuleType | None = None) -> Array:
     xp = namespace(q, xp=xp)
     q = xp.asarray(q)
     return 2.0 * xp.arctan2(_safe_norm(q[..., 1:4], xp), xp.abs(q[..., 0:1]))[..., 0]
+
+
+def rotation_vector(q: Array, *, xp: ModuleType | None = None) -> Array:
+    """The rotation vector θ n of q (the log map of SO(3)), ``[..., 3]``: θ ∈ [0, π] its angle, n its axis.
+
+    Taken on the hemisphere w ≥ 0 (the same for q and −q): θ n = (θ / ‖v‖) v for q = (w, v), with
+    θ = 2 atan2(‖v‖, |w|) (:func:`rotation_angle`) and θ / ‖v‖ → 2 / |w| at v = 0 (exactly zero
+    there). Invariant to the norm of q; inverse of the rotation exp(½ θ n) for θ < π.
+    """
+    xp = namespace(q, xp=xp)
+    q = xp.asarray(q)
+    w, v = q[..., 0:1], q[..., 1:4]
+    v = xp.where(w < 0.0, -v, v)
+    s = _safe_norm(v, xp)
+    ratio = 2.0 * xp.arctan2(s, xp.abs(w)) / xp.where(s > 0.0, s, 1.0)
+    # Either branch's denominator is 1 where it is not used: no division by zero, no NaN gradient.
+    return xp.where(s > 0.0, ratio, 2.0 / xp.where(s > 0.0, 1.0, xp.abs(w))) * v
 
 
 def relative(q: Array, goal: Array, *, xp: ModuleType | None = None) -> Array:

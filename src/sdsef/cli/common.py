@@ -4,21 +4,28 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 from sdsef.errors import SdsefError
 
 if TYPE_CHECKING:  # the data loaders, the model and training are imported where a command needs them
     from sdsef.data.demos import Demonstrations
+    from sdsef.data.pose import PoseDemonstrations
+    from sdsef.model.policy import Policy
+    from sdsef.pose import PosePolicy
+    from sdsef.rotations import QuatOrder
 
 __all__ = [
     "add_data_options",
     "data_spec",
     "fit_default",
     "load_data",
+    "load_model",
+    "load_pose_data",
     "load_position_model",
     "model_default",
     "print_metrics",
+    "print_orientation_metrics",
     "spec_for_record",
     "written",
     "wrote",
@@ -63,6 +70,43 @@ def load_position_model(path: str, command: str) -> Any:
             "yet (docs/pose.md): use sdsef.load / sdsef.runtime.load_pose in Python"
         )
     return policy
+
+
+def load_model(path: str) -> Policy | PosePolicy:
+    """The policy of the model file ``path``: a :class:`~sdsef.pose.PosePolicy` for a pose model, else a Policy."""
+    from sdsef.io import load
+
+    return load(path)
+
+
+def load_pose_data(
+    policy: PosePolicy, spec: str, dt: float | None, columns: str | None, max_samples: int | None = None
+) -> PoseDemonstrations:
+    """The pose demonstrations of ``spec``, read in the quaternion order ``policy`` was fitted on.
+
+    A quaternion order is never guessed, and reading x, y, z, w as w, x, y, z keeps every norm
+    and every angle between samples (docs/pose.md, "Data"), so no check of the data alone can
+    tell; what does tell is the goal: data whose goal orientation lies farther from the model's
+    than the data loader lets a demo's end lie from the goal (25°) is refused in one line.
+    """
+    import numpy as np
+
+    from sdsef import rotations
+    from sdsef.data.files import MAX_SAMPLES
+    from sdsef.data.pose import ORIENTATION_GOAL_TOLERANCE_DEG, load_pose_demos
+    from sdsef.errors import DataError
+
+    order = policy.quaternion_order
+    cap = MAX_SAMPLES if max_samples is None else max_samples
+    demos = load_pose_demos(spec, quat=cast("QuatOrder", order), columns=columns, dt=dt, max_samples=cap)
+    angle = float(np.degrees(rotations.geodesic_angle(demos.goal_quaternion, np.asarray(policy.goal_quaternion))))
+    if angle > ORIENTATION_GOAL_TOLERANCE_DEG:
+        raise DataError(
+            f"{demos.name}: the demos' goal orientation lies {angle:.1f}° from the model's (more than "
+            f"{ORIENTATION_GOAL_TOLERANCE_DEG:g}°); read as {order}, the order the model was fitted on: "
+            "are the quaternions in another order, or the data of another skill?"
+        )
+    return demos
 
 
 def load_data(spec: str, dt: float | None, columns: str | None, max_samples: int | None = None) -> Demonstrations:
@@ -111,9 +155,23 @@ def model_default(name: str) -> Any:
 
 def print_metrics(evaluation, name: str) -> None:
     """The metrics table of an :class:`~sdsef.evaluation.Evaluation`: one row per demo, then the mean."""
-    units = evaluation.units
-    print(f"{name}  (units: {units})")
+    from sdsef.evaluation import METRICS
+
+    _print_table(f"{name}  (units: {evaluation.units})", evaluation, METRICS)
+
+
+def print_orientation_metrics(evaluation, name: str) -> None:
+    """The orientation table of a :class:`~sdsef.pose_evaluation.PoseEvaluation` (geodesic angle, degrees)."""
+    from sdsef.pose_evaluation import ORIENTATION_METRICS
+
+    title = f"{name}  orientation (units: {evaluation.angle_units}, geodesic angle)"
+    _print_table(title, evaluation, ORIENTATION_METRICS)
+
+
+def _print_table(title: str, evaluation, keys: tuple[str, ...]) -> None:
+    """RMSE, average DTWD and Fréchet (``keys``, in that order) of each demo, then their means."""
+    print(title)
     print(f"  {'demo':>4}  {'RMSE':>9}  {'avg DTWD':>9}  {'Frechet':>9}")
     for i, d in enumerate(evaluation.per_demo):
-        print(f"  {i:>4}  {d['rmse']:9.3f}  {d['dtwd']:9.3f}  {d['frechet']:9.3f}")
-    print(f"  {'mean':>4}  {evaluation.rmse:9.3f}  {evaluation.dtwd:9.3f}  {evaluation.frechet:9.3f}")
+        print(f"  {i:>4}  " + "  ".join(f"{d[k]:9.3f}" for k in keys))
+    print(f"  {'mean':>4}  " + "  ".join(f"{evaluation.mean(k):9.3f}" for k in keys))

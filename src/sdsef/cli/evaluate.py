@@ -1,18 +1,33 @@
-"""``sdsef evaluate MODEL [DATA]``: RMSE, average DTW and Fréchet distance of the model's reproductions."""
+"""``sdsef evaluate MODEL [DATA]``: RMSE, average DTW and Fréchet distance of the model's reproductions.
+
+For a pose model (docs/pose.md) the same three of the positions, in data units, and of the
+orientations, as the geodesic angle in degrees (:mod:`sdsef.pose_evaluation`).
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
 
-from sdsef.cli.common import add_data_options, data_spec, load_data, load_position_model, print_metrics, wrote
+from sdsef.cli.common import (
+    add_data_options,
+    data_spec,
+    load_data,
+    load_model,
+    load_pose_data,
+    print_metrics,
+    print_orientation_metrics,
+    wrote,
+)
 from sdsef.outputs import check_output, data_inputs
 
 __all__ = ["add_parser", "run"]
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("evaluate", help="RMSE, average DTW and Frechet distance of a model")
+    p = sub.add_parser(
+        "evaluate", help="RMSE, average DTW and Frechet distance of a model (pose models: also in degrees)"
+    )
     p.add_argument("model", metavar="MODEL")
     p.add_argument("data", metavar="DATA", nargs="?", help="default: the data the model was fitted on")
     p.add_argument("--json", metavar="FILE", help="also write the metrics as JSON")
@@ -23,14 +38,22 @@ def add_parser(sub) -> None:
 def run(args: argparse.Namespace) -> int:
     from sdsef.evaluation import evaluate
     from sdsef.modelfile import atomic_write_bytes
+    from sdsef.pose import PosePolicy
+    from sdsef.pose_evaluation import evaluate_pose
 
     spec = data_spec(args)
     if args.json:
         check_output(args.json, [args.model, *data_inputs(spec[0])], what="--json")
-    policy = load_position_model(args.model, "evaluate")
-    demos = load_data(*spec)
-    evaluation = evaluate(policy, demos)
-    print_metrics(evaluation, demos.name)
+    policy = load_model(args.model)
+    if isinstance(policy, PosePolicy):
+        demos = load_pose_data(policy, *spec)
+        evaluation = evaluate_pose(policy, demos)
+        print_metrics(evaluation.position, demos.name)
+        print_orientation_metrics(evaluation, demos.name)
+    else:
+        demos = load_data(*spec)
+        evaluation = evaluate(policy, demos)
+        print_metrics(evaluation, demos.name)
     if args.json:
         doc = {"model": str(args.model), "data": demos.name, **evaluation.to_json()}
         atomic_write_bytes(args.json, (json.dumps(doc, indent=2) + "\n").encode())

@@ -1,17 +1,21 @@
-"""``sdsef plot MODEL [DATA] --out FIG.png``: streamlines over the potential, the demos, the rollouts."""
+"""``sdsef plot MODEL [DATA] --out FIG.png``: streamlines over the potential, the demos, the rollouts.
+
+For a pose model (docs/pose.md): the positions in 3-D with orientation triads, and the rotation
+from the goal against time (:func:`sdsef.plot_pose.plot_pose_policy`).
+"""
 
 from __future__ import annotations
 
 import argparse
 
-from sdsef.cli.common import add_data_options, data_spec, load_data, load_position_model, wrote
+from sdsef.cli.common import add_data_options, data_spec, load_data, load_model, load_pose_data, wrote
 from sdsef.outputs import check_output, data_inputs
 
 __all__ = ["add_parser", "run"]
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("plot", help="draw the policy: streamlines, potential, demos, rollouts")
+    p = sub.add_parser("plot", help="draw the policy: streamlines, potential, demos, rollouts (pose models: triads)")
     p.add_argument("model", metavar="MODEL")
     p.add_argument("data", metavar="DATA", nargs="?", help="default: the data the model was fitted on")
     p.add_argument("--out", required=True, metavar="FIG.png")
@@ -20,13 +24,19 @@ def add_parser(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from sdsef.plot import plot_policy
+    from sdsef.pose import PosePolicy
 
     spec = data_spec(args)
     check_output(args.out, [args.model, *data_inputs(spec[0])], what="--out")
-    policy = load_position_model(args.model, "plot")
-    demos = load_data(*spec)
-    plot_policy(policy, demos, args.out)
+    policy = load_model(args.model)
+    if isinstance(policy, PosePolicy):
+        from sdsef.plot_pose import plot_pose_policy
+
+        plot_pose_policy(policy, load_pose_data(policy, *spec), args.out)
+    else:
+        from sdsef.plot import plot_policy
+
+        plot_policy(policy, load_data(*spec), args.out)
     wrote(args.out)
     print(f"wrote {args.out}")
     return 0
