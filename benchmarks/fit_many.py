@@ -10,7 +10,10 @@ Modes (each starts cold: the persistent compilation cache is off here):
   processes, each compiling once (XLA's default threading in each);
 * ``pool-single-thread``: the same pool with XLA limited to one thread per
   worker, to see whether that helps (it did not, on 2 cores);
-* ``pool1``: one worker process, to see what a process of its own costs.
+* ``pool1``: one worker process, to see what a process of its own costs;
+* ``batched``: ``fit_many(batched=True)``, all shapes as one vmapped step in
+  this process (:mod:`sdsef.training.batched`, the path meant for GPUs; its
+  per-fit CPU column is the whole batch's).
 
 For every fit it prints the wall time and the CPU time of its process (all
 threads), so that a machine shared with other jobs shows as wall >> CPU.
@@ -25,7 +28,7 @@ import time
 import numpy as np
 
 from sdsef.data import load_lasa
-from sdsef.fit_many import map_in_workers, to_host
+from sdsef.fit_many import fit_many, map_in_workers, to_host
 from sdsef.training import FitConfig, train
 
 # One thread for XLA's CPU operations in each worker (the "pool-single-thread" mode).
@@ -57,7 +60,7 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=FitConfig().steps)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument(
-        "--modes", nargs="+", default=["seq", "pool"], choices=["seq", "pool", "pool-single-thread", "pool1"]
+        "--modes", nargs="+", default=["seq", "pool"], choices=["seq", "pool", "pool-single-thread", "pool1", "batched"]
     )
     args = parser.parse_args()
 
@@ -73,6 +76,10 @@ def main() -> None:
         start = time.perf_counter()
         if mode == "seq":
             out = [timed_fit(*job) for job in jobs]
+        elif mode == "batched":
+            cpu = time.process_time()
+            batch = fit_many(demos, config, batched=True)
+            out = [(r, time.process_time() - cpu) for r in batch]
         else:
             workers = 1 if mode == "pool1" else args.workers
             flags = SINGLE_THREAD_FLAGS if mode == "pool-single-thread" else None

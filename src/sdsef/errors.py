@@ -28,6 +28,10 @@ class TrainingError(SdsefError, RuntimeError):
     """Training could not produce a usable model."""
 
 
+class ClusterError(SdsefError, RuntimeError):
+    """The cluster engine is missing, or its address cannot be reached (``--cluster``)."""
+
+
 def positive_finite(value: object, what: str) -> float:
     """``value`` as a float; ConfigError (naming ``what``) unless it is a finite number > 0.
 

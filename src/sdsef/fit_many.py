@@ -1,8 +1,8 @@
-"""Fitting many independent skills: one process, or a pool of worker processes.
+"""Fitting many independent skills: one process, a pool of worker processes, or any executor.
 
 Each skill is fitted by :func:`sdsef.training.train` exactly as if it were fitted on
-its own (same configuration, same seed, same result up to float rounding); only
-where the fits run changes:
+its own (same configuration, same seed, the same parameters bit for bit on
+the same platform); only where the fits run changes:
 
 * ``workers=1``: one after the other in this process. The training step is
   compiled once per configuration and the data are padded to size buckets, so
@@ -12,6 +12,12 @@ where the fits run changes:
   once and then fits skill after skill as they are handed out. The parent's
   persistent compilation cache settings are passed on, so that with the CLI's
   cache a worker need not compile at all.
+* ``executor=``: any :class:`concurrent.futures.Executor`, e.g. a Dask
+  cluster's (:mod:`sdsef.cluster`, ``pip install 'sdsef[cluster]'``, docs/cluster.md)
+  or one a user brings; a fit whose worker is lost is tried again on another
+  (:mod:`sdsef.executors`, at most ``retries`` times).
+* ``batched=True``: all skills as one vmapped step in this process
+  (:mod:`sdsef.training.batched`, the path meant for GPUs).
 
 Measured on the 2-core development CPU (benchmarks/fit_many.py; LASA, default
 configuration): one fit alone keeps ~1.8 cores busy (8.8 s per shape once
@@ -23,67 +29,27 @@ one thread (``--xla_cpu_multi_thread_eigen=false``) changed nothing measurable
 (13.4 against 13.6 s per fit), so workers keep XLA's default threading. Hence
 the default ``workers=1``: no slower for a few skills, no processes to spawn
 (which needs an importable ``__main__``), and one compilation.
-
-Not built (future work for GPUs): fitting a batch of skills as one ``vmap``-ped
-step over stacked parameter sets. The step's sample weights already allow it,
-but on the 2-core development CPU the batched step was measured slower than
-fitting the skills one by one, so there is no such path here yet.
 """
 
 from __future__ import annotations
 
 import multiprocessing
-import os
 from collections.abc import Callable, Sequence
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from concurrent.futures.process import BrokenProcessPool
+from concurrent.futures import Executor, ProcessPoolExecutor
 from dataclasses import replace
 from typing import TYPE_CHECKING, Any
 
 from sdsef.errors import ConfigError
+from sdsef.executors import DEFAULT_RETRIES, apply_worker_settings, map_on_executor, parent_jax_options
 
 if TYPE_CHECKING:  # JAX is imported in a worker only after its initializer has run
     from sdsef.data.demos import Demonstrations
     from sdsef.training import FitConfig, TrainingResult
 
-__all__ = ["DEFAULT_WORKERS", "fit_many", "map_in_workers"]
+__all__ = ["DEFAULT_WORKERS", "fit_many", "map_in_workers", "to_host"]
 
 #: The default number of processes of :func:`fit_many` (see the module docstring).
 DEFAULT_WORKERS = 1
-
-# The JAX options a worker takes over from the parent (the persistent compilation cache).
-_INHERITED_JAX_OPTIONS = (
-    "jax_compilation_cache_dir",
-    "jax_persistent_cache_min_compile_time_secs",
-)
-
-
-def _parent_jax_options() -> dict[str, Any]:
-    import sys
-
-    jax = sys.modules.get("jax")  # not imported yet: nothing was set
-    if jax is None:
-        return {}
-    options = {}
-    for name in _INHERITED_JAX_OPTIONS:
-        try:
-            value = getattr(jax.config, name)
-        except AttributeError:
-            continue
-        if value is not None:
-            options[name] = value
-    return options
-
-
-def _init_worker(xla_flags: str | None, jax_options: dict[str, Any]) -> None:
-    """Runs first in each worker: XLA's flags are read when its backend starts, i.e. later."""
-    if xla_flags:
-        os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {xla_flags}".strip()
-    if jax_options:
-        import jax
-
-        for name, value in jax_options.items():
-            jax.config.update(name, value)
 
 
 def map_in_workers(
@@ -100,35 +66,31 @@ def map_in_workers(
     this process as each result arrives (in completion order). ``xla_flags``
     are appended to ``XLA_FLAGS`` in each worker before its JAX starts. The
     first exception raised by ``fn`` is raised here, once the other tasks are
-    cancelled.
+    cancelled (:func:`sdsef.executors.map_on_executor`; a process that dies
+    breaks the whole pool, so nothing is retried).
     """
     if workers < 1:
         raise ConfigError(f"workers must be >= 1, got {workers}")
-    results: list = [None] * len(args_list)
     if not args_list:
-        return results
+        return [None] * len(args_list)
     context = multiprocessing.get_context("spawn")
     executor = ProcessPoolExecutor(
         max_workers=min(workers, len(args_list)),
         mp_context=context,
-        initializer=_init_worker,
-        initargs=(xla_flags, _parent_jax_options()),
+        initializer=apply_worker_settings,
+        initargs=(xla_flags, parent_jax_options()),
     )
     try:
-        pending = {executor.submit(fn, *args): i for i, args in enumerate(args_list)}
-        while pending:
-            done, _ = wait(pending, return_when=FIRST_COMPLETED)
-            for future in done:
-                i = pending.pop(future)
-                try:
-                    results[i] = future.result()
-                except BrokenProcessPool:
-                    raise RuntimeError("a worker process died (out of memory?); try fewer workers") from None
-                if on_result is not None:
-                    on_result(i, results[i])
+        return map_on_executor(
+            executor,
+            fn,
+            args_list,
+            on_result=on_result,
+            retries=0,
+            lost_message="a worker process died (out of memory?); try fewer workers",
+        )
     finally:
         executor.shutdown(wait=True, cancel_futures=True)
-    return results
 
 
 def to_host(result: TrainingResult) -> TrainingResult:
@@ -152,11 +114,26 @@ def _train_in_worker(demos: Demonstrations, config: FitConfig) -> TrainingResult
     return to_host(train(demos, config))
 
 
+def _fit_batched(demos_list: list, config, on_result) -> list[TrainingResult]:
+    """The vmapped path: :func:`sdsef.training.batched.train_batched` (imports JAX here, as ``workers=1`` does)."""
+    from sdsef.training.batched import train_batched
+
+    results = list(train_batched(demos_list, config))
+    if on_result is not None:
+        for i, result in enumerate(results):
+            on_result(i, result)
+    return results
+
+
 def fit_many(
     demos_list: Sequence[Demonstrations],
     config: FitConfig | Sequence[FitConfig] | None = None,
     workers: int = DEFAULT_WORKERS,
     on_result: Callable[[int, TrainingResult], None] | None = None,
+    *,
+    executor: Executor | None = None,
+    retries: int = DEFAULT_RETRIES,
+    batched: bool = False,
 ) -> list[TrainingResult]:
     """Fit one independent policy per entry of ``demos_list``; results in the same order.
 
@@ -166,24 +143,35 @@ def fit_many(
             one hides the per-skill progress bars (``FitConfig.progress``).
         on_result: called as ``on_result(index, result)`` after each fit, in
             the order the fits finish (e.g. to advance a progress bar).
+        executor: fit on this :class:`concurrent.futures.Executor` instead
+            (a cluster's, :func:`sdsef.cluster.open_cluster`, or any other whose
+            workers can import sdsef); ``workers`` must then be left at 1.
+        retries: with ``executor``: how often a fit whose worker was lost is
+            submitted again before :class:`~sdsef.errors.ClusterError` is raised.
+        batched: fit all skills as one vmapped step in this process
+            (:func:`sdsef.training.batched.train_batched`, for GPUs); not with
+            ``workers`` or ``executor``.
 
     Raises:
-        ConfigError: ``workers`` < 1, or a list of configs of the wrong length.
+        ConfigError: ``workers`` < 1, ``workers`` with ``executor`` or ``batched``,
+            or a list of configs of the wrong length.
         TrainingError: a fit failed (the first one to, with the others abandoned).
+        ClusterError: a worker of ``executor`` was lost more than ``retries`` times on one fit.
     """
-    from sdsef.training import FitConfig
-
     demos_list = list(demos_list)
-    if config is None or isinstance(config, FitConfig):
-        configs = [config or FitConfig()] * len(demos_list)
-    else:
-        configs = list(config)
-        if len(configs) != len(demos_list):
-            raise ConfigError(f"{len(configs)} configurations for {len(demos_list)} skills")
+    from sdsef.training.config import per_skill
+
+    configs = per_skill(config, len(demos_list))
     if workers < 1:
         raise ConfigError(f"workers must be >= 1, got {workers}")
+    if workers != 1 and (executor is not None or batched):
+        raise ConfigError(f"workers={workers} goes with neither executor= nor batched=True; give one of them")
+    if batched:
+        if executor is not None:
+            raise ConfigError("batched=True fits in this process; it takes no executor")
+        return _fit_batched(demos_list, config, on_result)
 
-    if workers == 1 or len(demos_list) == 1:
+    if executor is None and (workers == 1 or len(demos_list) == 1):
         from sdsef.training import train
 
         results = []
@@ -201,5 +189,8 @@ def fit_many(
         if on_result is not None:
             on_result(i, results[i])
 
-    map_in_workers(_train_in_worker, args, workers, on_result=arrived)
+    if executor is not None:
+        map_on_executor(executor, _train_in_worker, args, on_result=arrived, retries=retries)
+    else:
+        map_in_workers(_train_in_worker, args, workers, on_result=arrived)
     return results

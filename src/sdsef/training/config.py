@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import warnings
+from collections.abc import Sequence
 from dataclasses import InitVar, dataclass, field, replace
 
 from sdsef.errors import ConfigError
@@ -17,6 +18,7 @@ __all__ = [
     "SCHEDULES",
     "SELECTIONS",
     "FitConfig",
+    "per_skill",
     "resolve",
 ]
 
@@ -143,3 +145,17 @@ def resolve(config: FitConfig, n_samples: int) -> FitConfig:
         steps = min(MAX_AUTO_STEPS, max(MIN_STEPS, -(-MIN_PASSES * n_samples // batch)))
     chunk = config.chunk if config.chunk is not None else max(1, steps // CHECKPOINTS)
     return replace(config, steps=steps, chunk=chunk)
+
+
+def per_skill(config: FitConfig | Sequence[FitConfig] | None, n_skills: int) -> list[FitConfig]:
+    """One configuration per skill: ``config`` for all (None: the default), or a list of ``n_skills``.
+
+    Raises:
+        ConfigError: a list of another length.
+    """
+    if config is None or isinstance(config, FitConfig):
+        return [config or FitConfig()] * n_skills
+    configs = list(config)
+    if len(configs) != n_skills:
+        raise ConfigError(f"{len(configs)} configurations for {n_skills} skills")
+    return configs

@@ -28,7 +28,17 @@ from sdsef.training.objective import initial_policy, trainable_mask, training_da
 from sdsef.training.selection import Best, compiled_judge, reproduction_score
 from sdsef.training.step import TrainState, compiled, init_state, rewind_scale, step_key, with_rewind_scale
 
-__all__ = ["DIVERGENCE_FACTOR", "MAX_REWINDS", "PLATEAU_GAIN", "TrainingResult", "fit", "train"]
+__all__ = [
+    "DIVERGENCE_FACTOR",
+    "MAX_REWINDS",
+    "PLATEAU_GAIN",
+    "Run",
+    "TrainingResult",
+    "chunk_loss",
+    "fit",
+    "prepared",
+    "train",
+]
 
 logger = logging.getLogger(__name__)
 
@@ -118,14 +128,8 @@ def train(
         DataError: a demonstration ends far from the others (see :func:`blend_onto_goal`).
     """
     config = config or FitConfig()
-    if not 2 <= demos.n_dim <= MAX_DIM:
-        # The bound of the model file: a fit must not produce a model nothing can load.
-        raise DataError(f"{demos.name or 'data'} has {demos.n_dim} dimension(s); sdsef fits 2 to {MAX_DIM}")
     start = time.perf_counter()
-    # One attractor: recorded demos that end slightly apart are fitted as
-    # ending at their mean final point (the goal); evaluation still compares
-    # against the demos as recorded.
-    demos = replace(demos, trajectories=blend_onto_goal(demos.trajectories, demos.name))
+    demos = prepared(demos)
     runs = [
         _train_once(demos, replace(config, seed=config.seed + k), checkpoint, checkpoint_seconds)
         for k in range(config.restarts)
@@ -139,17 +143,57 @@ def fit(demos: Demonstrations, config: FitConfig | None = None) -> Policy:
     return train(demos, config).policy
 
 
-class _Run:
-    """One run's checkpoints: judging them, keeping the best, handing it to ``checkpoint``."""
+def prepared(demos: Demonstrations) -> Demonstrations:
+    """``demos`` as :func:`train` fits them: blended onto their goal, after checking the dimension.
 
-    def __init__(self, demos: Demonstrations, config: FitConfig, policy: Policy, checkpoint, checkpoint_seconds):
-        self.demos, self.config, self.normalizer = demos, config, policy.normalizer
+    Raises:
+        DataError: not 2 to ``MAX_DIM`` dimensions, or a demonstration ends far from the others.
+    """
+    if not 2 <= demos.n_dim <= MAX_DIM:
+        # The bound of the model file: a fit must not produce a model nothing can load.
+        raise DataError(f"{demos.name or 'data'} has {demos.n_dim} dimension(s); sdsef fits 2 to {MAX_DIM}")
+    # One attractor: recorded demos that end slightly apart are fitted as
+    # ending at their mean final point (the goal); evaluation still compares
+    # against the demos as recorded.
+    return replace(demos, trajectories=blend_onto_goal(demos.trajectories, demos.name))
+
+
+def chunk_loss(losses: jax.Array) -> float:
+    """A chunk's training loss (its ``history`` entry): the mean of its steps' mini-batch losses ``[n]``."""
+    return float(jnp.mean(losses))
+
+
+class Run:
+    """One run between chunks of steps: its checkpoints, its stop rules and its rewinds.
+
+    :func:`train` drives one run with the jitted step; :mod:`sdsef.training.batched`
+    drives several in lockstep with one vmapped step. Either hands every chunk's
+    end state to :meth:`after_chunk`, which decides alike for both.
+    """
+
+    def __init__(self, demos: Demonstrations, config: FitConfig, checkpoint=None, checkpoint_seconds: float = 30.0):
+        self.demos, self.config = demos, resolve(config, sum(demos.lengths))
+        policy = initial_policy(demos, self.config)
+        self.normalizer = policy.normalizer
         self.data = training_data(demos, policy.normalizer)
         self.trained, self.fixed = partition(policy, trainable_mask(policy))
         self.best = Best(self.trained)
-        self._judge = compiled_judge(step_key(config))
+        self._judge = compiled_judge(step_key(self.config))
         self._checkpoint, self._checkpoint_seconds = checkpoint, checkpoint_seconds
         self._saved_score, self._saved_at = float("inf"), time.perf_counter()
+        self.history: list[float] = []
+        self.rewinds = 0
+        self._lowest, self._last_gain = float("inf"), 0
+        # The parameters and optimiser state at the lowest chunk loss so far: where
+        # a diverging run is rewound to. (JAX arrays are immutable: keeping them is free.)
+        self._safe_loss, self._safe = float("inf"), None
+
+    def initial_state(self, optimizer) -> TrainState:
+        """The untrained state, judged as the first checkpoint and kept as the first safe point."""
+        state = init_state(self.trained, optimizer, jax.random.PRNGKey(self.config.seed + 1))
+        self.consider(state)
+        self._safe_loss, self._safe = self.best.loss, state
+        return state
 
     def consider(self, state: TrainState) -> None:
         """Judge the parameters of ``state`` as a checkpoint."""
@@ -166,99 +210,109 @@ class _Run:
             self._checkpoint(combine(self.best.trained, self.fixed))
             self._saved_score, self._saved_at = self.best.score, time.perf_counter()
 
+    def after_chunk(self, state: TrainState, loss: float) -> tuple[TrainState, str | None]:
+        """Record a chunk whose mean loss was ``loss``; returns ``(state to go on from, stop reason or None)``.
+
+        The state returned is ``state`` itself unless the run was rewound.
+        """
+        self.history.append(loss)
+        if bool(state.failed):
+            return state, "non-finite"
+        if loss > DIVERGENCE_FACTOR * self._safe_loss:
+            # The loss has blown up (too large a step for this data): such runs
+            # do not recover by themselves, and every later checkpoint would be
+            # worse than the untrained policy. Go back to the best point and go
+            # on at half the step size.
+            if self.rewinds == MAX_REWINDS:
+                return state, "diverged"
+            self.rewinds += 1
+            safe = self._safe
+            assert safe is not None, "initial_state() sets the first safe point"
+            scale = rewind_scale(state.opt_state) / 2
+            return state._replace(trained=safe.trained, opt_state=with_rewind_scale(safe.opt_state, scale)), None
+        if loss < self._safe_loss:
+            self._safe_loss, self._safe = loss, state
+        self.consider(state)
+        self.save_best(force=False)
+        # The plateau is judged on the training loss (its mean over a chunk):
+        # the selection score of single checkpoints is too noisy to say that
+        # training has stopped making progress.
+        if loss < (1.0 - PLATEAU_GAIN) * self._lowest:
+            self._lowest, self._last_gain = loss, int(state.step)
+        if self.config.patience is not None and int(state.step) - self._last_gain >= self.config.patience:
+            return state, "plateau"
+        return state, None
+
+    def result(self, state: TrainState, stop_reason: str, seconds: float) -> TrainingResult:
+        """The run's :class:`TrainingResult`, ended in ``state`` for ``stop_reason``; logs what went wrong.
+
+        Raises:
+            TrainingError: no checkpoint had a finite loss.
+        """
+        best, name = self.best, self.demos.name or "fit"
+        if not np.isfinite(best.score):
+            raise TrainingError(f"{name}: no finite loss was reached; check the data's scale and the learning rate")
+        if stop_reason == "non-finite":
+            logger.warning(
+                "%s: the loss became non-finite at step %d; keeping the best parameters so far (loss %.4g)",
+                name,
+                int(state.step),
+                best.loss,
+            )
+        if self.rewinds:
+            logger.warning(
+                "%s: the training loss blew up %d time(s); each time the fit went back to its best point and on at "
+                "half the step size%s",
+                name,
+                self.rewinds,
+                "; it still diverged and was stopped" if stop_reason == "diverged" else "",
+            )
+        return TrainingResult(
+            policy=combine(best.trained, self.fixed),
+            history=tuple(self.history),
+            best_loss=best.loss,
+            best_score=best.score,
+            n_steps=int(state.step),
+            best_step=best.step,
+            seconds=seconds,
+            stop_reason=stop_reason,
+            seed=self.config.seed,
+            rewinds=self.rewinds,
+        )
+
 
 def _train_once(demos: Demonstrations, config: FitConfig, checkpoint=None, checkpoint_seconds=30.0) -> TrainingResult:
-    config = resolve(config, sum(demos.lengths))
-    run = _Run(demos, config, initial_policy(demos, config), checkpoint, checkpoint_seconds)
+    run = Run(demos, config, checkpoint, checkpoint_seconds)
     start = time.perf_counter()
-    optimizer, step = compiled(step_key(config))
-    state = init_state(run.trained, optimizer, jax.random.PRNGKey(config.seed + 1))
-    run.consider(state)
-    bar = Progress(config.progress, config.steps or 0, demos.name or "fit")
+    optimizer, step = compiled(step_key(run.config))
+    state = run.initial_state(optimizer)
+    bar = Progress(run.config.progress, run.config.steps or 0, demos.name or "fit")
     try:
-        state, history, stop_reason, rewinds = _optimise(run, step, state, bar)
+        state, stop_reason = _optimise(run, step, state, bar)
     except KeyboardInterrupt:
         run.save_best(force=True)
         raise
     finally:
         bar.close()
-    seconds = time.perf_counter() - start
-    best, name = run.best, demos.name or "fit"
-    if not np.isfinite(best.score):
-        raise TrainingError(f"{name}: no finite loss was reached; check the data's scale and the learning rate")
-    if stop_reason == "non-finite":
-        logger.warning(
-            "%s: the loss became non-finite at step %d; keeping the best parameters so far (loss %.4g)",
-            name,
-            int(state.step),
-            best.loss,
-        )
-    if rewinds:
-        logger.warning(
-            "%s: the training loss blew up %d time(s); each time the fit went back to its best point and on at "
-            "half the step size%s",
-            name,
-            rewinds,
-            "; it still diverged and was stopped" if stop_reason == "diverged" else "",
-        )
-    return TrainingResult(
-        policy=combine(best.trained, run.fixed),
-        history=tuple(history),
-        best_loss=best.loss,
-        best_score=best.score,
-        n_steps=int(state.step),
-        best_step=best.step,
-        seconds=seconds,
-        stop_reason=stop_reason,
-        seed=config.seed,
-        rewinds=rewinds,
-    )
+    return run.result(state, stop_reason, time.perf_counter() - start)
 
 
-def _optimise(run: _Run, step: Any, state: TrainState, bar: Progress) -> tuple[TrainState, list[float], str, int]:
-    """Step until ``steps`` (or a stop rule); returns ``(state, history, stop_reason, rewinds)``."""
-    config, data, fixed = run.config, run.data, run.fixed
-    steps, chunk = config.steps, config.chunk
+def _optimise(run: Run, step: Any, state: TrainState, bar: Progress) -> tuple[TrainState, str]:
+    """Step until ``steps`` (or a stop rule); returns ``(state, stop_reason)``."""
+    steps, chunk = run.config.steps, run.config.chunk
     assert steps is not None and chunk is not None, "resolve() sets both"
-    lowest, last_gain = float("inf"), 0
-    # The parameters and optimiser state at the lowest chunk loss so far: where
-    # a diverging run is rewound to. (JAX arrays are immutable: keeping them is free.)
-    safe_loss, safe, rewinds = run.best.loss, state, 0
-    history: list[float] = []
     done = 0
     while done < steps:
         # Steps are dispatched asynchronously; the host waits only once a chunk.
         n = min(chunk, steps - done)
         losses = []
         for _ in range(n):
-            state, loss = step(state, fixed, data)
+            state, loss = step(state, run.fixed, run.data)
             losses.append(loss)
         done += n
-        loss = float(jnp.mean(jnp.stack(losses)))
-        history.append(loss)
+        loss = chunk_loss(jnp.stack(losses))
         bar.update(n, f"loss={loss:.3g}")
-        if bool(state.failed):
-            return state, history, "non-finite", rewinds
-        if loss > DIVERGENCE_FACTOR * safe_loss:
-            # The loss has blown up (too large a step for this data): such runs
-            # do not recover by themselves, and every later checkpoint would be
-            # worse than the untrained policy. Go back to the best point and go
-            # on at half the step size.
-            if rewinds == MAX_REWINDS:
-                return state, history, "diverged", rewinds
-            rewinds += 1
-            scale = rewind_scale(state.opt_state) / 2
-            state = state._replace(trained=safe.trained, opt_state=with_rewind_scale(safe.opt_state, scale))
-            continue
-        if loss < safe_loss:
-            safe_loss, safe = loss, state
-        run.consider(state)
-        run.save_best(force=False)
-        # The plateau is judged on the training loss (its mean over a chunk):
-        # the selection score of single checkpoints is too noisy to say that
-        # training has stopped making progress.
-        if loss < (1.0 - PLATEAU_GAIN) * lowest:
-            lowest, last_gain = loss, int(state.step)
-        if config.patience is not None and int(state.step) - last_gain >= config.patience:
-            return state, history, "plateau", rewinds
-    return state, history, "steps", rewinds
+        state, stop_reason = run.after_chunk(state, loss)
+        if stop_reason is not None:
+            return state, stop_reason
+    return state, "steps"
