@@ -7,6 +7,7 @@ import os
 import sys
 import time
 from collections.abc import Sequence
+from concurrent.futures import Executor
 from dataclasses import asdict, replace
 from pathlib import Path
 
@@ -80,6 +81,7 @@ def run_lasa_bench(
     n_starts: int = 1000,
     progress: bool = True,
     reference: str | os.PathLike | None = None,
+    executor: Executor | None = None,
 ) -> dict:
     """Fit, evaluate, stability-check and draw LASA shapes; write the results to ``out_dir``.
 
@@ -99,6 +101,8 @@ def run_lasa_bench(
             process, each fit's own).
         reference: a markdown table of reference numbers to put side by side
             (:func:`~sdsef.bench.parse_reference_table`); None: no reference columns.
+        executor: run the jobs on this :class:`concurrent.futures.Executor` (a cluster's):
+            ``workers`` is then what the report says, and the workers must see ``out_dir`` too.
 
     Returns:
         The document written to ``results.json``.
@@ -109,12 +113,12 @@ def run_lasa_bench(
     """
     start = time.perf_counter()
     shapes, workers = _check_arguments(shapes, workers, n_starts, reference)
-    config = replace(config or FitConfig(), progress=progress and workers == 1)
+    config = replace(config or FitConfig(), progress=progress and workers == 1 and executor is None)
     demos_list = [load_lasa(name) for name in shapes]  # unknown names fail before any output
-    out = out_folder(out_dir)
+    out = out_folder(out_dir).resolve() if executor is not None else out_folder(out_dir)  # workers write there
 
     jobs = [(name, {"spec": f"lasa:{name}", "dt": None, "columns": None}, config, n_starts, out) for name in shapes]
-    done = run_jobs(jobs, workers, progress, "LASA")
+    done = run_jobs(jobs, workers, progress, "LASA", executor=executor)
     shapes_wall = time.perf_counter() - start
 
     rows = [d["row"] for d in done]

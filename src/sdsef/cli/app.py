@@ -9,7 +9,7 @@ import signal
 import sys
 from pathlib import Path
 
-from sdsef.cli import bench, check, demo, evaluate, export, fit, plot, shapes
+from sdsef.cli import bench, check, demo, evaluate, export, fit, plot, shapes, sweep
 from sdsef.cli.common import written
 from sdsef.errors import SdsefError
 
@@ -27,6 +27,7 @@ Learn globally stable motion policies from a few demonstrations
   sdsef export angle.sdsef --c out/           C99 source for a controller
   sdsef shapes                                list the LASA shapes
   sdsef bench lasa --out runs/lasa            fit and score all 30 LASA shapes
+  sdsef sweep grid.toml --out runs/grid       data sets x seeds x settings, resumable (--cluster)
 
 DATA is lasa:NAME or a file: .npy [demos, T, n] (needs --dt), .npz with
 `positions` [demos, T, n] or positions_0, positions_1, ... (and optional `time`
@@ -35,7 +36,7 @@ unpickled; sizes are capped (README, "Security").
 """
 
 # The subcommands, in the order `sdsef --help` lists them.
-COMMANDS = (fit, check, evaluate, plot, demo, bench, export, shapes)
+COMMANDS = (fit, check, evaluate, plot, demo, bench, sweep, export, shapes)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
 from sdsef.cli.common import fit_default, model_default
 from sdsef.errors import SdsefError
@@ -26,6 +27,12 @@ def add_parser(sub) -> None:
     p.add_argument(
         "--workers", type=int, help="processes working on shapes side by side (default: 2 on a CPU, 1 on a GPU)"
     )
+    p.add_argument(
+        "--cluster",
+        metavar="ADDRESS",
+        help="run the shapes on a Dask cluster: local[:N] (N worker processes here), tcp://HOST:PORT or a "
+        "scheduler FILE.json; --out must be a folder the workers share (needs sdsef[cluster], docs/cluster.md)",
+    )
     p.add_argument("--starts", type=int, default=1000, help="random starts per stability check")
     p.add_argument(
         "--reference",
@@ -34,6 +41,18 @@ def add_parser(sub) -> None:
     )
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=run)
+
+
+def _on_cluster(args: argparse.Namespace, options: dict) -> dict:
+    import sys
+
+    from sdsef.bench import run_lasa_bench
+    from sdsef.cluster import open_cluster
+
+    with open_cluster(args.cluster) as cluster:
+        print(f"sdsef: {cluster.describe()}", file=sys.stderr)
+        workers = max(1, cluster.n_workers())
+        return run_lasa_bench(args.shapes, args.out, workers=workers, executor=cluster.executor, **options)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -46,15 +65,15 @@ def run(args: argparse.Namespace) -> int:
     config = FitConfig(
         model=ModelConfig(n_layers=args.layers, n_features=args.features), steps=args.steps, seed=args.seed
     )
-    doc = run_lasa_bench(
-        args.shapes,
-        args.out,
-        config=config,
-        workers=args.workers,
-        n_starts=args.starts,
-        progress=not args.quiet,
-        reference=args.reference,
+    options: dict[str, Any] = dict(
+        config=config, n_starts=args.starts, progress=not args.quiet, reference=args.reference
     )
+    if args.cluster is None:
+        doc = run_lasa_bench(args.shapes, args.out, workers=args.workers, **options)
+    else:
+        if args.workers is not None:
+            raise SdsefError("--workers and --cluster: give one (a cluster has its own workers)")
+        doc = _on_cluster(args, options)
     summary = doc["summary"]
     print(
         f"{len(doc['shapes'])} shapes in {doc['timing']['wall_seconds']:.1f} s; "
