@@ -60,6 +60,7 @@ from sdsef.model.potentials import POTENTIALS
 from sdsef.runtime.compiled import CompiledModel
 from sdsef.runtime.layers import TABLE_BOX, TABLE_MARGIN, CompiledLayer, CompiledSpeed
 from sdsef.runtime.numerics import SINCOS_LIMIT, pi_split
+from sdsef.runtime.obstacles import Ellipsoid, Obstacle, RoundedBox, Sphere
 from sdsef.runtime.policy import RuntimePolicy
 from sdsef.runtime.pose import RuntimePosePolicy, load, load_pose
 from sdsef.runtime.posemath import QUATERNION_NORM_TOLERANCE
@@ -76,8 +77,12 @@ __all__ = [
     "CompiledLayer",
     "CompiledModel",
     "CompiledSpeed",
+    "Ellipsoid",
+    "Obstacle",
+    "RoundedBox",
     "RuntimePolicy",
     "RuntimePosePolicy",
+    "Sphere",
     "load",
     "load_pose",
     "pi_split",

@@ -12,10 +12,12 @@ from sdsef.integrators import integrator_step
 from sdsef.modelfile import read_model_file
 from sdsef.modelspec import model_spec
 from sdsef.runtime import stepping
+from sdsef.runtime.avoidance import ObstacleSet, avoiding_rollout, avoiding_step
 from sdsef.runtime.checks import as_point, as_states, check_method, overflow
 from sdsef.runtime.compiled import CompiledModel, compile_model
 from sdsef.runtime.field import Field
 from sdsef.runtime.layers import frozen
+from sdsef.runtime.obstacles import Obstacle
 
 __all__ = ["RuntimePolicy", "load"]
 
@@ -36,11 +38,15 @@ class RuntimePolicy:
     compiled layers and tables, so re-targeting costs nothing), and the
     evaluation keeps no state between calls, so one policy may be used from
     several threads at once.
+
+    :meth:`with_obstacles` gives the policy whose field is modulated around convex obstacles
+    (:mod:`sdsef.runtime.avoidance`); its steps and rollouts never enter one.
     """
 
-    __slots__ = ("_field", "_header", "_tables")
+    __slots__ = ("_field", "_header", "_obstacles", "_tables")
     _field: Field
     _header: dict
+    _obstacles: ObstacleSet | None
     _tables: bool
 
     def __init__(
@@ -60,16 +66,19 @@ class RuntimePolicy:
         )
         self._init(Field.of(model), header, bool(tables))
 
-    def _init(self, field: Field, header: dict, tables: bool) -> None:
+    def _init(self, field: Field, header: dict, tables: bool, obstacles: ObstacleSet | None = None) -> None:
         # The one place the attributes are set (__setattr__ refuses everyone else).
         object.__setattr__(self, "_field", field)
         object.__setattr__(self, "_header", header)
         object.__setattr__(self, "_tables", tables)
+        object.__setattr__(self, "_obstacles", obstacles)
 
     def _with(self, **changes) -> RuntimePolicy:
         """This policy with ``changes`` to its compiled model (see :meth:`Field.replaced`)."""
         new = object.__new__(RuntimePolicy)
-        new._init(self._field.replaced(**changes), self._header, self._tables)
+        new._init(self._field.replaced(**changes), self._header, self._tables, self._obstacles)
+        if self._obstacles is not None:
+            self._obstacles.check_goal(new._field.model.target)
         return new
 
     @classmethod
@@ -85,6 +94,8 @@ class RuntimePolicy:
         extra = f", speed_factor={m.speed_factor:g}" if m.speed_factor != 1.0 else ""
         if m.max_speed is not None:
             extra += f", max_speed={m.max_speed:g}"
+        if self._obstacles is not None:
+            extra += f", obstacles={len(self._obstacles.obstacles)}"
         return (
             f"RuntimePolicy(n_dim={m.n_dim}, layers={len(m.layers)}, "
             f"potential={m.potential.name!r}, goal={m.target.tolist()}{extra})"
@@ -126,6 +137,22 @@ class RuntimePolicy:
         """
         limit = None if max_speed is None else positive_finite(max_speed, "max_speed")
         return self._with(max_speed=limit)
+
+    def with_obstacles(self, obstacles: list[Obstacle] | tuple[Obstacle, ...]) -> RuntimePolicy:
+        """This policy avoiding ``obstacles`` (Sphere, Ellipsoid, RoundedBox; they replace any set before).
+
+        ẋ = Σ_k w_k [M_k(x)(f(x) − v_k) + v_k] (:mod:`sdsef.runtime.avoidance`): the normal
+        component relative to each boundary vanishes there, and :meth:`step` and :meth:`rollout`
+        shorten any step that would end inside an obstacle. ConfigError for an obstacle that
+        contains the goal (also when :meth:`with_goal` later moves the goal into one); an empty
+        list gives the policy without obstacles.
+        """
+        new = object.__new__(RuntimePolicy)
+        m = self._field.model
+        empty = isinstance(obstacles, (list, tuple)) and not obstacles
+        obstacle_set = None if empty else ObstacleSet(obstacles, m.n_dim, m.target)
+        new._init(self._field, self._header, self._tables, obstacle_set)
+        return new
 
     # -- properties -----------------------------------------------------------
     @property
@@ -181,17 +208,40 @@ class RuntimePolicy:
     def n_layers(self) -> int:
         return len(self._field.model.layers)
 
+    @property
+    def obstacles(self) -> tuple[Obstacle, ...]:
+        """The obstacles the field avoids (:meth:`with_obstacles`); empty for none."""
+        return () if self._obstacles is None else self._obstacles.obstacles
+
     # -- evaluation -----------------------------------------------------------
     def velocity(self, x) -> np.ndarray:
-        """ẋ = f(x) for a state ``[n]`` or a batch ``[B, n]`` (data units; result data units / s)."""
+        """ẋ = f(x) for a state ``[n]`` or a batch ``[B, n]`` (data units; result data units / s).
+
+        With obstacles (:meth:`with_obstacles`), the modulated field around them where they are now.
+        """
         field = self._field
         x = as_states(x, field.model.n_dim)
+        if self._obstacles is not None:
+            return self._avoiding(x[None] if x.ndim == 1 else x, None).reshape(x.shape)
         if x.ndim == 1:
             try:
                 return field.velocity_one(x)
             except OverflowError:  # math.exp on the single-state path
                 raise overflow(x.tolist()) from None
         return field.velocity_batch(x)
+
+    def _avoiding(self, X: np.ndarray, times: np.ndarray | None) -> np.ndarray:
+        """The modulated field at the states ``X`` ``[B, n]``, the obstacles where they are at ``times``."""
+        assert self._obstacles is not None
+        field = self._field
+        if X.shape[0] == 1:
+            try:
+                F = field.velocity_one(X[0])[None]
+            except OverflowError:
+                raise overflow(X[0].tolist()) from None
+        else:
+            F = field.velocity_batch(X)
+        return self._obstacles.modulate(X, F, times, field.model.max_speed)
 
     __call__ = velocity
 
@@ -217,11 +267,16 @@ class RuntimePolicy:
 
         With ``monotone=True`` the step is halved, per state, until it decreases
         V (see :mod:`sdsef.runtime.stepping`): V(x_{k+1}) < V(x_k) at every
-        step that moves.
+        step that moves. With obstacles, the step is halved until it ends outside
+        every one (:func:`~sdsef.runtime.avoidance.avoiding_step`; a state inside one
+        is refused, and ``monotone`` is not available).
         """
         x = as_states(x, self.n_dim)
         dt = positive_finite(dt, "dt")
         check_method(method)
+        if self._obstacles is not None:
+            _no_monotone(monotone)
+            return avoiding_step(self._avoiding, self._obstacles, x, dt, method)
         if not monotone:
             return integrator_step(self.velocity, x, dt, method)
         return stepping.monotone_step(self.velocity, self.potential, x, dt, method, self.potential(x))[0]
@@ -253,6 +308,10 @@ class RuntimePolicy:
                 so that V decreases along the returned path; each start's step
                 length then adapts (halved where needed, doubled back up to
                 ``dt``), so the path's steps need not be ``dt`` apart in time.
+
+        With obstacles, every state of the path is outside every obstacle (a step that
+        would end inside one is halved until it does not, and covers less time); a start
+        inside one is refused; moving obstacles move with each start's time.
         """
         x = as_states(x0, self.n_dim).copy()
         dt = positive_finite(dt, "dt")
@@ -267,9 +326,19 @@ class RuntimePolicy:
             raise ConfigError(f"steps must be >= 0, got {n_steps}")
         radius = None if until_goal is None else positive_finite(until_goal, "until_goal")
         goal = self._field.model.target
+        if self._obstacles is not None:
+            _no_monotone(monotone)
+            return avoiding_rollout(
+                self._avoiding, self._obstacles, x, dt, n_steps, goal=goal, radius=radius, method=method
+            )
         return stepping.rollout(
             self.velocity, self.potential, x, dt, n_steps, goal=goal, radius=radius, method=method, monotone=monotone
         )
+
+
+def _no_monotone(monotone: bool) -> None:
+    if monotone:
+        raise ConfigError("monotone steps are not available with obstacles: the modulated field need not decrease V")
 
 
 def load(path: str | os.PathLike, *, tables: bool = True) -> RuntimePolicy:
