@@ -25,6 +25,11 @@ and, for a pose skill (a model file with a ``pose`` record, docs/pose.md), also:
     int <name>_pose_step(double *p, double *q, double dt);   /* in place */
 
 (:mod:`sdsef.export_c.pose`: q is (w, x, y, z), w the world-frame angular velocity).
+Every export also has the field modulated around obstacles passed at run time
+(:mod:`sdsef.export_c.obstacles`, docs/obstacles.md)::
+
+    int <name>_velocity_obstacles(const double *x, const <name>_obstacle *obs, int n_obs, double *xdot);
+    int <name>_step_obstacles(double *x, const <name>_obstacle *obs, int n_obs, double dt);  /* + _step_rk4_obstacles */
 
 The ``int`` functions return 0 on success, ``<NAME>_ERR_NONFINITE`` (1) when a
 component of ``x`` (or ``dt``) is NaN or infinite, and ``<NAME>_ERR_OVERFLOW``
@@ -78,6 +83,7 @@ from sdsef.export_c.kernels import (
     sincos_function,
 )
 from sdsef.export_c.literals import comment_text, finite
+from sdsef.export_c.obstacles import obstacle_functions, obstacle_prototypes
 from sdsef.export_c.pose import pose_functions, pose_prototypes
 from sdsef.modelfile import atomic_write_files
 from sdsef.runtime import CompiledModel, RuntimePolicy, RuntimePosePolicy
@@ -134,7 +140,8 @@ def _generate(model: CompiledModel, name: str, source: str) -> tuple[str, str]:
         + [layer_backward_function(p, *kind) for kind in backward_kinds]
     )
     body = [source_head(model, p, p.upper()), "\n", *(kernel + "\n" for kernel in kernels)]
-    return header, "".join([*body, field_functions(model, p, k, vmax, eps2)])
+    source_c = "".join([*body, field_functions(model, p, k, vmax, eps2), obstacle_functions(p, vmax)])
+    return _with_declarations(header, obstacle_prototypes(p)), source_c
 
 
 def _check_name(name) -> None:
@@ -274,7 +281,11 @@ def _pose_parts(pose: RuntimePosePolicy) -> tuple[CompiledModel, tuple[float, ..
 
 def _with_pose(header: str, source_c: str, name: str, goal_q: tuple[float, ...]) -> tuple[str, str]:
     """The two texts with a pose skill's declarations and functions added."""
+    return _with_declarations(header, pose_prototypes(name)), source_c + pose_functions(name, name.upper(), goal_q)
+
+
+def _with_declarations(header: str, declarations: str) -> str:
+    """``header`` with ``declarations`` added at the end of its ``extern "C"`` block."""
     closing = "\n#ifdef __cplusplus\n}"
     at = header.rindex(closing)
-    header = header[:at] + pose_prototypes(name) + header[at:]
-    return header, source_c + pose_functions(name, name.upper(), goal_q)
+    return header[:at] + declarations + header[at:]
