@@ -1,0 +1,111 @@
+"""The exported C policy compiled into a shared library and called from Python through :mod:`ctypes`.
+
+    >>> from sdsef.export_c.library import CompiledPolicy
+    >>> c = CompiledPolicy.build(sdsef.runtime.load("reach.sdsef"), "build/")
+    >>> xdot = c.velocity(x)                          # the C code's f(x), one state [n]
+
+The same code a controller links (:func:`~sdsef.export_c.export_c`, compiled with
+``cc -O2 -std=c99 -shared -fPIC``; never ``-ffast-math``, the sin/cos code relies on IEEE
+rounding), so that a simulation can close the loop through it. The goal is baked into the C
+code, so :meth:`CompiledPolicy.with_goal` exports and compiles the moved policy anew (seconds:
+do it before the control loop starts, as firmware would be built).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+
+from sdsef.errors import SdsefError
+from sdsef.runtime.policy import RuntimePolicy
+
+__all__ = ["CompiledPolicy", "c_compiler"]
+
+_ERRORS = {1: "a state that is not finite", 2: "a state where the field overflows"}
+# dlopen hands back the library already loaded from a path, however the file changed since.
+_LOADED: set[str] = set()
+
+
+def c_compiler() -> str:
+    """``$CC``, else ``cc`` or ``gcc`` on PATH; SdsefError if there is none."""
+    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+    if not cc:
+        raise SdsefError("no C compiler found (set CC, or install cc / gcc) to run the C policy")
+    return cc
+
+
+class CompiledPolicy:
+    """A :class:`~sdsef.runtime.RuntimePolicy` exported as C and loaded with ctypes: ``velocity``, ``potential``.
+
+    Build one with :meth:`build`. ``runtime`` is the policy it was exported from (its goal,
+    speed factor and limit are the library's).
+    """
+
+    def __init__(self, runtime: RuntimePolicy, library: Path, name: str):
+        self.runtime = runtime
+        self.library = Path(library)
+        self.name = name
+        self._folder = self.library.parent
+        key = os.path.realpath(self.library)
+        if key in _LOADED:
+            raise SdsefError(f"{self.library} is loaded in this process already; build under another name")
+        lib = ctypes.CDLL(key)
+        _LOADED.add(key)
+        vec = np.ctypeslib.ndpointer(np.float64, ndim=1, flags="C_CONTIGUOUS")
+        self._velocity, self._potential = lib[f"{name}_velocity"], lib[f"{name}_potential"]
+        self._velocity.argtypes, self._velocity.restype = [vec, vec], ctypes.c_int
+        self._potential.argtypes, self._potential.restype = [vec], ctypes.c_double
+        self._lib = lib  # keeps the library loaded as long as the policy lives
+
+    @classmethod
+    def build(cls, runtime: RuntimePolicy, folder: str | os.PathLike, name: str = "sdsef") -> CompiledPolicy:
+        """Export ``runtime`` to ``folder/<name>_model.{h,c}``, compile ``folder/lib<name>.so`` and load it."""
+        from sdsef.export_c import export_c  # the package imports this module's neighbours, not this one
+
+        folder = Path(folder)
+        library = folder / f"lib{name}.so"
+        if os.path.realpath(library) in _LOADED:
+            raise SdsefError(f"{library} is loaded in this process already; build under another name")
+        export_c(runtime, folder, name=name)
+        source = folder / f"{name}_model.c"
+        cmd = [c_compiler(), "-O2", "-std=c99", "-shared", "-fPIC", str(source), "-o", str(library), "-lm"]
+        done = subprocess.run(cmd, capture_output=True, text=True)
+        if done.returncode != 0:
+            raise SdsefError(f"compiling {source} failed: {' '.join(done.stderr.split())[:300]}")
+        return cls(runtime, library, name)
+
+    @property
+    def n_dim(self) -> int:
+        return self.runtime.n_dim
+
+    @property
+    def goal(self) -> np.ndarray:
+        return self.runtime.goal
+
+    def velocity(self, x) -> np.ndarray:
+        """ẋ = f(x) from the C code for one state ``[n]``; ValueError where it reports an error."""
+        x = np.ascontiguousarray(x, np.float64)
+        if x.shape != (self.n_dim,):
+            raise ValueError(f"the C policy takes one state of {self.n_dim} numbers, got shape {x.shape}")
+        out = np.zeros(self.n_dim)
+        code = self._velocity(x, out)
+        if code:
+            raise ValueError(f"{self.name}_velocity returned {code}: {_ERRORS.get(code, 'an error')} ({x.tolist()})")
+        return out
+
+    def potential(self, x) -> float:
+        """V(x) from the C code for one state ``[n]``."""
+        return float(self._potential(np.ascontiguousarray(x, np.float64)))
+
+    def with_goal(self, goal, name: str | None = None) -> CompiledPolicy:
+        """The policy moved to ``goal`` (:meth:`RuntimePolicy.with_goal`, rigid), exported and compiled anew."""
+        return CompiledPolicy.build(self.runtime.with_goal(goal), self._folder, name or f"{self.name}_moved")
+
+    def with_max_speed(self, max_speed: float | None, name: str | None = None) -> CompiledPolicy:
+        """The policy with its speed clamped (:meth:`RuntimePolicy.with_max_speed`), exported and compiled anew."""
+        return CompiledPolicy.build(self.runtime.with_max_speed(max_speed), self._folder, name or f"{self.name}_max")
