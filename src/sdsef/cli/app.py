@@ -9,7 +9,7 @@ import signal
 import sys
 from pathlib import Path
 
-from sdsef.cli import bench, check, demo, evaluate, export, fit, plot, shapes, sweep
+from sdsef.cli import bench, check, demo, evaluate, export, fit, plot, shapes, sim, sweep
 from sdsef.cli.common import written
 from sdsef.errors import SdsefError
 
@@ -25,6 +25,7 @@ Learn globally stable motion policies from a few demonstrations
   sdsef check angle.sdsef                     stability certificate (exit 1 if it fails)
   sdsef plot angle.sdsef --out angle.png      streamlines over the potential
   sdsef export angle.sdsef --c out/           C99 source for a controller
+  sdsef sim reach.sdsef --scenario push       drive a simulated Franka Panda
   sdsef shapes                                list the LASA shapes
   sdsef bench lasa --out runs/lasa            fit and score all 30 LASA shapes
   sdsef sweep grid.toml --out runs/grid       data sets x seeds x settings, resumable (--cluster)
@@ -36,7 +37,7 @@ unpickled; sizes are capped (README, "Security").
 """
 
 # The subcommands, in the order `sdsef --help` lists them.
-COMMANDS = (fit, check, evaluate, plot, demo, bench, sweep, export, shapes)
+COMMANDS = (fit, check, evaluate, plot, demo, bench, sweep, export, sim, shapes)
 
 
 def build_parser() -> argparse.ArgumentParser:

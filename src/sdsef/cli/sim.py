@@ -1,0 +1,143 @@
+"""``sdsef sim MODEL --scenario NAME``: drive a simulated Franka Panda with the policy (:mod:`sdsef.sim`)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from sdsef.cli.common import add_data_options, data_spec, load_data, wrote
+from sdsef.errors import SdsefError
+from sdsef.outputs import check_output, data_inputs
+
+__all__ = ["add_parser", "run"]
+
+SCENARIO_NAMES = ("reproduce", "push", "moved-goal", "outside")
+
+
+def _triple(text: str) -> tuple[float, float, float]:
+    parts = text.split(",")
+    try:
+        values = tuple(float(p) for p in parts)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected X,Y,Z in metres, got {text!r}") from None
+    if len(values) != 3:
+        raise argparse.ArgumentTypeError(f"expected 3 numbers X,Y,Z, got {len(values)}")
+    return values[0], values[1], values[2]
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "sim",
+        help="run the policy on a simulated Franka Panda (pip install 'sdsef[sim]')",
+        description="Closed loop on a simulated Franka Panda (PyBullet, headless): 1 kHz control, the policy's "
+        "velocity at the end effector mapped to the joints. Positions are metres in the robot's base frame. "
+        "Writes OUT/<scenario>_filmstrip.png, _paths.png and .json; exit status 1 where a start misses the "
+        "acceptance (final error <= 5 mm and no joint limit reached; for reproduce and moved-goal also the path "
+        "within 1 cm of the policy's own rollout).",
+    )
+    p.add_argument("model", metavar="MODEL", help="a .sdsef model fitted on positions in metres")
+    p.add_argument("data", metavar="DATA", nargs="?", help="the demonstrations (default: the model's own)")
+    p.add_argument("--scenario", required=True, choices=SCENARIO_NAMES)
+    p.add_argument("--c", action="store_true", help="drive the compiled C export (through ctypes), not numpy")
+    p.add_argument("--out", default="sim", metavar="DIR", help="folder for the figures and the report (default: sim)")
+    p.add_argument(
+        "--base",
+        type=_triple,
+        default=(0.0, 0.0, 0.0),
+        metavar="X,Y,Z",
+        help="where the robot's base stands in the demonstrations' frame, m (default 0,0,0)",
+    )
+    p.add_argument("--starts", type=int, metavar="N", help="use only the first N starts")
+    p.add_argument("--frames", type=int, default=6, help="filmstrip images (0: none)")
+    p.add_argument(
+        "--push-force",
+        type=float,
+        metavar="NEWTON",
+        help="push: a force on the hand for 0.1 s instead of a 10 cm joint-space offset",
+    )
+    add_data_options(p)
+    p.set_defaults(func=run)
+
+
+def _policy(args, out: Path):
+    from sdsef import runtime
+
+    policy = runtime.load(args.model)
+    if not args.c:
+        return policy, "numpy runtime"
+    from sdsef.export_c.library import CompiledPolicy
+
+    (out / "c").mkdir(parents=True, exist_ok=True)
+    return CompiledPolicy.build(policy, out / "c", name="sdsef_sim"), "C export (ctypes)"
+
+
+def _print(result, what: str, source: str) -> None:
+    print(
+        f"{result.name}: {source}, {what}, {len(result.reports)} starts, {result.wall_seconds:.1f} s "
+        f"({result.cpu_seconds:.1f} s CPU)"
+    )
+    print(
+        f"  {'start':>5}  {'reached s':>9}  {'final mm':>8}  {'path dev mm':>11}  {'tick dev mm':>11}  "
+        f"{'margin rad':>10}  {'max |qdot|':>10}  {'of limit':>8}"
+    )
+    for i, r in enumerate(result.reports):
+        reached = "-" if r.time_to_goal is None else f"{r.time_to_goal:.2f}"
+        print(
+            f"  {i:>5}  {reached:>9}  {r.final_error * 1000:8.2f}  {r.path_deviation * 1000:11.2f}  "
+            f"{r.tick_deviation * 1000:11.2f}  {r.min_joint_margin:10.3f}  {r.max_joint_speed:10.3f}  "
+            f"{r.max_speed_fraction:8.0%}"
+        )
+    for line in result.skipped:
+        print(f"  skipped {line}")
+
+
+def run(args: argparse.Namespace) -> int:
+    from sdsef.sim import SimConfig, run_scenario
+    from sdsef.sim.figures import save_figures
+
+    spec = data_spec(args)
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise SdsefError(f"--out {out} is a file, not a folder")
+    out.mkdir(parents=True, exist_ok=True)
+    stem = out / args.scenario
+    inputs = [args.model, *data_inputs(spec[0])]
+    for suffix in ("_filmstrip.png", "_paths.png", ".json"):
+        check_output(f"{stem}{suffix}", inputs, what="--out file")
+    if args.c and (out / "c").is_dir():
+        for name in ("sdsef_sim_model.h", "sdsef_sim_model.c", "libsdsef_sim.so", "libsdsef_sim_moved.so"):
+            check_output(out / "c" / name, inputs, what="--c output")
+    if args.starts is not None and args.starts < 1:
+        raise SdsefError(f"--starts must be >= 1, got {args.starts}")
+    if args.frames < 0:
+        raise SdsefError(f"--frames must be >= 0, got {args.frames}")
+    demos = load_data(*spec)
+    trajectories = list(demos.trajectories[: args.starts])
+    policy, what = _policy(args, out)
+    config = SimConfig(base_position=args.base, frames=args.frames, push_force=args.push_force)
+    result = run_scenario(args.scenario, policy, trajectories, config)
+    _print(result, what, demos.name)
+    for path in save_figures(result, list(demos.trajectories), stem):
+        wrote(path)
+        print(f"wrote {path}")
+    doc = {
+        "model": str(args.model),
+        "data": demos.name,
+        "scenario": result.name,
+        "policy": what,
+        "wall_seconds": result.wall_seconds,
+        "cpu_seconds": result.cpu_seconds,
+        "starts": result.starts.tolist(),
+        "skipped": result.skipped,
+        "reports": [r.to_json() for r in result.reports],
+        "misses": result.misses(),
+    }
+    from sdsef.modelfile import atomic_write_bytes
+
+    atomic_write_bytes(f"{stem}.json", (json.dumps(doc, indent=2) + "\n").encode())
+    wrote(f"{stem}.json")
+    print(f"wrote {stem}.json")
+    for miss in result.misses():
+        print(f"sdsef: {miss}")
+    return 1 if result.misses() else 0

@@ -1,0 +1,221 @@
+"""sdsef.sim: the controller's arithmetic, the Panda world, and the closed loop with a known policy (no fit)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+pytest.importorskip("pybullet", reason="sdsef.sim needs the sim extra (pip install -e '.[sim]')")
+
+from sdsef.errors import SdsefError
+from sdsef.sim import (
+    SCENARIOS,
+    JointLimits,
+    LoopConfig,
+    PandaWorld,
+    SimConfig,
+    TaskSpaceController,
+    moved_goal,
+    push,
+    reproduce,
+)
+from sdsef.sim.controller import damped_pseudoinverse, limit_factor
+from sdsef.sim.demos import reach_demos
+from sdsef.sim.world import READY
+
+LIMITS = JointLimits(lower=np.full(7, -2.0), upper=np.full(7, 2.0), velocity=np.full(7, 2.0))
+
+
+class LinearPolicy:
+    """ẋ = −k (x − g), clamped to ``vmax``: a field whose own rollout is known, for the loop's tests."""
+
+    def __init__(self, goal, k: float = 1.5, vmax: float = 0.3):
+        self.goal, self.k, self.vmax = np.asarray(goal, float), k, vmax
+
+    def velocity(self, x) -> np.ndarray:
+        v = -self.k * (np.asarray(x) - self.goal)
+        n = np.linalg.norm(v)
+        return v if n <= self.vmax else v * (self.vmax / n)
+
+    def with_goal(self, goal) -> LinearPolicy:
+        return LinearPolicy(goal, self.k, self.vmax)
+
+
+@pytest.fixture(scope="module")
+def world():
+    with PandaWorld() as w:
+        yield w
+
+
+# -- the controller (numpy only) -----------------------------------------------------
+
+
+def test_importing_the_core_and_the_cli_does_not_import_pybullet():
+    code = "import sys, sdsef, sdsef.runtime, sdsef.cli.app; print('pybullet' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "False"
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_away_from_singularities_the_end_effector_gets_exactly_the_commanded_velocity(seed):
+    rng = np.random.default_rng(seed)
+    J = rng.normal(size=(3, 7))
+    assert np.linalg.svd(J, compute_uv=False)[-1] > 0.04  # no damping here
+    q, v = rng.uniform(-0.5, 0.5, 7), rng.normal(size=3) * 0.01
+    controller = TaskSpaceController(LIMITS, rest=np.zeros(7), null_gain=2.0)
+    qdot = controller.unscaled(J, q, v)
+    np.testing.assert_allclose(J @ qdot, v, rtol=1e-10, atol=1e-14)  # the null-space pull moves no end effector
+    assert np.linalg.norm(qdot - np.linalg.pinv(J) @ v) > 1e-3  # ... but it does move the joints
+
+
+def test_damping_acts_only_near_a_singularity():
+    J = np.diag([1.0, 1.0, 1e-4]) @ np.eye(3, 7)  # the third direction is nearly lost
+    pinv = damped_pseudoinverse(J, epsilon=0.04, max_damping=0.04)
+    assert np.abs(pinv).max() < 1.0 / 0.04  # bounded, where the plain inverse gives 1e4
+    np.testing.assert_allclose(damped_pseudoinverse(np.eye(3, 7), 0.04, 0.04), np.eye(3, 7).T, atol=1e-15)
+
+
+def test_the_limit_factor_keeps_the_direction_and_every_limit():
+    controller = TaskSpaceController(LIMITS, rest=np.zeros(7), null_gain=0.0)
+    J = np.eye(3, 7)
+    q = np.zeros(7)
+    q[1] = 2.0 - 0.05 - 0.01  # joint 1 is 1 cm-rad from its limit less the margin
+    cmd = controller.command(J, q, np.array([3.0, 0.5, 0.0]), dt=1e-3)  # joint 0 above its speed limit
+    unscaled = controller.unscaled(J, q, np.array([3.0, 0.5, 0.0]))
+    assert 0.0 < cmd.scale < 1.0
+    np.testing.assert_allclose(cmd.qdot, cmd.scale * unscaled)  # one factor: the direction kept
+    # joint 1 may close 20/s x 0.01 = 0.2 rad/s of its room: that binds before joint 0's 1.8 rad/s
+    assert cmd.scale == pytest.approx(0.2 / 0.5)
+    assert np.all(np.abs(cmd.qdot) <= 0.9 * LIMITS.velocity + 1e-12)
+
+
+def test_a_joint_at_its_limit_stops_the_motion_into_it_but_not_out_of_it():
+    q = np.zeros(7)
+    q[2] = 2.0 - 0.05
+    into, out_of = np.zeros(7), np.zeros(7)
+    into[2], out_of[2] = 0.3, -0.3
+    kw = dict(dt=1e-3, margin=0.05, gain=20.0, speed_fraction=0.9)
+    assert limit_factor(q, into, LIMITS, **kw) == 0.0
+    assert limit_factor(q, out_of, LIMITS, **kw) == 1.0
+
+
+# -- the world -------------------------------------------------------------------------
+
+
+def test_limits_come_from_the_urdf(world):
+    assert world.limits.upper[3] == pytest.approx(0.0)  # the elbow only bends one way
+    assert world.limits.velocity[0] == pytest.approx(2.175) and world.limits.velocity[6] == pytest.approx(2.61)
+    assert np.all(world.limits.margins(READY) > 0.1)
+
+
+def test_jacobian_matches_finite_differences(world):
+    q = READY + np.array([0.1, -0.2, 0.3, 0.2, -0.1, 0.2, 0.0])
+    world.reset(q)
+    J = world.jacobian(q)
+    h, numeric = 1e-3, np.empty((3, 7))  # PyBullet reports link positions in float32: no tiny steps
+    for j in range(7):
+        dq = np.zeros(7)
+        dq[j] = h
+        world.reset(q + dq)
+        plus = world.end_effector()
+        world.reset(q - dq)
+        numeric[:, j] = (plus - world.end_effector()) / (2 * h)
+    np.testing.assert_allclose(J, numeric, atol=5e-5)  # float32 positions over 2h: ~2e-5
+
+
+def test_ik_start_puts_the_end_effector_there_and_refuses_what_is_out_of_reach(world):
+    target = np.array([0.45, -0.3, 0.35])
+    q = world.solve_ik(target)
+    world.reset(q)
+    assert np.linalg.norm(world.end_effector() - target) < 1e-4
+    assert np.all(world.limits.margins(q) > 0)
+    with pytest.raises(SdsefError, match=r"out of the Panda's reach .*--base"):
+        world.solve_ik([1.5, 0.0, 0.3])
+
+
+def test_base_position_shifts_the_robot_in_the_demonstrations_frame():
+    with PandaWorld(base_position=(1.0, 2.0, 0.0)) as moved, PandaWorld() as home:
+        np.testing.assert_allclose(moved.end_effector(), home.end_effector() + [1.0, 2.0, 0.0], atol=1e-9)
+
+
+# -- the loop with a known policy (no fit: a linear field) ------------------------------
+
+FAST = SimConfig(frames=0, loop=LoopConfig(duration=6.0))
+
+
+def demos():
+    return list(reach_demos(2, samples=50))
+
+
+@pytest.mark.slow  # seconds of simulated motion each
+def test_reproduce_converges_on_the_policys_own_path():
+    policy = LinearPolicy(demos()[0][-1])
+    result = reproduce(policy, demos(), FAST)
+    assert len(result.reports) == 2 and not result.misses()
+    for r, trace in zip(result.reports, result.traces):
+        assert r.final_error <= 0.005 and r.time_to_goal is not None
+        assert r.path_deviation < 0.001  # converged motor constraints: the start's transient, ~0.4 mm here
+        assert r.min_joint_margin > 0.0 and r.max_speed_fraction <= 0.9 + 1e-12
+        # the rollout is the policy's: a straight line from the start to the goal
+        line = policy.goal - trace.x[0]
+        off = trace.reference - trace.x[0]
+        np.testing.assert_allclose(np.cross(off, line), 0.0, atol=1e-12)
+
+
+@pytest.mark.slow  # seconds of simulated motion each
+def test_a_10_cm_push_moves_the_hand_10_cm_and_it_converges_again():
+    policy = LinearPolicy(demos()[0][-1])
+    result = push(policy, demos(), FAST)
+    for r, trace in zip(result.reports, result.traces):
+        k = trace.restarts[1]  # the push's tick: the rollout restarts there
+        jump = np.linalg.norm(trace.x[k] - trace.x[k - 1])
+        assert jump == pytest.approx(0.10, abs=0.002)  # 10 cm, less one tick of motion
+        assert abs(trace.x[k] - trace.x[k - 1])[2] < 0.002  # horizontal
+        assert r.final_error <= 0.005 and r.path_deviation < 0.01 and r.min_joint_margin > 0.0
+
+
+@pytest.mark.slow  # seconds of simulated motion each
+def test_an_external_force_deflects_the_arm_and_it_converges_again():
+    policy = LinearPolicy(demos()[0][-1])
+    strong = SimConfig(frames=0, loop=LoopConfig(duration=6.0), push_force=200.0, push_duration=0.1)
+    result = push(policy, demos()[:1], strong)
+    r, trace = result.reports[0], result.traces[0]
+    assert (~trace.compared).sum() == 100  # 0.1 s at 1 kHz is not compared with the rollout
+    k = trace.restarts[1]  # where the force ended: the rollout restarts from the deflected arm
+    assert np.linalg.norm(trace.x[k] - trace.reference[k - 1]) > 0.01  # 200 N for 0.1 s was felt
+    assert r.final_error <= 0.005 and r.min_joint_margin > 0.0
+
+
+@pytest.mark.slow  # seconds of simulated motion each
+def test_a_goal_moved_mid_motion_is_reached():
+    goal = demos()[0][-1]
+    policy = LinearPolicy(goal)
+    result = moved_goal(policy, demos()[:1], FAST)
+    trace = result.traces[0]
+    moved = result.goals[1]
+    assert np.linalg.norm(moved - goal) == pytest.approx(0.10)
+    assert np.linalg.norm(trace.x[-1] - moved) <= 0.005
+    assert len(trace.switches) == 2 and result.reports[0].path_deviation < 0.001
+
+
+def test_an_unreachable_start_is_refused_by_name():
+    far = [np.array([[1.6, 0.0, 0.3], [0.45, 0.0, 0.4]])]
+    with pytest.raises(SdsefError, match=r"\[1\.6, 0\.0, 0\.3\] m is out of the Panda's reach"):
+        reproduce(LinearPolicy(far[0][-1]), far, FAST)
+
+
+def test_the_cli_offers_every_scenario():
+    from sdsef.cli.sim import SCENARIO_NAMES  # kept apart so that `sdsef --help` never imports PyBullet
+
+    assert SCENARIO_NAMES == tuple(SCENARIOS)
+
+
+def test_a_policy_that_is_not_3_d_is_refused():
+    with pytest.raises(SdsefError, match="3-D end-effector positions; the policy has 2"):
+        reproduce(LinearPolicy([0.45, 0.1]), demos(), FAST)
+    flat = [d[:, :2] for d in demos()]
+    with pytest.raises(SdsefError, match="the demos have 2 axes"):
+        reproduce(LinearPolicy([0.45, 0.1, 0.3]), flat, FAST)
