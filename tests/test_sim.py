@@ -19,6 +19,7 @@ from sdsef.sim import (
     SimConfig,
     TaskSpaceController,
     moved_goal,
+    obstacle,
     push,
     reproduce,
 )
@@ -136,6 +137,22 @@ def test_ik_start_puts_the_end_effector_there_and_refuses_what_is_out_of_reach(w
         world.solve_ik([1.5, 0.0, 0.3])
 
 
+def test_arm_clearance_measures_the_links_against_a_sphere_the_arm_does_not_collide_with():
+    with PandaWorld() as w:
+        assert not w.has_obstacles and w.arm_clearance() == 1.0  # nothing within 1 m
+        hand = w.end_effector()
+        w.add_sphere(hand + [0.0, 0.0, -0.20], 0.05)  # 15 cm below the fingertips' midpoint
+        free = w.arm_clearance()
+        assert 0.05 < free < 0.15  # the fingertips reach a little below the grasp point
+        w.add_sphere(hand, 0.03)  # around the grasp point: the fingers are inside it
+        assert w.arm_clearance() < 0.0
+        w.command(np.zeros(7))
+        before = w.joint_positions()
+        for _ in range(50):
+            w.step()
+        np.testing.assert_allclose(w.joint_positions(), before, atol=1e-4)  # no contact force pushed the arm
+
+
 def test_base_position_shifts_the_robot_in_the_demonstrations_frame():
     with PandaWorld(base_position=(1.0, 2.0, 0.0)) as moved, PandaWorld() as home:
         np.testing.assert_allclose(moved.end_effector(), home.end_effector() + [1.0, 2.0, 0.0], atol=1e-9)
@@ -211,6 +228,11 @@ def test_the_cli_offers_every_scenario():
     from sdsef.cli.sim import SCENARIO_NAMES  # kept apart so that `sdsef --help` never imports PyBullet
 
     assert SCENARIO_NAMES == tuple(SCENARIOS)
+
+
+def test_the_obstacle_scenario_refuses_a_policy_that_cannot_avoid_obstacles():
+    with pytest.raises(SdsefError, match=r"with_obstacles.*drop --c"):
+        obstacle(LinearPolicy(demos()[0][-1]), demos(), FAST)
 
 
 def test_a_policy_that_is_not_3_d_is_refused():

@@ -12,7 +12,7 @@ from sdsef.outputs import check_output, data_inputs
 
 __all__ = ["add_parser", "run"]
 
-SCENARIO_NAMES = ("reproduce", "push", "moved-goal", "outside")
+SCENARIO_NAMES = ("reproduce", "push", "moved-goal", "outside", "obstacle")
 
 
 def _triple(text: str) -> tuple[float, float, float]:
@@ -33,8 +33,8 @@ def add_parser(sub) -> None:
         description="Closed loop on a simulated Franka Panda (PyBullet, headless): 1 kHz control, the policy's "
         "velocity at the end effector mapped to the joints. Positions are metres in the robot's base frame. "
         "Writes OUT/<scenario>_filmstrip.png, _paths.png and .json; exit status 1 where a start misses the "
-        "acceptance (final error <= 5 mm and no joint limit reached; for reproduce and moved-goal also the path "
-        "within 1 cm of the policy's own rollout).",
+        "acceptance (final error <= 5 mm and no joint limit reached; for reproduce, moved-goal and obstacle also "
+        "the path within 1 cm of the policy's own rollout; for obstacle also the hand outside the sphere).",
     )
     p.add_argument("model", metavar="MODEL", help="a .sdsef model fitted on positions in metres")
     p.add_argument("data", metavar="DATA", nargs="?", help="the demonstrations (default: the model's own)")
@@ -55,6 +55,13 @@ def add_parser(sub) -> None:
         type=float,
         metavar="NEWTON",
         help="push: a force on the hand for 0.1 s instead of a 10 cm joint-space offset",
+    )
+    p.add_argument(
+        "--obstacle-size",
+        type=float,
+        default=0.1,
+        metavar="F",
+        help="obstacle: the sphere's radius as a fraction of the data's largest axis range (default 0.1)",
     )
     add_data_options(p)
     p.set_defaults(func=run)
@@ -88,6 +95,12 @@ def _print(result, what: str, source: str) -> None:
             f"{r.tick_deviation * 1000:11.2f}  {r.min_joint_margin:10.3f}  {r.max_joint_speed:10.3f}  "
             f"{r.max_speed_fraction:8.0%}"
         )
+    for i, r in enumerate(result.reports):
+        if r.hand_gamma is not None:
+            print(
+                f"  start {i}: end effector's smallest Gamma to the obstacle {r.hand_gamma:.4f} (> 1: outside), "
+                f"arm's closest approach {r.arm_clearance * 1000:.1f} mm (not modulated; < 0: overlap)"
+            )
     for line in result.skipped:
         print(f"  skipped {line}")
 
@@ -115,7 +128,11 @@ def run(args: argparse.Namespace) -> int:
     demos = load_data(*spec)
     trajectories = list(demos.trajectories[: args.starts])
     policy, what = _policy(args, out)
-    config = SimConfig(base_position=args.base, frames=args.frames, push_force=args.push_force)
+    if not args.obstacle_size > 0.0:
+        raise SdsefError(f"--obstacle-size must be > 0, got {args.obstacle_size}")
+    config = SimConfig(
+        base_position=args.base, frames=args.frames, push_force=args.push_force, obstacle_size=args.obstacle_size
+    )
     result = run_scenario(args.scenario, policy, trajectories, config)
     _print(result, what, demos.name)
     for path in save_figures(result, list(demos.trajectories), stem):
@@ -130,6 +147,7 @@ def run(args: argparse.Namespace) -> int:
         "cpu_seconds": result.cpu_seconds,
         "starts": result.starts.tolist(),
         "skipped": result.skipped,
+        "obstacles": [{"center": ob.center.tolist(), "radius": ob.radius} for ob in result.obstacles],
         "reports": [r.to_json() for r in result.reports],
         "misses": result.misses(),
     }

@@ -13,7 +13,7 @@ Jacobian, IK, velocity motors, camera), :mod:`~sdsef.sim.controller` (end-effect
 joint velocities by damped least squares with a null-space posture pull and one limit factor;
 numpy only, the same code on hardware), :mod:`~sdsef.sim.loop` (the 1 kHz loop, events, the
 comparison with the policy's own rollout, the report), :mod:`~sdsef.sim.scenarios` (reproduce,
-push, moved-goal, outside) and :mod:`~sdsef.sim.figures` (filmstrip and 3-D paths). The policy
+push, moved-goal, outside, obstacle) and :mod:`~sdsef.sim.figures` (filmstrip and 3-D paths). The policy
 is anything with ``velocity(x)`` and ``goal``: a :class:`sdsef.runtime.RuntimePolicy` or the
 compiled C policy, :class:`sdsef.export_c.library.CompiledPolicy`. Positions are metres in the
 frame of the robot's base (``panda_link0``), which stands at ``base_position`` in the
@@ -29,6 +29,7 @@ from sdsef.sim.scenarios import (
     ScenarioResult,
     SimConfig,
     moved_goal,
+    obstacle,
     outside,
     push,
     reproduce,
@@ -53,6 +54,7 @@ __all__ = [
     "TaskSpaceController",
     "Trace",
     "moved_goal",
+    "obstacle",
     "outside",
     "push",
     "report",

@@ -41,7 +41,8 @@ def _broken(path: np.ndarray, restarts: Sequence[int]) -> np.ndarray:
 
 
 def paths_figure(result: ScenarioResult, demos: Sequence[np.ndarray]) -> Figure:
-    """Demos (dotted), the achieved end-effector paths (solid), the policy's rollouts (dashed), starts and goals."""
+    """Demos (dotted), the achieved end-effector paths (solid), the policy's rollouts (dashed), starts, goals and
+    obstacles (wireframe spheres)."""
     fig = Figure(figsize=(6.4, 5.6))
     ax = fig.add_subplot(projection="3d")
     for k, demo in enumerate(demos):
@@ -78,6 +79,18 @@ def paths_figure(result: ScenarioResult, demos: Sequence[np.ndarray]) -> Figure:
             markeredgecolor="black",
             linestyle="none",
             label=("goal" if k == 0 else "moved goal"),
+        )
+    u, v = np.meshgrid(np.linspace(0.0, 2.0 * np.pi, 25), np.linspace(0.0, np.pi, 13))
+    for k, ob in enumerate(result.obstacles):
+        c, r = ob.center, ob.radius
+        ax.plot_wireframe(
+            c[0] + r * np.cos(u) * np.sin(v),
+            c[1] + r * np.sin(u) * np.sin(v),
+            c[2] + r * np.cos(v),
+            color="firebrick",
+            linewidth=0.5,
+            alpha=0.6,
+            label="obstacle" if k == 0 else None,
         )
     for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
         axis.set_major_locator(MaxNLocator(4))

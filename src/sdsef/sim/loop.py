@@ -128,6 +128,7 @@ class Trace:
     restarts: list[int]  # ticks the rollout (re)starts from
     switches: list[tuple[int, SimPolicy]]  # the tick each policy takes over (the first at 0)
     frames: list[tuple[float, np.ndarray]] = field(default_factory=list)
+    arm_clearance: np.ndarray | None = None  # [T] m, the arm's closest approach to an obstacle (None: none)
     settled_from: float = 0.0  # s: the end of the last event
     reference: np.ndarray | None = None  # [T, 3] the policy's own rollout (reference_path)
 
@@ -191,7 +192,7 @@ def run_loop(
         raise ConfigError(f"the world steps {world.physics_dt} s, the loop expects {config.physics_dt} s")
     world.reset(q0)
     dt, end = config.control_dt, _last_event_end(events)
-    rows, restarts, switches, frames = [], [0], [(0, policy)], []
+    rows, restarts, switches, frames, clearance = [], [0], [(0, policy)], [], []
     pending_frames, inside_since = sorted(frame_times), None
     was_forced = False
     for k in range(math.ceil(config.duration / dt) + 1):
@@ -208,6 +209,8 @@ def run_loop(
         cmd = controller.command(world.jacobian(q), q, policy.velocity(x), dt)
         goal = np.asarray(policy.goal)
         rows.append((t, x, q, cmd.qdot, cmd.scale, goal, not forced))
+        if world.has_obstacles:
+            clearance.append(world.arm_clearance())
         while pending_frames and pending_frames[0] <= t:
             frames.append((t, world.render()))
             pending_frames.pop(0)
@@ -235,6 +238,7 @@ def run_loop(
         switches=switches,
         frames=frames,
         settled_from=end,
+        arm_clearance=np.array(clearance) if clearance else None,
     )
     trace.reference = reference_path(trace, dt)
     return trace
@@ -314,6 +318,8 @@ class Report:
     max_speed_fraction: float  # ... as a fraction of that joint's URDF limit
     min_scale: float  # the smallest limit factor applied (1: the limits never acted)
     duration: float  # simulated seconds
+    hand_gamma: float | None = None  # the smallest Γ of the end effector to the policy's obstacles (> 1: outside)
+    arm_clearance: float | None = None  # m, the closest any link came to an obstacle (negative: overlap)
 
     def to_json(self) -> dict:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
@@ -327,6 +333,7 @@ def report(trace: Trace, limits: JointLimits, goal_radius: float) -> Report:
     deviation = np.linalg.norm(trace.x - trace.reference, axis=1)[trace.compared]
     margins = limits.margins(trace.q)
     speeds = np.abs(trace.qdot)
+    obstacles = [ob for _, policy in trace.switches for ob in getattr(policy, "obstacles", ())]
     return Report(
         time_to_goal=float(trace.t[inside[0]]) if inside.size else None,
         final_error=float(distance[-1]),
@@ -337,4 +344,6 @@ def report(trace: Trace, limits: JointLimits, goal_radius: float) -> Report:
         max_speed_fraction=float((speeds / limits.velocity).max()),
         min_scale=float(trace.scale.min()),
         duration=float(trace.t[-1]),
+        hand_gamma=min(float(np.min(ob.gamma(trace.x))) for ob in obstacles) if obstacles else None,
+        arm_clearance=None if trace.arm_clearance is None else float(trace.arm_clearance.min()),
     )

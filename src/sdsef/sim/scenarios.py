@@ -1,4 +1,4 @@
-"""The four scenarios: reproduce the demos, a push, a goal moved mid-motion, starts outside the demonstrations.
+"""The scenarios: reproduce the demos, a push, a goal moved mid-motion, starts outside the demos, an obstacle.
 
 Each takes the policy (``velocity(x)`` and ``goal``, in metres, in the frame of the robot's
 base: :mod:`sdsef.sim.world`) and the demonstrations' positions (m), runs the closed loop
@@ -14,10 +14,17 @@ base: :mod:`sdsef.sim.world`) and the demonstrations' positions (m), runs the cl
 * ``outside``: from the corners of the demonstrations' bounding box pushed out by
   ``outside_margin`` of its span along every axis (the corners the arm cannot reach, or below
   ``MIN_HEIGHT``, are skipped and named).
+* ``obstacle``: from every demo's start, with a sphere on the demonstrated path: halfway along
+  the demos' mean path, its radius ``obstacle_size`` (0.1) × the data's largest axis range
+  (:func:`sdsef.obstacle_placement.obstacles_on_path`), avoided by the modulated field
+  (``policy.with_obstacles``, :mod:`sdsef.runtime.avoidance`). The modulation keeps the end
+  effector, the point the policy moves, out of the sphere; the other links are not modulated, and
+  how close they came is reported (``arm_clearance``), not judged. A start inside is skipped.
 
 Acceptance (issue 16): final error ≤ :data:`FINAL_ERROR` and no joint limit reached, for every
-scenario; for ``reproduce`` and ``moved-goal`` also the achieved path within :data:`PATH_DEVIATION`
-of the policy's own rollout (reported for the others, whose disturbances the policy does not see).
+scenario; for ``reproduce``, ``moved-goal`` and ``obstacle`` also the achieved path within
+:data:`PATH_DEVIATION` of the policy's own rollout (reported for the others, whose disturbances the
+policy does not see); for ``obstacle`` also the end effector outside the sphere at every tick (Γ > 1).
 """
 
 from __future__ import annotations
@@ -54,6 +61,7 @@ __all__ = [
     "ScenarioResult",
     "SimConfig",
     "moved_goal",
+    "obstacle",
     "outside",
     "push",
     "reproduce",
@@ -66,7 +74,7 @@ MIN_HEIGHT = 0.1  # m above the base: an outside start lower than this is skippe
 # The scenarios whose acceptance includes the path deviation. After a push or from far outside the arm
 # starts (again) at the wrong speed, so the motors' transient is not the policy's; there the bar is
 # convergence within the limits (issue 16: "after a push of 10 cm the arm converges again").
-PATH_JUDGED = ("reproduce", "moved-goal")
+PATH_JUDGED = ("reproduce", "moved-goal", "obstacle")
 
 
 @dataclass(frozen=True)
@@ -82,6 +90,7 @@ class SimConfig:
     push_duration: float = 0.1
     goal_shift: tuple[float, float, float] | None = None
     outside_margin: float = 0.25
+    obstacle_size: float = 0.1
 
     def __post_init__(self) -> None:
         if not 0.0 < self.mid_motion < 1.0:
@@ -100,6 +109,7 @@ class ScenarioResult:
     cpu_seconds: float  # this process's CPU time: the cost on a machine shared with others
     skipped: list[str] = field(default_factory=list)
     goals: list[np.ndarray] = field(default_factory=list)  # the goals driven to (a moved goal too)
+    obstacles: list = field(default_factory=list)  # the policy's obstacles (sdsef.runtime.Sphere)
 
     @property
     def judges_path(self) -> bool:
@@ -118,6 +128,8 @@ class ScenarioResult:
                 )
             if r.min_joint_margin <= 0.0 or r.max_speed_fraction > 1.0:
                 out.append(f"start {i}: a joint limit was reached")
+            if r.hand_gamma is not None and r.hand_gamma <= 1.0:
+                out.append(f"start {i}: the end effector entered an obstacle (Gamma {r.hand_gamma:.4f} <= 1)")
         return out
 
 
@@ -152,6 +164,7 @@ def _run_starts(
     events_of: Callable[[np.ndarray, float], list],
     skipped=(),
     goals=(),
+    obstacles=(),
 ) -> ScenarioResult:
     """Run the loop from each start with ``events_of(start, motion time)``; the first run is filmed."""
     begun, cpu = time.perf_counter(), time.process_time()
@@ -165,6 +178,8 @@ def _run_starts(
         world.solve_ik(policy.goal)  # refuses an unreachable goal before any run
         for goal in (policy.goal, *goals):
             world.mark(goal)
+        for ob in obstacles:
+            world.add_sphere(ob.center, ob.radius)
         for i, start in enumerate(starts):
             q0 = world.solve_ik(start)
             motion = motion_time(policy, start, loop.goal_radius)
@@ -185,6 +200,7 @@ def _run_starts(
         time.process_time() - cpu,
         list(skipped),
         [np.asarray(policy.goal), *goals],
+        list(obstacles),
     )
 
 
@@ -271,11 +287,35 @@ def outside(policy: SimPolicy, demos: Sequence[np.ndarray], config: SimConfig = 
     return _run_starts(policy, np.array(starts), config, "outside", lambda start, motion: [], skipped)
 
 
+def obstacle(policy, demos: Sequence[np.ndarray], config: SimConfig = SimConfig()) -> ScenarioResult:
+    """From every demonstration's start, a sphere halfway along the demonstrated path avoided (module docstring).
+
+    ``policy`` needs ``with_obstacles`` (:class:`~sdsef.runtime.RuntimePolicy`); the C export takes
+    obstacles at run time too (``<name>_velocity_obstacles``), but :class:`CompiledPolicy` does not
+    pass them yet.
+    """
+    from sdsef.obstacle_placement import obstacles_on_path
+
+    if not hasattr(policy, "with_obstacles"):
+        raise SdsefError("the obstacle scenario drives the numpy runtime (RuntimePolicy.with_obstacles); drop --c")
+    starts = _starts(demos)
+    spheres = obstacles_on_path(demos, kinds=("sphere",), fractions=(0.5,), size=config.obstacle_size)
+    avoiding = policy.with_obstacles(spheres)  # refuses a sphere that contains the goal
+    inside = np.array([any(ob.contains(s) for ob in spheres) for s in starts])
+    skipped = [f"{np.round(s, 3).tolist()}: inside the obstacle" for s in starts[inside]]
+    if inside.all():
+        raise SdsefError("every demo start is inside the obstacle; lower the obstacle size")
+    return _run_starts(
+        avoiding, starts[~inside], config, "obstacle", lambda start, motion: [], skipped, obstacles=spheres
+    )
+
+
 SCENARIOS: dict[str, Callable[..., ScenarioResult]] = {
     "reproduce": reproduce,
     "push": push,
     "moved-goal": moved_goal,
     "outside": outside,
+    "obstacle": obstacle,
 }
 
 

@@ -91,6 +91,7 @@ class PandaWorld:
         self.camera = Camera()
         self._client = pybullet.connect(pybullet.DIRECT)
         self._markers: list[int] = []
+        self._obstacles: list[int] = []
         try:
             self._load()
         except Exception:
@@ -244,10 +245,43 @@ class PandaWorld:
         )
         self._markers.append(body)
 
-    def clear_marks(self) -> None:
-        for body in self._markers:
-            pybullet.removeBody(body, physicsClientId=self._client)
-        self._markers.clear()
+    def add_sphere(self, center, radius: float, rgba=(0.85, 0.3, 0.2, 0.6)) -> None:
+        """A spherical obstacle at ``center`` (m): drawn, and measured by :meth:`arm_clearance`.
+
+        Its contacts with the arm are switched off: the policy's modulation keeps the end effector
+        out of it, and a contact force would hide what the controller did (the arm's other links
+        are not modulated; :meth:`arm_clearance` says how close they came).
+        """
+        c = self._client
+        shape = pybullet.createCollisionShape(pybullet.GEOM_SPHERE, radius=float(radius), physicsClientId=c)
+        look = pybullet.createVisualShape(
+            pybullet.GEOM_SPHERE, radius=float(radius), rgbaColor=list(rgba), physicsClientId=c
+        )
+        body = pybullet.createMultiBody(
+            baseMass=0.0,
+            baseCollisionShapeIndex=shape,
+            baseVisualShapeIndex=look,
+            basePosition=list(map(float, center)),
+            physicsClientId=c,
+        )
+        for link in range(-1, pybullet.getNumJoints(self.robot, physicsClientId=c)):
+            pybullet.setCollisionFilterPair(self.robot, body, link, -1, 0, physicsClientId=c)
+        self._obstacles.append(body)
+
+    def arm_clearance(self, within: float = 1.0) -> float:
+        """The smallest distance (m) between any link of the arm and any obstacle (negative: overlap); ``within``
+        if none is closer than that, or there are no obstacles."""
+        c = self._client
+        distances = [
+            point[8]
+            for body in self._obstacles
+            for point in pybullet.getClosestPoints(self.robot, body, within, physicsClientId=c)
+        ]
+        return min(distances, default=within)
+
+    @property
+    def has_obstacles(self) -> bool:
+        return bool(self._obstacles)
 
     def render(self, camera: Camera | None = None) -> np.ndarray:
         """An RGB image ``[height, width, 3]`` (uint8) from ``camera`` (default: :attr:`camera`), by the
