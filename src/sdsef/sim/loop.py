@@ -35,6 +35,7 @@ from sdsef.runtime import stepping
 from sdsef.sim.controller import JointLimits, TaskSpaceController, damped_pseudoinverse
 
 __all__ = [
+    "CLEARANCE_STRIDE",
     "REFERENCE_STRIDE",
     "ExternalForce",
     "JointOffset",
@@ -51,6 +52,9 @@ __all__ = [
 
 
 REFERENCE_STRIDE = 10  # control steps per RK4 step of the comparison rollout
+# Ticks per measurement of the arm's clearance to obstacles: PyBullet's closest points of every link cost about as
+# much as a tick; at 0.3 m/s the hand moves 3 mm in 10 ticks, so a closest approach is missed by 1.5 mm at most.
+CLEARANCE_STRIDE = 10
 
 
 class SimPolicy(Protocol):
@@ -128,7 +132,7 @@ class Trace:
     restarts: list[int]  # ticks the rollout (re)starts from
     switches: list[tuple[int, SimPolicy]]  # the tick each policy takes over (the first at 0)
     frames: list[tuple[float, np.ndarray]] = field(default_factory=list)
-    arm_clearance: np.ndarray | None = None  # [T] m, the arm's closest approach to an obstacle (None: none)
+    arm_clearance: np.ndarray | None = None  # m, the arm's closest approach to an obstacle every CLEARANCE_STRIDE ticks
     settled_from: float = 0.0  # s: the end of the last event
     reference: np.ndarray | None = None  # [T, 3] the policy's own rollout (reference_path)
 
@@ -209,7 +213,7 @@ def run_loop(
         cmd = controller.command(world.jacobian(q), q, policy.velocity(x), dt)
         goal = np.asarray(policy.goal)
         rows.append((t, x, q, cmd.qdot, cmd.scale, goal, not forced))
-        if world.has_obstacles:
+        if world.has_obstacles and k % CLEARANCE_STRIDE == 0:
             clearance.append(world.arm_clearance())
         while pending_frames and pending_frames[0] <= t:
             frames.append((t, world.render()))
