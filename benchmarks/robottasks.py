@@ -1,7 +1,10 @@
 """Fit the four RoboTasks skills (real 3-D end-effector demonstrations) with the default settings.
 
     python benchmarks/robottasks.py [--out runs/robottasks] [--tasks openbox ...] [--starts 1000] [--workers 1]
-                                    [--seeds 0 ...] [--potential l2] [--epsilon 0.02]
+                                    [--seeds 0 ...] [--potential l2] [--epsilon 0.02] [--pose [--position]]
+
+``--pose`` fits position and orientation instead (benchmarks/robottasks_pose.py: orientation
+metrics in degrees, the pose certificate; ``--position`` adds the position-only fit of each seed).
 
 Data: ``../shared/data/robottasks/{openbox,bottle2shelf,pouring,scoop}.npy`` beside the repository
 (override with ``SDSEF_SHARED=/path/to/shared``), float64 ``[9 demos, 1000 steps, 7]``; columns 0–2
@@ -158,6 +161,16 @@ def main() -> int:
     parser.add_argument(
         "--epsilon", type=float, default=defaults.epsilon, help="smoothing radius of soft-l2, normalised units"
     )
+    parser.add_argument(
+        "--pose",
+        action="store_true",
+        help="fit position and orientation (benchmarks/robottasks_pose.py, issue 15) instead of positions",
+    )
+    parser.add_argument(
+        "--position",
+        action="store_true",
+        help="with --pose: also fit each task's positions alone with the same seed, for the comparison",
+    )
     args = parser.parse_args()
 
     data = shared_dir() / "data" / "robottasks"
@@ -171,6 +184,10 @@ def main() -> int:
     out = bench.out_folder(args.out)
     config = FitConfig(progress=False, model=ModelConfig(potential=args.potential, epsilon=args.epsilon))
     seeds = list(dict.fromkeys(args.seeds))
+    if args.pose:
+        from robottasks_pose import run_pose  # the sibling script
+
+        return run_pose(files, DT, config, seeds, args.starts, out, args.position)
     # One seed writes its figures and models to --out itself; several, one folder per seed.
     folders = {k: out if len(seeds) == 1 else bench.out_folder(out / f"seed{k}") for k in seeds}
     runs = [(k, t) for k in seeds for t in args.tasks]

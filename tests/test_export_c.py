@@ -182,8 +182,10 @@ def test_generated_code_is_self_contained(tmp_path):
     src = c.read_text()
     includes = re.findall(r"#include\s*([<\"].*?[>\"])", src + h.read_text())
     assert sorted(set(includes)) == ['"sdsef_model.h"', "<math.h>"]
-    for banned in ("malloc", "calloc", "free(", "static double", "printf"):
+    for banned in ("malloc", "calloc", "free(", "printf"):
         assert banned not in src
+    # No mutable state at file scope (the functions are reentrant); static helper functions are fine.
+    assert not re.search(r"static\s+double\s+\w+\s*(\[|=|;)", src)
     assert "static const double" in src
     assert "#define SDSEF_DIM 3" in h.read_text()
     # Every weight is written with full precision: the arrays round-trip exactly.

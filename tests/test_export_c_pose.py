@@ -10,9 +10,9 @@ import pytest
 
 from helpers import CC, NO_CC, rel_err, saved
 from sdsef import posechart, rotations
+from sdsef import runtime as rt
 from sdsef.export_c import export_c
 from sdsef.export_c.pose import pose_functions, pose_prototypes
-from sdsef import runtime as rt
 from sdsef.runtime import load
 
 pytestmark = pytest.mark.skipif(CC is None, reason=NO_CC)

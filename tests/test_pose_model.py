@@ -1,6 +1,6 @@
 """Pose models: the JAX :class:`~sdsef.pose.PosePolicy`, the numpy :class:`~sdsef.runtime.RuntimePosePolicy`, their file.
 
-A pose skill is a 6-D policy on the chart z = (p, g), g = gibbs(q*⁻¹ ⊗ q), plus the goal
+A pose skill is a 6-D policy on the chart z = (p, r), r the stretched Gibbs vector of q*⁻¹ ⊗ q, plus the goal
 quaternion q* (docs/pose.md). For random weights (every potential, non-trivial
 normalisation): V decreases along the pose field, the goal pose is an exact zero, ω is the
 angular velocity of the motion the chart field describes (finite differences of quaternions
@@ -18,7 +18,7 @@ import pytest
 
 import sdsef
 import sdsef.runtime as rt
-from sdsef import io, rotations
+from sdsef import io, posechart, rotations
 from sdsef.errors import ConfigError, ModelFileError
 from sdsef.model.policy import ModelConfig
 from sdsef.modelfile import read_model_file, write_model_file
@@ -67,7 +67,7 @@ def model(request, tmp_path_factory):
 def random_poses(runtime, count: int, seed: int, max_degrees: float = 175.0) -> tuple[np.ndarray, np.ndarray]:
     """Positions in a box of ±1.5 about the goal; orientations uniform on SO(3) (both signs) within ``max_degrees`` of it.
 
-    Beyond ~175° the chart point is far out (‖g‖ = tan(θ/2) > 23), where these random fields
+    Beyond ~175° the chart point is far out (‖r‖ = asinh(tan(θ/2)) > 3.8), where these random fields
     grow fast and their evaluation is ill-conditioned (:func:`test_rotations_near_pi_stay_finite`).
     """
     rng = np.random.default_rng(seed)
@@ -106,7 +106,7 @@ def test_the_potential_decreases_along_the_pose_field(model):
     zdot = runtime.policy.velocity(z)
     hz = h[:, None] * zdot
     dV_chart = (runtime.policy.potential(z + hz) - runtime.policy.potential(z - hz)) / (2 * h)
-    flat = np.linalg.norm(z[:, 3:], axis=1) < 10.0
+    flat = np.linalg.norm(z[:, 3:], axis=1) < np.arcsinh(10.0)
     assert flat.sum() > 250
     np.testing.assert_allclose(dV[flat], dV_chart[flat], rtol=1e-4, atol=1e-8)
 
@@ -141,13 +141,13 @@ def test_omega_is_the_rate_of_the_charts_motion_to_second_order(model):
 
     z = runtime.to_chart(p, q)
     goal = runtime.goal_quaternion
-    q0 = rotations.absolute(rotations.quat_from_gibbs(z[:, 3:]), goal)
+    q0 = posechart.from_chart(z, goal)[1]
     v, omega = runtime.pose_velocity(p, q0)
-    h0 = 0.01 / np.abs(chart.velocity(z)).max()  # a step of ~0.01 in the chart
+    h0 = 0.005 / np.abs(chart.velocity(z)).max()  # a step of ~0.005 in the chart
     errors = []
     for h in (h0, h0 / 2):
-        q_plus = rotations.absolute(rotations.quat_from_gibbs(rk4(z, h)[:, 3:]), goal)
-        q_minus = rotations.absolute(rotations.quat_from_gibbs(rk4(z, -h)[:, 3:]), goal)
+        q_plus = posechart.from_chart(rk4(z, h), goal)[1]
+        q_minus = posechart.from_chart(rk4(z, -h), goal)[1]
         qdot = (q_plus - q_minus) / (2 * h)
         omega_fd = 2.0 * rotations.quat_multiply(qdot, rotations.quat_conjugate(q0))  # q̇ = ½ ω ⊗ q
         # a pure quaternion (0, ω): its scalar part's error is second order too
@@ -165,7 +165,7 @@ def test_the_rollout_moves_g_at_the_chart_fields_rate_to_first_order(model):
     errors = []
     for dt in (dt0, dt0 / 2):
         ps, qs = runtime.rollout(p[0], q[0], dt, steps=2)
-        g = rotations.gibbs_from_quat(rotations.relative(qs, runtime.goal_quaternion))
+        g = posechart.to_chart(ps, qs, runtime.goal_quaternion)[:, 3:]
         zdot = runtime.policy.velocity(runtime.to_chart(ps[0], qs[0]))
         errors.append(np.abs((g[1] - g[0]) / dt - zdot[3:]).max())
         np.testing.assert_allclose((ps[1] - ps[0]) / dt, zdot[:3], rtol=1e-9, atol=1e-9)  # Euler in position
@@ -364,7 +364,7 @@ def test_save_and_load_round_trip(model):
         assert np.array_equal(np.asarray(a), np.asarray(b))
     header = io.read_info(path)
     assert header["pose"] == {
-        "chart": "gibbs",
+        "chart": "asinh_gibbs",
         "goal_quaternion": list(pose.goal_quaternion),
         "quaternion_order": "xyzw",
     }

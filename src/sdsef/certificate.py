@@ -63,9 +63,18 @@ import numpy as np
 
 from sdsef.model.policy import Policy
 from sdsef.region import DataRegion
-from sdsef.stability import VDOT_EVERY, goal_radius_for, monitored_rollouts, random_starts
+from sdsef.stability import VDOT_EVERY, MonitoredRollouts, goal_radius_for, monitored_rollouts, random_starts
 
-__all__ = ["COND_BOUND", "Certificate", "Check", "DataRegion", "certify", "float32_error"]
+__all__ = [
+    "COND_BOUND",
+    "Certificate",
+    "Check",
+    "DataRegion",
+    "certify",
+    "field_checks",
+    "float32_error",
+    "lyapunov_check",
+]
 
 COND_BOUND = 1e4
 PRECISION_BOUND = 1e-3
@@ -171,9 +180,15 @@ def _rollout_checks(policy: Policy, region: DataRegion, n_starts: int, n_far: in
     if "3x" in runs:
         ok, text, values = arrival(runs["3x"], "3x")
         checks.append(Check("convergence", ok, text, values=values))
+    checks.append(lyapunov_check(list(runs.values())))
+    if "10x" in runs:
+        ok, text, values = arrival(runs["10x"], "10x")
+        checks.append(Check("far_field", ok, text, advisory=True, values=values))
+    return checks
 
-    # The continuous-time guarantee along every path, far ones included.
-    all_runs = list(runs.values())
+
+def lyapunov_check(all_runs: list[MonitoredRollouts]) -> Check:
+    """``lyapunov``: the continuous-time guarantee along every path of ``all_runs``, far ones included."""
     vdot = max(float(np.max(r.worst_vdot)) for r in all_runs)
     nonfinite = sum(int(r.nonfinite.sum()) for r in all_runs)
     steps = sum(int(r.steps.sum()) for r in all_runs)
@@ -195,11 +210,7 @@ def _rollout_checks(policy: Policy, region: DataRegion, n_starts: int, n_far: in
         "euler_steps_raising_v": rises,
         "worst_relative_rise": worst_rise,
     }
-    checks.append(Check("lyapunov", ok, text, values=values))
-    if "10x" in runs:
-        ok, text, values = arrival(runs["10x"], "10x")
-        checks.append(Check("far_field", ok, text, advisory=True, values=values))
-    return checks
+    return Check("lyapunov", ok, text, values=values)
 
 
 @jax.jit
@@ -281,8 +292,7 @@ def float32_error(policy: Policy, points) -> float:
     points = np.asarray(points, np.float64)
     v32 = np.asarray(_velocity(policy, jnp.asarray(points, jnp.float32)), np.float64)
     with jax.enable_x64(True):
-        p64 = jax.tree.map(lambda a: jnp.asarray(a, jnp.float64), policy)
-        v64 = np.asarray(_velocity(p64, jnp.asarray(points, jnp.float64)))
+        v64 = np.asarray(_velocity(in_float64(policy), jnp.asarray(points, jnp.float64)))
     speed = np.linalg.norm(v64, axis=-1)
     floor = 1e-6 * np.median(speed) if np.all(np.isfinite(speed)) else 0.0
     rel = np.linalg.norm(v32 - v64, axis=-1) / np.maximum(speed, max(floor, 1e-300))
@@ -290,6 +300,11 @@ def float32_error(policy: Policy, points) -> float:
 
 
 _velocity = jax.jit(lambda policy, x: policy(x))
+
+
+def in_float64(policy: Policy) -> Policy:
+    """``policy`` with every array in float64; call it, and use the result, inside ``jax.enable_x64(True)``."""
+    return jax.tree.map(lambda a: jnp.asarray(a, jnp.float64), policy)
 
 
 def _precision(policy: Policy, region: DataRegion, seed: int) -> Check:
@@ -322,9 +337,14 @@ def certify(
     start = time.perf_counter()
     checks = [_equilibrium(policy)]
     checks += _rollout_checks(policy, region, n_starts, n_far, seed)
-    checks += [
+    checks += field_checks(policy, region, n_jacobian, seed)
+    return Certificate(checks=tuple(checks), seconds=time.perf_counter() - start)
+
+
+def field_checks(policy: Policy, region: DataRegion, n_jacobian: int = 1000, seed: int = 0) -> list[Check]:
+    """The checks of the field itself, no rollouts: ``jacobian``, ``speed_near_goal``, ``precision``."""
+    return [
         _jacobian(policy, region, n_jacobian, seed),
         _speed_near_goal(policy, seed),
         _precision(policy, region, seed),
     ]
-    return Certificate(checks=tuple(checks), seconds=time.perf_counter() - start)

@@ -19,7 +19,7 @@ import os
 import jax.numpy as jnp
 import numpy as np
 
-from sdsef import __version__
+from sdsef import __version__, posechart
 from sdsef.errors import ConfigError, ModelFileError
 from sdsef.model.coupling import AffineCoupling
 from sdsef.model.features import FourierFeatures
@@ -102,7 +102,11 @@ def pose_header(pose: PosePolicy) -> dict:
         raise ConfigError(
             "a pose policy's chart policy must be 6-D with goal (p*, 0); build it with PosePolicy.from_policy"
         )
-    return {"chart": "gibbs", "goal_quaternion": list(pose.goal_quaternion), "quaternion_order": pose.quaternion_order}
+    return {
+        "chart": posechart.CHART,
+        "goal_quaternion": list(pose.goal_quaternion),
+        "quaternion_order": pose.quaternion_order,
+    }
 
 
 def save(

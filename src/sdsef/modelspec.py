@@ -13,7 +13,7 @@ of them refuses is refused by all, with the same one-line
 A **pose model** (position and orientation, docs/pose.md) is a 6-D model whose
 header also holds a ``pose`` record (:func:`pose_record`)::
 
-    "pose": {"chart": "gibbs", "goal_quaternion": [w, x, y, z], "quaternion_order": "wxyz"}
+    "pose": {"chart": "asinh_gibbs", "goal_quaternion": [w, x, y, z], "quaternion_order": "wxyz"}
 
 the field living on z = (p, g), g the Gibbs vector of q*⁻¹ ⊗ q with q* the goal
 quaternion (always stored w, x, y, z: ``quaternion_order`` records the order of
@@ -37,6 +37,7 @@ import numpy as np
 
 from sdsef.errors import ModelFileError
 from sdsef.model.potentials import POTENTIALS, get_potential
+from sdsef.posechart import CHART
 from sdsef.rotations import QUAT_ORDERS
 
 __all__ = [
@@ -70,7 +71,7 @@ MAX_MAGNITUDE = 1e12
 #: Longest demonstration a model's ``data`` record may declare (the certificate's horizon scales with it).
 MAX_RECORDED_SAMPLES = 10**6
 #: The charts a pose model's field may live in (its ``pose.chart``).
-POSE_CHARTS = ("gibbs",)
+POSE_CHARTS = (CHART,)
 #: The keys of a ``pose`` record, all required; any other is refused.
 POSE_KEYS = ("chart", "goal_quaternion", "quaternion_order")
 #: How far from 1 the norm of a stored goal quaternion may be (sdsef writes it normalised in float64).
@@ -352,10 +353,15 @@ def pose_record(header: dict, n_dim: int, goal: np.ndarray, where: str) -> dict 
             f"{where}: 'pose' holds unknown key {_show(unknown[0])}; a pose record has {', '.join(POSE_KEYS)}"
         )
     chart = _field(pose, "chart", "'pose'", where)
+    if chart == "gibbs":  # the development chart before the stretch (docs/pose.md): another field
+        raise ModelFileError(
+            f"{where}: the pose chart 'gibbs' of an earlier development version of sdsef is no longer read "
+            f"(the field now lives on {CHART}); refit the skill"
+        )
     if not isinstance(chart, str) or chart not in POSE_CHARTS:
         raise ModelFileError(f"{where}: unknown pose chart {_show(chart)}; this sdsef knows {', '.join(POSE_CHARTS)}")
     if n_dim != 6:
-        raise ModelFileError(f"{where}: a pose model has n_dim 6 (position and Gibbs vector), got {n_dim}")
+        raise ModelFileError(f"{where}: a pose model has n_dim 6 (position and stretched Gibbs vector), got {n_dim}")
     q = _vector(_field(pose, "goal_quaternion", "'pose'", where), "pose.goal_quaternion", 4, where)
     norm = math.sqrt(math.fsum(v * v for v in q))
     if not abs(norm - 1.0) <= UNIT_QUATERNION_TOLERANCE:

@@ -1,19 +1,19 @@
-"""Pose skills in JAX: a 6-D policy on the chart z = (p, g) and the goal orientation q* (docs/pose.md).
+"""Pose skills in JAX: a 6-D policy on the chart z = (p, r) and the goal orientation q* (docs/pose.md).
 
 A :class:`PosePolicy` is an ordinary 6-D :class:`~sdsef.model.policy.Policy` learnt on chart
-points z = (p, g), g = gibbs(q*⁻¹ ⊗ q) (:mod:`sdsef.posechart`), together with the goal
+points z = (p, r), r the stretched Gibbs vector of q*⁻¹ ⊗ q (:mod:`sdsef.posechart`), together with the goal
 quaternion q* (w, x, y, z). At a pose (p, q) it answers
 
-    z = to_chart(p, q, q*),   ż = f(z),   v = ṗ,   ω = R(q*) · 2 (ġ + g × ġ) / (1 + ‖g‖²),
+    z = to_chart(p, q, q*),   ż = f(z),   v = ṗ,   ω = R(q*) ω'(r, ṙ)   (:func:`sdsef.posechart.pose_velocity`),
 
 v in data units / s and ω in rad/s, world frame (q̇ = ½ ω ⊗ q). Because f is globally
 asymptotically stable on R⁶ for any weights, every pose whose orientation is not exactly a
 rotation by π from q* converges to (p*, q*), and the motion never reaches θ = π (V decreases,
-so ‖g‖ = tan(θ/2) stays bounded). q and −q give the same (v, ω). Near θ = π the chart
-point is far out, where a learned field grows: :meth:`PosePolicy.with_max_speed` bounds ‖v‖
+so ‖r‖ = asinh(tan(θ/2)) stays bounded). q and −q give the same (v, ω). Near θ = π the chart
+point is out of the data, where a learned field may be fast: :meth:`PosePolicy.with_max_speed` bounds ‖v‖
 and ‖ω‖ by one positive factor, which keeps the field globally stable.
 
-The chart policy's goal is (p*, 0): g = 0 is the goal orientation (:meth:`PosePolicy.from_policy`
+The chart policy's goal is (p*, 0): r = 0 is the goal orientation (:meth:`PosePolicy.from_policy`
 makes it so). :func:`sdsef.io.save` writes a pose policy with a ``pose`` record in the header
 (:func:`sdsef.modelspec.pose_record`) and :func:`sdsef.io.load` returns a PosePolicy for such a
 file; :class:`sdsef.runtime.RuntimePosePolicy` is the same pose field in numpy.
@@ -130,7 +130,7 @@ class PosePolicy:
         return jnp.asarray(p, dtype), jnp.asarray(q, dtype)
 
     def to_chart(self, p, q) -> jax.Array:
-        """z = (p, gibbs(q*⁻¹ ⊗ q)) ``[..., 6]``: where the chart policy is evaluated; g = 0 exactly at q = ±q*.
+        """z = (p, r) ``[..., 6]`` (:func:`sdsef.posechart.to_chart`): where the chart policy is evaluated; r = 0 exactly at q = ±q*.
 
         :func:`sdsef.rotations.relative` is written so that its terms cancel bit for bit at
         q = ±q*, but XLA may contract a·b − c·d into a fused multiply-add, which leaves the

@@ -49,6 +49,7 @@ __all__ = [
     "SMALL_ANGLE2",
     "absolute",
     "continuous",
+    "cross",
     "exp_step",
     "from_wxyz",
     "geodesic_angle",
@@ -106,8 +107,8 @@ def namespace(*arrays: Array, xp: ModuleType | None = None) -> ModuleType:
     return np
 
 
-def _cross(a: Array, b: Array, xp: ModuleType) -> Array:
-    """a × b over the last axis (length 3), broadcasting the batch axes."""
+def cross(a: Array, b: Array, xp: ModuleType) -> Array:
+    """a × b over the last axis (length 3), broadcasting the batch axes (``xp``: numpy or jax.numpy)."""
     return xp.stack(
         [
             a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
@@ -274,7 +275,7 @@ def relative(q: Array, goal: Array, *, xp: ModuleType | None = None) -> Array:
     q, goal = xp.asarray(q), xp.asarray(goal)
     gw, g, qw, u = goal[..., 0:1], goal[..., 1:4], q[..., 0:1], q[..., 1:4]
     w = gw * qw + _dot(g, u, xp)
-    return xp.concatenate([w, (gw * u - qw * g) - _cross(g, u, xp)], axis=-1)
+    return xp.concatenate([w, (gw * u - qw * g) - cross(g, u, xp)], axis=-1)
 
 
 def absolute(q_rel: Array, goal: Array, *, xp: ModuleType | None = None) -> Array:
@@ -320,11 +321,11 @@ def gibbs_rate_from_omega(g: Array, omega: Array, frame: Frame = "world", *, xp:
     """
     xp = namespace(g, omega, xp=xp)
     g, omega = xp.asarray(g), xp.asarray(omega)
-    cross = _cross(g, omega, xp)
+    g_x = cross(g, omega, xp)
     if frame == "world":
-        return 0.5 * (omega - cross + g * _dot(g, omega, xp))
+        return 0.5 * (omega - g_x + g * _dot(g, omega, xp))
     if frame == "body":
-        return 0.5 * (omega + cross + g * _dot(g, omega, xp))
+        return 0.5 * (omega + g_x + g * _dot(g, omega, xp))
     raise ValueError(f"unknown frame {frame!r}; choose world or body")
 
 
@@ -338,11 +339,11 @@ def omega_from_gibbs_rate(g: Array, gdot: Array, frame: Frame = "world", *, xp: 
     """
     xp = namespace(g, gdot, xp=xp)
     g, gdot = xp.asarray(g), xp.asarray(gdot)
-    cross = _cross(g, gdot, xp)
+    g_x = cross(g, gdot, xp)
     if frame == "world":
-        num = gdot + cross
+        num = gdot + g_x
     elif frame == "body":
-        num = gdot - cross
+        num = gdot - g_x
     else:
         raise ValueError(f"unknown frame {frame!r}; choose world or body")
     return 2.0 * num / (1.0 + _dot(g, g, xp))
@@ -353,8 +354,8 @@ def rotate(q: Array, v: Array, *, xp: ModuleType | None = None) -> Array:
     xp = namespace(q, v, xp=xp)
     q, v = xp.asarray(q), xp.asarray(v)
     w, u = q[..., 0:1], q[..., 1:4]
-    t = 2.0 * _cross(u, v, xp)
-    return v + w * t + _cross(u, t, xp)
+    t = 2.0 * cross(u, v, xp)
+    return v + w * t + cross(u, t, xp)
 
 
 def omega_in_goal_frame(omega: Array, goal: Array, *, xp: ModuleType | None = None) -> Array:

@@ -8,14 +8,16 @@ and each counts as converged once it comes within ``goal_radius`` of the goal.
 
 :func:`monitored_rollouts` is what the certificate (:mod:`sdsef.certificate`)
 runs: the same Euler rollouts with each step's displacement capped, watching
-V at every step and V̇ = ∇V·f along the way.
+V at every step and V̇ = ∇V·f along the way. Its step is :class:`CappedEuler`
+unless another is given: the pose certificate (:mod:`sdsef.pose_certificate`)
+runs the same machinery on the pose chart with a step on SO(3).
 """
 
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 from functools import partial
-from typing import NamedTuple
+from typing import NamedTuple, Protocol
 
 import jax
 import jax.numpy as jnp
@@ -25,7 +27,15 @@ from sdsef.data.demos import Demonstrations
 from sdsef.model.policy import Policy
 from sdsef.rollouts import rollout
 
-__all__ = ["MonitoredRollouts", "StabilityReport", "check_convergence", "monitored_rollouts", "random_starts"]
+__all__ = [
+    "CappedEuler",
+    "MonitoredRollouts",
+    "RolloutStep",
+    "StabilityReport",
+    "check_convergence",
+    "monitored_rollouts",
+    "random_starts",
+]
 
 
 @dataclass(frozen=True)
@@ -116,6 +126,33 @@ VDOT_EVERY = 8
 TAIL = 32
 
 
+class RolloutStep(Protocol):
+    """How :func:`monitored_rollouts` moves a state and when it has arrived (a JAX pytree: its
+    leaves are traced, so one compilation serves every value)."""
+
+    def advance(self, x: jax.Array, f: jax.Array, dt, max_step) -> tuple[jax.Array, jax.Array]:
+        """``(x', h)``: the states ``[C, n]`` after one step along ``f`` ``[C, n]``, and its duration ``[C]`` (≤ dt)."""
+        ...
+
+    def arrived(self, x, goal, radius, xp) -> jax.Array:
+        """``[C]``: whether ``x`` counts as at ``goal`` (``xp``: numpy or jax.numpy, as ``x`` is)."""
+        ...
+
+
+@jax.tree_util.register_dataclass
+@dataclass(frozen=True)
+class CappedEuler:
+    """x' = x + h f(x) with h = min(dt, max_step / ‖f(x)‖); arrived once ‖x − x*‖ ≤ radius."""
+
+    def advance(self, x: jax.Array, f: jax.Array, dt, max_step) -> tuple[jax.Array, jax.Array]:
+        speed = jnp.linalg.norm(f, axis=-1)
+        h = jnp.minimum(dt, max_step / jnp.maximum(speed, 1e-30))
+        return x + h[:, None] * f, h
+
+    def arrived(self, x, goal, radius, xp) -> jax.Array:
+        return xp.linalg.norm(x - goal, axis=-1) <= radius
+
+
 @dataclass(frozen=True)
 class MonitoredRollouts:
     """Per start, what :func:`monitored_rollouts` saw (data units, seconds).
@@ -166,24 +203,25 @@ def _vdot(policy: Policy, x, f):
 
 
 @partial(jax.jit, static_argnames=("blocks",))
-def _monitored_piece(policy: Policy, slots: _Slots, dt, max_step, radius, rtol, max_steps, blocks: int):
-    """``blocks × VDOT_EVERY`` capped Euler steps for every live slot.
+def _monitored_piece(
+    policy: Policy, rule: RolloutStep, slots: _Slots, dt, max_step, radius, rtol, max_steps, blocks: int
+):
+    """``blocks × VDOT_EVERY`` steps of ``rule`` (:class:`CappedEuler`: x' = x + h f(x) with
+    h = min(dt, max_step / ‖f(x)‖)) for every live slot.
 
-    A step is x' = x + h f(x) with h = min(dt, max_step / ‖f(x)‖). f(x') and
-    V(x') come from one evaluation that the next step reuses, so watching V
-    costs nothing; V̇ is evaluated once per block.
+    f(x') and V(x') come from one evaluation that the next step reuses, so
+    watching V costs nothing; V̇ is evaluated once per block.
     """
     goal = policy.goal
 
     def step(s: _Slots, _):
         live = ~s.done
-        speed = jnp.linalg.norm(s.f, axis=-1)
-        h = jnp.minimum(dt, max_step / jnp.maximum(speed, 1e-30))
-        x = jnp.where(live[:, None], s.x + h[:, None] * s.f, s.x)
+        moved, h = rule.advance(s.x, s.f, dt, max_step)
+        x = jnp.where(live[:, None], moved, s.x)
         f, v = policy.velocity_and_potential(x)
         finite = jnp.isfinite(v) & jnp.all(jnp.isfinite(f), axis=-1)
         rise = jnp.where(live & finite, (v - s.v) / jnp.maximum(jnp.abs(s.v), 1e-30), 0.0)
-        reached = s.reached | (live & finite & (jnp.linalg.norm(x - goal, axis=-1) <= radius))
+        reached = s.reached | (live & finite & rule.arrived(x, goal, radius, jnp))
         nonfinite = s.nonfinite | (live & ~finite)
         steps = s.steps + live
         return s._replace(
@@ -223,6 +261,7 @@ def monitored_rollouts(
     rtol: float = 1e-5,
     batch: int = 512,
     blocks: int = 8,
+    step: RolloutStep | None = None,
 ) -> MonitoredRollouts:
     """Euler rollouts from every start until it reaches the goal, watching V on the way.
 
@@ -236,19 +275,28 @@ def monitored_rollouts(
     ``blocks × VDOT_EVERY`` steps, slots whose rollout has ended (reached, met a
     non-finite value, or took ``max_steps`` steps) take the next waiting start.
     One compiled program serves any number of starts, and no work is spent on
-    rollouts that have already arrived.
+    rollouts that have already arrived. Starts are handed out in order of
+    decreasing V: V (the latent distance to the goal) predicts how long a
+    rollout runs, so the longest start first and the last slots to empty hold
+    short ones, not a tail of long rollouts in a batch of finished slots.
 
     Args:
         rtol: a step counts as raising V when V rises by more than this
             fraction (float32 rounding of V is ~1e-6 of it).
+        step: the step and arrival test (default :class:`CappedEuler`); ``dt``,
+            ``max_step`` and ``goal_radius`` are handed to it.
     """
+    rule = CappedEuler() if step is None else step
     starts = np.atleast_2d(np.asarray(starts, np.float64))
-    fresh = _start_states(policy, starts, goal_radius)
-    pool = _SlotPool(fresh, np.asarray(policy.goal, np.float64), batch)
+    fresh = _start_states(policy, starts, goal_radius, rule)
+    order = np.argsort(-np.nan_to_num(fresh["v"], nan=np.inf), kind="stable")
+    pool = _SlotPool({name: a[order] for name, a in fresh.items()}, np.asarray(policy.goal, np.float64), batch)
     while pool.refill():
         pool.shrink_to_stragglers()
-        pool.advance(policy, float(dt), float(max_step), float(goal_radius), float(rtol), int(max_steps), blocks)
-    results = pool.results
+        pool.advance(
+            policy, rule, (float(dt), float(max_step), float(goal_radius), float(rtol), int(max_steps)), blocks
+        )
+    results = {name: a[np.argsort(order)] for name, a in pool.results.items()}  # back in the order of the starts
     return MonitoredRollouts(
         final=results["x"],
         reached=results["reached"],
@@ -263,7 +311,7 @@ def monitored_rollouts(
     )
 
 
-def _start_states(policy: Policy, starts: np.ndarray, goal_radius: float) -> dict[str, np.ndarray]:
+def _start_states(policy: Policy, starts: np.ndarray, goal_radius: float, rule: RolloutStep) -> dict[str, np.ndarray]:
     """The slot fields a rollout from each of ``starts`` ``[B, n]`` begins with: f, V and V̇ there,
     and whether it has already ended (at the goal, or f or V not finite); the others start empty."""
     dtype = policy.goal.dtype
@@ -271,7 +319,7 @@ def _start_states(policy: Policy, starts: np.ndarray, goal_radius: float) -> dic
     vdot0 = np.asarray(_vdot_jit(policy, jnp.asarray(starts, dtype), jnp.asarray(f0, dtype)), np.float64)
     goal = np.asarray(policy.goal, np.float64)
     finite0 = np.isfinite(v0) & np.all(np.isfinite(f0), axis=-1)
-    reached0 = finite0 & (np.linalg.norm(starts - goal, axis=-1) <= goal_radius)
+    reached0 = finite0 & rule.arrived(starts, goal, goal_radius, np)
     return dict(
         x=starts,
         f=f0,
@@ -331,14 +379,15 @@ class _SlotPool:
             self.host = _Slots(*(a[keep] for a in self.host))
             self.slot_of = self.slot_of[keep]
 
-    def advance(
-        self, policy: Policy, dt: float, max_step: float, radius: float, rtol: float, max_steps: int, blocks: int
-    ) -> None:
-        """Run :func:`_monitored_piece` on the slots, on the device in the policy's dtype, and bring them back."""
+    def advance(self, policy: Policy, rule: RolloutStep, limits: tuple, blocks: int) -> None:
+        """Run :func:`_monitored_piece` on the slots, on the device in the policy's dtype, and bring them back.
+
+        ``limits``: (dt, max_step, radius, rtol, max_steps).
+        """
         dtype = policy.goal.dtype
         host = self.host
         device = _Slots(*(jnp.asarray(a, dtype) if a.dtype.kind == "f" else jnp.asarray(a) for a in host))
-        device = _monitored_piece(policy, device, dt, max_step, radius, rtol, max_steps, blocks)
+        device = _monitored_piece(policy, rule, device, *limits, blocks)
         self.host = _Slots(*(np.asarray(a).astype(e.dtype) for a, e in zip(device, host)))
 
 

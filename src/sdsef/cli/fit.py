@@ -148,9 +148,14 @@ def run(args: argparse.Namespace) -> int:
     if args.no_check:
         return 0
     from sdsef.certificate import certify
+    from sdsef.pose_certificate import certify_pose
     from sdsef.region import DataRegion
 
-    certificate = certify(result.policy, DataRegion.from_demos(demos), n_starts=QUICK_STARTS, n_far=QUICK_STARTS // 10)
+    region, n_far = DataRegion.from_demos(demos), QUICK_STARTS // 10
+    if wrap is None:
+        certificate = certify(result.policy, region, n_starts=QUICK_STARTS, n_far=n_far)
+    else:  # a pose skill: starts all over SO(3), steps on the manifold
+        certificate = certify_pose(wrap(result.policy), region, n_starts=QUICK_STARTS, n_far=n_far)
     print(f"check ({QUICK_STARTS} starts): {certificate.verdict()}")
     if not certificate.passed:
         print(*certificate.lines(), sep="\n")

@@ -23,11 +23,11 @@ in order (docs/pose.md, "Data"):
    than :data:`ORIENTATION_GOAL_TOLERANCE_DEG` (25°, geodesic) from it is refused in one line.
 
 :class:`PoseDemonstrations` holds the result, as recorded. :func:`chart_demos` turns it into
-the :class:`~sdsef.data.demos.Demonstrations` the field is learnt on, z = (p, g) ∈ R⁶
-(:mod:`sdsef.posechart`), each demo blended onto the goal: positions by
+the :class:`~sdsef.data.demos.Demonstrations` the field is learnt on, z = (p, r) ∈ R⁶
+(:mod:`sdsef.posechart`: r the stretched Gibbs vector), each demo blended onto the goal: positions by
 :func:`~sdsef.data.demos.blend_onto_goal`, orientations in the chart with the same ramp,
-g̃(t_k) = g(t_k) − w(k / (T − 1)) g(t_{T−1}), w(s) = s² (3 − 2s), so every chart demo ends
-exactly at g = 0 and starts where it was recorded. The three Gibbs components share one
+r̃(t_k) = r(t_k) − w(k / (T − 1)) r(t_{T−1}), w(s) = s² (3 − 2s), so every chart demo ends
+exactly at r = 0 and starts where it was recorded. The three orientation components share one
 normalisation scale (``axis_groups=((3, 4, 5),)``).
 """
 
@@ -66,8 +66,8 @@ ORIENTATION_GOAL_TOLERANCE_DEG = 25.0
 #: How far a recorded quaternion's norm may differ from 1 before it is refused.
 _NORM_TOLERANCE_TEXT = f"{QUATERNION_NORM_TOLERANCE:.0e}".replace("e-0", "e-")  # "1e-3"
 
-#: The largest angle (degrees) a demo sample may lie from the goal orientation: the Gibbs
-#: vector tan(θ/2) n grows without bound as θ → 180° (‖g‖ = 22.9 at 175°).
+#: The largest angle (degrees) a demo sample may lie from the goal orientation: the chart
+#: vector asinh(tan(θ/2)) n grows without bound as θ → 180° (3.8 at 175°, 8.3 at π − 10⁻³).
 MAX_ANGLE_FROM_GOAL_DEG = 175.0
 
 #: Columns of a pose sample: x, y, z and a quaternion.
@@ -293,13 +293,13 @@ def _ramp(length: int) -> np.ndarray:
 
 
 def chart_demos(demos: PoseDemonstrations) -> Demonstrations:
-    """The 6-D demonstrations z = (p, g) a pose skill is fitted on, each blended onto the goal.
+    """The 6-D demonstrations z = (p, r) a pose skill is fitted on, each blended onto the goal.
 
     z = :func:`sdsef.posechart.to_chart` (p̃, q, q*) with q* = :attr:`~PoseDemonstrations.goal_quaternion`;
     p̃ = :func:`~sdsef.data.demos.blend_onto_goal` (p) (refusing positions that end far apart),
-    its last sample set to :attr:`~PoseDemonstrations.goal_position` exactly; g blended in the
-    chart, g̃(t_k) = g(t_k) − w(k / (T − 1)) g(t_{T−1}), so every demo ends exactly at g = 0
-    and keeps its start. The Gibbs axes share one normalisation scale
+    its last sample set to :attr:`~PoseDemonstrations.goal_position` exactly; r blended in the
+    chart, r̃(t_k) = r(t_k) − w(k / (T − 1)) r(t_{T−1}), so every demo ends exactly at r = 0
+    and keeps its start. The orientation axes share one normalisation scale
     (``axis_groups=((3, 4, 5),)``); dt and name are kept, units read ``"<units> | Gibbs"``.
 
     Raises:
@@ -320,7 +320,7 @@ def chart_demos(demos: PoseDemonstrations) -> Demonstrations:
         if angles[k] > MAX_ANGLE_FROM_GOAL_DEG:
             raise DataError(
                 f"{where}demo {i}: sample {k} lies {angles[k]:.1f}° from the goal orientation, more than "
-                f"{MAX_ANGLE_FROM_GOAL_DEG:g}°; the Gibbs chart tan(θ/2) diverges at 180°"
+                f"{MAX_ANGLE_FROM_GOAL_DEG:g}°; the chart diverges at 180°"
             )
         z = posechart.to_chart(p, q, goal_q)
         g = z[:, 3:]

@@ -1,6 +1,7 @@
 """The C functions of a pose skill: the chart of :mod:`sdsef.posechart` around ``<name>_velocity``.
 
-A pose model is a 6-D field on z = (p, g), g the Gibbs vector of q*⁻¹ ⊗ q (docs/pose.md). In C::
+A pose model is a 6-D field on z = (p, r), r = asinh(‖g‖) g/‖g‖ the stretched Gibbs vector g of
+q*⁻¹ ⊗ q (docs/pose.md). In C::
 
     int <name>_pose_velocity(const double p[3], const double q[4], double v[3], double w[3]);
     int <name>_pose_step(double p[3], double q[4], double dt);  /* in place */
@@ -9,10 +10,11 @@ A pose model is a 6-D field on z = (p, g), g the Gibbs vector of q*⁻¹ ⊗ q (
 (:data:`sdsef.rotations.QUATERNION_NORM_TOLERANCE`): a zeroed or corrupted sensor quaternion
 returns ``<NAME>_ERR_QUATERNION`` rather than a command (g itself would not notice the norm);
 ``w`` is the world-frame angular velocity (q̇ = ½ ω ⊗ q). ``<name>_pose_velocity`` computes
-z = (p, g), ż = f(z) with ``<name>_velocity``, then v = ṗ and ω = R(q*) · 2 (ġ + g × ġ) / (1 + ‖g‖²);
+z = (p, r), ż = f(z) with ``<name>_velocity``, then v = ṗ and ω = R(q*) ω' with
+ω' = 2 sech ρ (a ṙ + b r (r·ṙ)) + 2 a² r × ṙ, ρ = ‖r‖, a = tanh ρ / ρ, b = (1 − a) / ρ²;
 ``<name>_pose_step`` takes p ← p + v dt and q ← exp(½ ω dt) ⊗ q, renormalised. Both follow
 :mod:`sdsef.rotations` operation for operation (the hemisphere, |w| clipped at 10⁻¹², the
-Taylor branch of the exponential below (½ ‖ω‖ dt)² = 10⁻⁸) and return the codes of
+Taylor branches below 10⁻⁸ for (½ ‖ω‖ dt)², ‖g‖² and ρ²) and return the codes of
 ``<name>_velocity``; on an error v and ω are zero and the step leaves p and q unchanged.
 """
 
@@ -72,7 +74,7 @@ def _velocity(p: str, P: str) -> str:
     return f"""int {p}_pose_velocity(const double *p, const double *q, double *v, double *w)
 {{
     const double *goal = {P}_GOAL_Q;
-    double rel[4], gu[3], z[6], zd[6], num[3], ug[3], t[3], ut[3], rw, n2;
+    double rel[4], gu[3], z[6], zd[6], num[3], ug[3], t[3], ut[3], rw, n2, c, a, b, sech, radial;
     int i, rc;
     for (i = 0; i < 3; ++i) v[i] = w[i] = 0.0;
     for (i = 0; i < 4; ++i)
@@ -86,12 +88,27 @@ def _velocity(p: str, P: str) -> str:
     rw = fabs(rel[0]) > {number(GIBBS_W_MIN)} ? fabs(rel[0]) : {number(GIBBS_W_MIN)};
     for (i = 0; i < 3; ++i) {{
         z[i] = p[i];
-        z[3 + i] = (rel[0] < 0.0 ? -rel[1 + i] : rel[1 + i]) / rw; /* the hemisphere w >= 0 */
+        z[3 + i] = (rel[0] < 0.0 ? -rel[1 + i] : rel[1 + i]) / rw; /* g, on the hemisphere w >= 0 */
     }}
-    if ((rc = {p}_velocity(z, zd)) != 0) return rc;
-    {p}_cross(z + 3, zd + 3, num);
+    /* r = asinh(|g|) g / |g| (sdsef.posechart.stretch) */
     n2 = z[3] * z[3] + z[4] * z[4] + z[5] * z[5];
-    for (i = 0; i < 3; ++i) num[i] = 2.0 * (zd[3 + i] + num[i]) / (1.0 + n2); /* w in goal axes */
+    c = n2 > {number(SMALL_ANGLE2)} ? asinh(sqrt(n2)) / sqrt(n2) : 1.0 - n2 / 6.0 + 3.0 * n2 * n2 / 40.0;
+    for (i = 3; i < 6; ++i) z[i] *= c;
+    if ((rc = {p}_velocity(z, zd)) != 0) return rc;
+    /* w in goal axes: 2 sech(rho) (a rdot + b r (r . rdot)) + 2 a^2 r x rdot, rho = |r| (sdsef.posechart) */
+    n2 = z[3] * z[3] + z[4] * z[4] + z[5] * z[5];
+    if (n2 > {number(SMALL_ANGLE2)}) {{
+        a = tanh(sqrt(n2)) / sqrt(n2);
+        b = (1.0 - a) / n2;
+        sech = 1.0 / cosh(sqrt(n2));
+    }} else {{ /* Taylor series */
+        a = 1.0 - n2 / 3.0 + 2.0 * n2 * n2 / 15.0;
+        b = 1.0 / 3.0 - 2.0 * n2 / 15.0 + 17.0 * n2 * n2 / 315.0;
+        sech = 1.0 - n2 / 2.0 + 5.0 * n2 * n2 / 24.0;
+    }}
+    radial = b * (z[3] * zd[3] + z[4] * zd[4] + z[5] * zd[5]);
+    {p}_cross(z + 3, zd + 3, num);
+    for (i = 0; i < 3; ++i) num[i] = 2.0 * (sech * (a * zd[3 + i] + radial * z[3 + i]) + a * a * num[i]);
     /* R(q*) w: w + q*_w t + u x t with t = 2 u x w, u the vector part of q* */
     {p}_cross(goal + 1, num, ug);
     for (i = 0; i < 3; ++i) t[i] = 2.0 * ug[i];

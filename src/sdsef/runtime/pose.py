@@ -1,10 +1,11 @@
 """Pose skills in numpy: :class:`RuntimePosePolicy`, a saved pose model evaluated and integrated in float64.
 
 A pose model file (:func:`sdsef.modelspec.pose_record`) holds a 6-D policy on the chart
-z = (p, g), g = gibbs(q*⁻¹ ⊗ q), and the goal quaternion q* (docs/pose.md). At a pose
-(p, q) — position ``[3]``, unit quaternion ``[4]`` stored w, x, y, z — the policy answers
+z = (p, r), r = asinh(‖g‖) g/‖g‖ with g = gibbs(q*⁻¹ ⊗ q), and the goal quaternion q*
+(docs/pose.md). At a pose (p, q) — position ``[3]``, unit quaternion ``[4]`` stored w, x, y, z —
+the policy answers
 
-    z = to_chart(p, q, q*),   ż = f(z),   v = ṗ,   ω = R(q*) · 2 (ġ + g × ġ) / (1 + ‖g‖²),
+    z = to_chart(p, q, q*),   ż = f(z),   v = ṗ,   ω = R(q*) ω'(r, ṙ)   (:func:`sdsef.posechart.pose_velocity`),
 
 v in data units / s, ω in rad/s in the world frame (q̇ = ½ ω ⊗ q), exactly as
 :class:`sdsef.pose.PosePolicy` does in JAX (:mod:`sdsef.posechart`). One pose is computed
@@ -14,8 +15,8 @@ numpy (:mod:`sdsef.rotations`). At the goal pose the velocity is exactly zero; q
 the same (v, ω); a quaternion whose norm is not within 1e-3 of 1 (or any non-finite number)
 is refused with a ValueError, as a NaN state is.
 
-Near θ = π the chart point is far out (‖g‖ = tan(θ/2)), where a learned field grows: (v, ω)
-stay finite but can be large. :meth:`RuntimePosePolicy.with_max_speed` bounds ‖v‖ and ‖ω‖ by
+Near θ = π the chart point is out of the data (‖r‖ = asinh(tan(θ/2)), 8.3 at π − 10⁻³), where a
+learned field may be fast: (v, ω) stay finite but can be large. :meth:`RuntimePosePolicy.with_max_speed` bounds ‖v‖ and ‖ω‖ by
 one positive factor (the field stays globally stable), and ``monotone=True`` steps are halved
 until they decrease V.
 
@@ -208,7 +209,7 @@ class RuntimePosePolicy:
 
     # -- evaluation -----------------------------------------------------------
     def to_chart(self, p, q) -> np.ndarray:
-        """z = (p, gibbs(q*⁻¹ ⊗ q)) of a pose (``[6]``) or a batch (``[B, 6]``)."""
+        """z = (p, r) of a pose (``[6]``) or a batch (``[B, 6]``), r the stretched Gibbs vector of q*⁻¹ ⊗ q."""
         p, q, single = as_poses(p, q)
         if single:
             return np.array(chart_one(p.tolist(), q.tolist(), self._goal_q))

@@ -123,7 +123,8 @@ def clamp_batch(v: np.ndarray, omega: np.ndarray, limits: Limits) -> tuple[np.nd
 
 
 def chart_one(p: list[float], q: list[float], goal: Quat) -> list[float]:
-    """z = (p, g) with g = gibbs(goal⁻¹ ⊗ q): :func:`sdsef.rotations.relative`, then ``gibbs_from_quat``.
+    """z = (p, r) with r = stretch(gibbs(goal⁻¹ ⊗ q)): :func:`sdsef.rotations.relative`, ``gibbs_from_quat``,
+    then :func:`sdsef.posechart.stretch` (r = asinh(‖g‖) g / ‖g‖).
 
     The relative rotation is (g_w q_w + g·u, (g_w u − q_w g) − g × u), written so that at
     q = ±goal its vector part is exactly zero (so is the C export's): with the ``l2``
@@ -138,17 +139,33 @@ def chart_one(p: list[float], q: list[float], goal: Quat) -> list[float]:
     if w < 0.0:
         x, y, z = -x, -y, -z
     d = max(abs(w), rotations.GIBBS_W_MIN)
-    return [*p, x / d, y / d, z / d]
+    gx, gy, gz = x / d, y / d, z / d
+    s = gx * gx + gy * gy + gz * gz
+    if s > rotations.SMALL_ANGLE2:
+        norm = math.sqrt(s)
+        c = math.asinh(norm) / norm
+    else:
+        c = 1.0 - s / 6.0 + 3.0 * s * s / 40.0
+    return [*p, c * gx, c * gy, c * gz]
 
 
-def omega_one(g: list[float], gdot: list[float], goal: Quat) -> list[float]:
-    """ω = R(goal) · 2 (ġ + g × ġ) / (1 + ‖g‖²), world frame (:func:`sdsef.posechart.pose_velocity`)."""
-    gx, gy, gz = g
-    dx, dy, dz = gdot
-    den = 1.0 + (gx * gx + gy * gy + gz * gz)
-    vx = 2.0 * (dx + (gy * dz - gz * dy)) / den
-    vy = 2.0 * (dy + (gz * dx - gx * dz)) / den
-    vz = 2.0 * (dz + (gx * dy - gy * dx)) / den
+def omega_one(r: list[float], rdot: list[float], goal: Quat) -> list[float]:
+    """ω = R(goal) ω', ω' = 2 sech ρ (a ṙ + b r (r·ṙ)) + 2 a² r × ṙ, world frame (:func:`sdsef.posechart.pose_velocity`)."""
+    rx, ry, rz = r
+    dx, dy, dz = rdot
+    s = rx * rx + ry * ry + rz * rz
+    if s > rotations.SMALL_ANGLE2:
+        rho = math.sqrt(s)
+        a = math.tanh(rho) / rho
+        b, sech = (1.0 - a) / s, 1.0 / math.cosh(rho)
+    else:
+        a, b = 1.0 - s / 3.0 + 2.0 * s * s / 15.0, 1.0 / 3.0 - 2.0 * s / 15.0 + 17.0 * s * s / 315.0
+        sech = 1.0 - s / 2.0 + 5.0 * s * s / 24.0
+    radial = b * (rx * dx + ry * dy + rz * dz)
+    a2 = a * a
+    vx = 2.0 * (sech * (a * dx + radial * rx) + a2 * (ry * dz - rz * dy))
+    vy = 2.0 * (sech * (a * dy + radial * ry) + a2 * (rz * dx - rx * dz))
+    vz = 2.0 * (sech * (a * dz + radial * rz) + a2 * (rx * dy - ry * dx))
     # R(goal) v = v + w t + u × t with t = 2 u × v (:func:`sdsef.rotations.rotate`)
     w, ux, uy, uz = goal
     tx, ty, tz = 2.0 * (uy * vz - uz * vy), 2.0 * (uz * vx - ux * vz), 2.0 * (ux * vy - uy * vx)
