@@ -42,6 +42,7 @@ def final_distance(stdout: str) -> float:
 def test_every_example_is_tested():
     tested = {"fit_and_plot_lasa.py", "robot_data_with_timestamps.py", "runtime_control_loop.py", "export_c_ctypes.py"}
     tested |= {"pose_skill.py"}
+    tested |= {"obstacle_avoidance.py"}
     assert {p.name for p in EXAMPLES.glob("*.py")} == tested
 
 
@@ -93,3 +94,14 @@ def test_pose_skill(tmp_path):
     assert float(re.search(r"orientation: avg DTWD (\S+) deg", out).group(1)) < 5.0  # the tilt spans 90°
     assert final_distance(out) < 0.01  # m; the arc spans ~0.3
     assert float(re.search(r"^final_angle_deg=(\S+)$", out, re.MULTILINE).group(1)) < 1.0
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(CC is None, reason="no C compiler (cc or gcc) on PATH")
+def test_obstacle_avoidance(tmp_path, control_loop):
+    out = run_example("obstacle_avoidance.py", tmp_path, "--model", str(control_loop[0] / "angle.sdsef"))
+    assert_files(tmp_path, "c/sdsef_model.h", "c/sdsef_model.c", "c/libsdsef.so")
+    gammas = [float(g) for g in re.findall(r"smallest Gamma(?: on the paths)? (\S+)", out)]
+    assert len(gammas) == 2 and min(gammas) > 1.0  # numpy's rollouts and the C loop stayed outside
+    assert float(re.search(r"max relative difference (\S+)", out).group(1)) < 1e-9
+    assert final_distance(out) < 0.5  # the goal radius, 1 % of Angle's range
