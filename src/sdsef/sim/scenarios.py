@@ -32,7 +32,7 @@ from __future__ import annotations
 import itertools
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -184,11 +184,11 @@ def _run_starts(
             q0 = world.solve_ik(start)
             motion = motion_time(policy, start, loop.goal_radius)
             events = events_of(start, motion)
-            film = ()
-            if i == 0 and config.frames > 0:
-                end = max([motion, *(e.at + getattr(e, "duration", 0.0) for e in events)])
-                film = np.linspace(0.0, min(1.1 * end, loop.duration), config.frames)
-            trace = run_loop(world, controller, policy, q0, loop, events, film)
+            end = max([motion, *(e.at + getattr(e, "duration", 0.0) for e in events)])
+            # A slow field (one that creeps round an obstacle, say) gets its own rollout's time and half again.
+            run = replace(loop, duration=max(loop.duration, 1.5 * end))
+            film = np.linspace(0.0, 1.1 * end, config.frames) if i == 0 and config.frames > 0 else ()
+            trace = run_loop(world, controller, policy, q0, run, events, film)
             traces.append(trace)
             reports.append(report(trace, world.limits, loop.goal_radius))
     return ScenarioResult(
