@@ -38,14 +38,17 @@ training data (the file's data region, whose first three axes are the position b
 ``angle_precision`` (advisory)
     The float32 velocity against float64 (:func:`sdsef.certificate.float32_error`) at 64
     orientations θ from q* for each θ of ``NEAR_PI_ANGLES`` (90° … π − 10⁻³, random axes,
-    positions in the data box): where it exceeds 1e-3, float32 JAX code (fitting, the JAX
-    rollouts) does not compute the model's field there. Advisory: the rollouts above run in
-    float64.
+    positions in the data box): where it exceeds 1e-3 the float32 field that the rollouts
+    follow is not the model's (the numpy runtime and the C export compute in float64). It
+    explains failures near π; it fails nothing by itself.
 
-The rollouts run in float64 (JAX's 64-bit mode), the precision of the numpy runtime and of the C
-export, which are what drives a robot. (With the unstretched Gibbs chart, ‖g‖ = tan(θ/2) put
-π − 10⁻³ some 10³ normalised units out, where float32 lost the phase of the features and even
-float64 rollouts failed from 178–179.9° on openbox, session 9: the reason for the stretch.)
+The rollouts run in float32, as the position certificate's do (``precision`` and
+``angle_precision`` say how far that is from float64). The chart's stretch is what makes that
+possible: with the unstretched Gibbs vector, ‖g‖ = tan(θ/2) put π − 10⁻³ some 10³ normalised
+units out, where float32 lost the phase of the features (openbox, session 9: relative error 10
+at 179°) and even float64 rollouts failed from 178–179.9°; on the stretched chart float32 stays
+within ~10⁻³ of float64 up to π − 10⁻³ and gives the same verdict at a third of the cost
+(openbox, 500 starts: all reached in both, 28 s against 98 s).
 """
 
 from __future__ import annotations
@@ -67,7 +70,6 @@ from sdsef.certificate import (
     Check,
     field_checks,
     float32_error,
-    in_float64,
     lyapunov_check,
 )
 from sdsef.pose import PosePolicy
@@ -249,10 +251,9 @@ def _rollout_checks(pose: PosePolicy, region: DataRegion, n_starts: int, n_far: 
             continue
         p, q = pose_starts(pose.goal_quaternion, region, n, box, seed)
         starts = posechart.to_chart(p, q, np.asarray(pose.goal_quaternion), xp=np)
-        with jax.enable_x64(True):  # the field the runtime and C run (see the module docstring)
-            run = monitored_rollouts(
-                in_float64(pose.policy), starts, region.dt, limits["max_steps"], limits["radius"], max_step, step=step
-            )
+        run = monitored_rollouts(
+            pose.policy, starts, region.dt, limits["max_steps"], limits["radius"], max_step, step=step
+        )
         runs.append(run)
         all_starts.append(starts)
         ok, text, values = _arrival(run, starts, goal, f"{box:g}x", {**limits, "n_edge": edge_count(n)})
