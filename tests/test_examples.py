@@ -41,7 +41,7 @@ def final_distance(stdout: str) -> float:
 
 def test_every_example_is_tested():
     tested = {"fit_and_plot_lasa.py", "robot_data_with_timestamps.py", "runtime_control_loop.py", "export_c_ctypes.py"}
-    tested |= {"pose_skill.py"}
+    tested |= {"sim_panda.py", "pose_skill.py"}
     tested |= {"obstacle_avoidance.py"}
     assert {p.name for p in EXAMPLES.glob("*.py")} == tested
 
@@ -85,6 +85,15 @@ def test_export_c_ctypes(tmp_path, control_loop):
     difference = float(re.search(r"max relative difference (\S+)", out).group(1))
     assert difference < 1e-9  # C and numpy compute the same field (~1e-15 here)
     assert final_distance(out) < 0.05
+
+
+@pytest.mark.slow
+def test_sim_panda(tmp_path):
+    pytest.importorskip("pybullet", reason="the sim example needs the sim extra (pip install -e '.[sim]')")
+    out = run_example("sim_panda.py", tmp_path)
+    assert_files(tmp_path, "reach.sdsef", "reproduce_filmstrip.png", "reproduce_paths.png", "push_paths.png")
+    assert out.count("all starts pass") == 2
+    assert final_distance(out) <= 0.005  # m: issue 16's bar on the final end-effector error
 
 
 @pytest.mark.slow
