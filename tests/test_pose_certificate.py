@@ -139,12 +139,17 @@ def test_a_step_is_a_rescaled_field_that_never_crosses_pi(certified):
     f = pose.policy.velocity(z)
     max_step = 0.05
     z1, h = PoseStep(pose.goal_quaternion).advance(z, f, DT, max_step)
+    _, omega = (np.asarray(a, np.float64) for a in posechart.pose_velocity(z, f, jnp.asarray(GOAL_Q, jnp.float32)))
     z, z1, h, f = (np.asarray(a, np.float64) for a in (z, z1, h, f))
-    theta0, theta1 = (2 * np.arctan(np.linalg.norm(a[:, 3:], axis=-1)) for a in (z, z1))
     assert np.all((h > 0) & (h <= DT))
-    assert np.all(theta1 < math.pi)
-    turn = np.minimum(MAX_ANGLE_STEP, (math.pi - theta0) / 2)
-    assert np.all(np.abs(theta1 - theta0) <= turn * (1 + 1e-4))
+    assert np.all(np.linalg.norm(omega, axis=-1) * h <= MAX_ANGLE_STEP * (1 + 1e-5))
+    # the turn exp(½ ω h) ⊗ q of each start (on the goal's hemisphere) stays on that hemisphere:
+    # the step never crosses θ = π, where the chart's hemisphere would flip
+    q0 = posechart.from_chart(z, GOAL_Q, xp=np)[1]
+    turned = rotations.exp_step(q0, omega, h)
+    assert np.all(turned @ GOAL_Q > 0)
+    near_pi = np.degrees(posechart.angle_of_chart(z[:, 3:])) > 179.0
+    assert near_pi.sum() >= 4  # the edge starts are among them
     assert np.all(np.linalg.norm(z1[:, :3] - z[:, :3], axis=-1) <= max_step * (1 + 1e-5))
     # the position moves along v = ṗ scaled by h
     np.testing.assert_allclose(z1[:, :3] - z[:, :3], h[:, None] * f[:, :3], rtol=1e-4, atol=1e-6)

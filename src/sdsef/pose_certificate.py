@@ -18,11 +18,13 @@ training data (the file's data region, whose first three axes are the position b
     (:func:`sdsef.rotations.exp_step`), with h = min(dt, Δp / ‖v‖, Δθ / ‖ω‖) (:class:`PoseStep`):
     plain steps of the data's dt wherever the field is slow, the speed clamped where a step
     would move more than Δp = 5 % of the largest position range or turn by more than
-    Δθ = min(2°, (π − θ)/2). h/dt ∈ (0, 1] scales v and ω by one factor, so the steps are
-    those of a positive rescaling of the field and V stays its Lyapunov function; the
-    (π − θ)/2 bound keeps every step inside the chart, as the continuous motion is
-    (θ' ≤ θ + ‖ω‖h < π): a learnt field can be fast out there, and one free step could jump
-    across θ = π. All must come
+    Δθ = min(2°, a_edge), a_edge the half-angle of the turn about ω that would first reach
+    θ = π. h/dt ∈ (0, 1] scales v and ω by one factor, so the steps are those of a positive
+    rescaling of the field and V stays its Lyapunov function; the a_edge bound keeps every
+    step inside the chart (half way to where the turn would cross θ = π), as the continuous
+    motion is, while a swing of the axis near π, which does not approach π, is not slowed.
+    (A bound on the turn by (π − θ)/2, tried first, made steps near π vanish: rollouts that
+    swung past 179.9° stalled there, 7 of 10⁴ on openbox.) All must come
     within 1 % of the largest position range of p* *and* within ``ANGLE_RADIUS`` = 1° of q*
     in at most 20 × the longest demo's length of steps, and end with V below their start's.
 ``lyapunov``
@@ -106,9 +108,10 @@ class PoseStep:
     """One step on R³ × SO(3) of a chart state z = (p, r), for :func:`sdsef.stability.monitored_rollouts`.
 
     With (v, ω) the pose velocity of ż = (ṗ, ṙ) = f(z) (:func:`sdsef.posechart.pose_velocity`)
-    and π − θ the distance to the chart's edge (θ = 2 atan(sinh ‖r‖)),
+    and a_edge = atan2(c, ω̂'·u) (∞ where ω̂'·u ≤ 0) the half-angle of the turn about ω that
+    would first reach θ = π, for q*⁻¹ ⊗ q = (c, u) and ω̂' the axis of ω in goal axes,
 
-        h = min(dt, max_step / ‖v‖, min(max_angle_step, (π − θ)/2) / ‖ω‖),
+        h = min(dt, max_step / ‖v‖, min(max_angle_step, a_edge) / ‖ω‖),
         p' = p + h v,   q' = exp(½ ω h) ⊗ q,   z' = to_chart(p', q').
 
     Arrived: ‖p − p*‖ ≤ radius and θ ≤ ``angle_radius``.
@@ -121,11 +124,17 @@ class PoseStep:
     def advance(self, x: jax.Array, f: jax.Array, dt, max_step) -> tuple[jax.Array, jax.Array]:
         goal_q = jnp.asarray(self.goal_quaternion, x.dtype)
         v, omega = posechart.pose_velocity(x, f, goal_q, xp=jnp)
-        to_edge = jnp.pi - posechart.angle_of_chart(x[:, posechart.ORIENTATION], xp=jnp)
-        turn = jnp.minimum(self.max_angle_step, 0.5 * to_edge)
         tiny = 1e-30
+        speed = jnp.maximum(jnp.linalg.norm(omega, axis=-1), tiny)
+        # q_rel' = exp(½ ω' h) ⊗ q_rel has scalar part c cos a − (ω̂'·u) sin a, a = ‖ω‖h/2, for
+        # q_rel = (c, u), ω' = ω in goal axes: it first reaches 0 (θ = π) at a = atan2(c, ω̂'·u)
+        # when ω̂'·u > 0, never within a turn of 180° otherwise; ‖ω‖h is kept to that a, half the way.
+        _, q_rel = posechart.from_chart(x, jnp.asarray([1.0, 0.0, 0.0, 0.0], x.dtype), xp=jnp)
+        toward = jnp.sum(rotations.omega_in_goal_frame(omega, goal_q, xp=jnp) * q_rel[:, 1:], axis=-1) / speed
+        edge = jnp.arctan2(q_rel[:, 0], jnp.maximum(toward, 0.0))
+        turn = jnp.minimum(self.max_angle_step, edge)
         h = jnp.minimum(dt, max_step / jnp.maximum(jnp.linalg.norm(v, axis=-1), tiny))
-        h = jnp.minimum(h, turn / jnp.maximum(jnp.linalg.norm(omega, axis=-1), tiny))
+        h = jnp.minimum(h, turn / speed)
         p, q = posechart.from_chart(x, goal_q, xp=jnp)
         q = rotations.exp_step(q, omega, h, xp=jnp)
         return posechart.to_chart(p + h[:, None] * v, q, goal_q, xp=jnp), h
