@@ -127,6 +127,10 @@ def obstacle_functions(p: str, vmax: float | None) -> str:
 
 
 def _gauges(p: str) -> str:
+    return _box_gauge(p) + "\n" + _gauge(p)
+
+
+def _box_gauge(p: str) -> str:
     P = p.upper()
     return f"""static double {p}_box_gauge_(const double *y, const double *h, double rho, double *gl)
 {{
@@ -173,8 +177,12 @@ def _gauges(p: str) -> str:
     for (i = 0; i < {P}_DIM; ++i) gl[i] = s > 0.0 ? (y[i] > 0.0 ? gl[i] : (y[i] < 0.0 ? -gl[i] : 0.0)) / s : 0.0;
     return lam;
 }}
+"""
 
-/* Gamma of o at x, the obstacle moved by t * velocity; g = grad Gamma and d = x - centre (world frame). */
+
+def _gauge(p: str) -> str:
+    P = p.upper()
+    return f"""/* Gamma of o at x, the obstacle moved by t * velocity; g = grad Gamma and d = x - centre (world frame). */
 static double {p}_gauge_(const {p}_obstacle *o, const double *x, double t, double *g, double *d)
 {{
     double y[{P}_DIM], z[{P}_DIM], gl[{P}_DIM], gamma, s = 0.0;
