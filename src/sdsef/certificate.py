@@ -292,7 +292,8 @@ def float32_error(policy: Policy, points) -> float:
     points = np.asarray(points, np.float64)
     v32 = np.asarray(_velocity(policy, jnp.asarray(points, jnp.float32)), np.float64)
     with jax.enable_x64(True):
-        v64 = np.asarray(_velocity(in_float64(policy), jnp.asarray(points, jnp.float64)))
+        p64 = jax.tree.map(lambda a: jnp.asarray(a, jnp.float64), policy)
+        v64 = np.asarray(_velocity(p64, jnp.asarray(points, jnp.float64)))
     speed = np.linalg.norm(v64, axis=-1)
     floor = 1e-6 * np.median(speed) if np.all(np.isfinite(speed)) else 0.0
     rel = np.linalg.norm(v32 - v64, axis=-1) / np.maximum(speed, max(floor, 1e-300))
@@ -300,11 +301,6 @@ def float32_error(policy: Policy, points) -> float:
 
 
 _velocity = jax.jit(lambda policy, x: policy(x))
-
-
-def in_float64(policy: Policy) -> Policy:
-    """``policy`` with every array in float64; call it, and use the result, inside ``jax.enable_x64(True)``."""
-    return jax.tree.map(lambda a: jnp.asarray(a, jnp.float64), policy)
 
 
 def _precision(policy: Policy, region: DataRegion, seed: int) -> Check:
