@@ -8,7 +8,7 @@ absent: the script says so and exits 0), columns 0–2 in cm, converted to metre
 written to ``--models``/<task>_m.npz; a model ``--models``/<task>.sdsef is fitted there with the
 default settings (``sdsef fit FILE --dt 0.01``, ~1 min each) unless it exists, so a second run
 reuses it. Each scenario (:mod:`sdsef.sim.scenarios`) runs with the numpy runtime, and for
-``--c-task`` also with the compiled C export (all but ``obstacle``). Writes ``--out``/results.md,
+``--c-task`` also with the compiled C export. Writes ``--out``/results.md,
 results.json and each run's figures (``<task>/<scenario>_paths.png``, a filmstrip for ``reproduce``
 and ``obstacle``); exit status 1 where a start misses the acceptance (``ScenarioResult.misses``:
 final error ≤ 5 mm, no joint limit reached, path within 1 cm of the policy's own rollout where
@@ -116,8 +116,6 @@ def main() -> int:
             kinds.append(("C", CompiledPolicy.build(runtime, out / task / "c", name=f"sim_{task}")))
         for kind, policy in kinds:
             for scenario in args.scenarios:
-                if kind == "C" and scenario == "obstacle":
-                    continue  # CompiledPolicy does not pass obstacles to the C code yet
                 frames = 6 if scenario in ("reproduce", "obstacle") and kind == "numpy" else 0
                 result = run_scenario(scenario, policy, demos, SimConfig(frames=frames))
                 rows.append(row(task, kind, result))

@@ -7,8 +7,9 @@ import pytest
 
 import sdsef.runtime as rt
 from helpers import CC, NO_CC, random_points, rel_err, saved
-from sdsef.errors import SdsefError
+from sdsef.errors import ConfigError, SdsefError
 from sdsef.export_c.library import CompiledPolicy
+from sdsef.runtime.obstacles import Sphere
 
 pytestmark = pytest.mark.skipif(CC is None, reason=NO_CC)
 
@@ -49,3 +50,39 @@ def test_errors_are_reported_not_returned_as_zeros(built, tmp_path):
         c.velocity([0.0, 0.0])
     with pytest.raises(SdsefError, match="loaded in this process already"):
         CompiledPolicy.build(runtime, c.library.parent, name="lib_test")  # dlopen would return the old code
+
+
+def _sphere_on_the_data(runtime, demos) -> Sphere:
+    # Halfway along the first demo, a tenth of the data's largest range: on the path, clear of the goal.
+    path = demos.trajectories[0]
+    lo, hi = runtime.data_box
+    return Sphere(path[len(path) // 2], 0.1 * float(np.max(hi - lo)))
+
+
+def test_with_obstacles_passes_them_to_the_c_code(built):
+    c, runtime, demos = built
+    sphere = _sphere_on_the_data(runtime, demos)
+    avoiding, reference = c.with_obstacles([sphere]), runtime.with_obstacles([sphere])
+    assert avoiding.library == c.library  # nothing compiled: the obstacles are passed at run time
+    assert avoiding.obstacles == (sphere,) and c.obstacles == ()
+    X = random_points(demos, 200)
+    X = X[sphere.gamma(X) > 1.05][:50]
+    got = np.array([avoiding.velocity(x) for x in X])
+    assert np.all(rel_err(got, reference.velocity(X)) < 1e-9)
+    # The modulation changes the field near the sphere; the plain policy's stays unmodulated.
+    near = sphere.center + np.array([1.2 * sphere.radius, 0.0, 0.0])
+    assert rel_err(avoiding.velocity(near), c.velocity(near)) > 1e-3
+    assert rel_err(c.velocity(near), runtime.velocity(near)) < 1e-9
+    assert rel_err(avoiding.with_obstacles([]).velocity(near), c.velocity(near)) < 1e-12
+
+
+def test_with_obstacles_refuses_one_containing_the_goal_and_survives_a_moved_goal(built):
+    c, runtime, demos = built
+    with pytest.raises(ConfigError, match="contains the goal"):
+        c.with_obstacles([Sphere(runtime.goal, 0.01)])
+    sphere = _sphere_on_the_data(runtime, demos)
+    moved = c.with_obstacles([sphere]).with_goal(runtime.goal + 0.05, name="lib_test_obstacle_moved")
+    assert moved.obstacles == (sphere,)
+    near = sphere.center + np.array([0.0, 1.2 * sphere.radius, 0.0])
+    expected = runtime.with_goal(runtime.goal + 0.05).with_obstacles([sphere]).velocity(near)
+    assert rel_err(moved.velocity(near), expected) < 1e-9

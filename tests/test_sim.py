@@ -231,7 +231,7 @@ def test_the_cli_offers_every_scenario():
 
 
 def test_the_obstacle_scenario_refuses_a_policy_that_cannot_avoid_obstacles():
-    with pytest.raises(SdsefError, match=r"with_obstacles.*drop --c"):
+    with pytest.raises(SdsefError, match=r"needs a policy with with_obstacles; LinearPolicy has none"):
         obstacle(LinearPolicy(demos()[0][-1]), demos(), FAST)
 
 

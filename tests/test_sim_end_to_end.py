@@ -93,6 +93,23 @@ def test_a_sphere_on_the_demonstrated_path_is_avoided_and_the_goal_still_reached
         assert r["arm_clearance"] < 1.0  # measured (the links are not modulated: reported, not judged)
 
 
+@pytest.mark.slow
+@pytest.mark.skipif(CC is None, reason=NO_CC)
+def test_the_compiled_c_policy_avoids_the_same_sphere(reach_model, tmp_path):
+    runs = {}
+    for flag in ((), ("--c",)):
+        out = tmp_path / ("c" if flag else "numpy")
+        res = sdsef("sim", reach_model, "--scenario", "obstacle", "--starts", "1", "--frames", "0", "--out", out,
+                    *flag)  # fmt: skip
+        assert res.returncode == 0, res.stdout + res.stderr
+        runs[bool(flag)] = json.loads((out / "obstacle.json").read_text())
+    assert runs[True]["policy"].startswith("C export") and runs[True]["obstacles"] == runs[False]["obstacles"]
+    numpy_run, c_run = runs[False]["reports"][0], runs[True]["reports"][0]
+    assert c_run["hand_gamma"] > 1.0  # the C code's modulation kept the hand out of the sphere
+    for key in ("final_error", "path_deviation", "hand_gamma"):
+        assert c_run[key] == pytest.approx(numpy_run[key], abs=1e-6)
+
+
 def test_a_model_out_of_reach_is_refused_with_the_position_named(tmp_path):
     """A model whose positions are not metres in the base frame (here made-up units metres wide): refused, never
     rescaled or moved silently."""

@@ -3,12 +3,15 @@
     >>> from sdsef.export_c.library import CompiledPolicy
     >>> c = CompiledPolicy.build(sdsef.runtime.load("reach.sdsef"), "build/")
     >>> xdot = c.velocity(x)                          # the C code's f(x), one state [n]
+    >>> avoiding = c.with_obstacles([Sphere(center, 0.05)])  # <name>_velocity_obstacles, same library
 
 The same code a controller links (:func:`~sdsef.export_c.export_c`, compiled with
 ``cc -O2 -std=c99 -shared -fPIC``; never ``-ffast-math``, the sin/cos code relies on IEEE
 rounding), so that a simulation can close the loop through it. The goal is baked into the C
 code, so :meth:`CompiledPolicy.with_goal` exports and compiles the moved policy anew (seconds:
-do it before the control loop starts, as firmware would be built).
+do it before the control loop starts, as firmware would be built). Obstacles are not baked in:
+:meth:`CompiledPolicy.with_obstacles` passes them to ``<name>_velocity_obstacles`` on every call,
+as a controller would pass what its perception sees.
 """
 
 from __future__ import annotations
@@ -22,11 +25,17 @@ from pathlib import Path
 import numpy as np
 
 from sdsef.errors import SdsefError
+from sdsef.export_c.obstacles import c_obstacles, obstacle_struct
+from sdsef.runtime.obstacles import Obstacle
 from sdsef.runtime.policy import RuntimePolicy
 
 __all__ = ["CompiledPolicy", "c_compiler"]
 
-_ERRORS = {1: "a state that is not finite", 2: "a state where the field overflows"}
+_ERRORS = {
+    1: "a state that is not finite",
+    2: "a state where the field overflows",
+    3: "an obstacle the C code refuses (invalid, or containing the goal)",
+}
 # dlopen hands back the library already loaded from a path, however the file changed since.
 _LOADED: set[str] = set()
 
@@ -43,7 +52,8 @@ class CompiledPolicy:
     """A :class:`~sdsef.runtime.RuntimePolicy` exported as C and loaded with ctypes: ``velocity``, ``potential``.
 
     Build one with :meth:`build`. ``runtime`` is the policy it was exported from (its goal,
-    speed factor and limit are the library's).
+    speed factor and limit are the library's); its obstacles, if any
+    (:meth:`RuntimePolicy.with_obstacles`), are the ones :meth:`velocity` passes to the C code.
     """
 
     def __init__(self, runtime: RuntimePolicy, library: Path, name: str):
@@ -60,6 +70,11 @@ class CompiledPolicy:
         self._velocity, self._potential = lib[f"{name}_velocity"], lib[f"{name}_potential"]
         self._velocity.argtypes, self._velocity.restype = [vec, vec], ctypes.c_int
         self._potential.argtypes, self._potential.restype = [vec], ctypes.c_double
+        self._velocity_obstacles = lib[f"{name}_velocity_obstacles"]
+        pointer = ctypes.POINTER(obstacle_struct(runtime.n_dim))
+        self._velocity_obstacles.argtypes = [vec, pointer, ctypes.c_int, vec]
+        self._velocity_obstacles.restype = ctypes.c_int
+        self._obstacles = c_obstacles(runtime.obstacles, runtime.n_dim)
         self._lib = lib  # keeps the library loaded as long as the policy lives
 
     @classmethod
@@ -87,20 +102,45 @@ class CompiledPolicy:
     def goal(self) -> np.ndarray:
         return self.runtime.goal
 
+    @property
+    def obstacles(self) -> tuple[Obstacle, ...]:
+        """The obstacles :meth:`velocity` avoids (:meth:`with_obstacles`); empty for none."""
+        return self.runtime.obstacles
+
     def velocity(self, x) -> np.ndarray:
-        """ẋ = f(x) from the C code for one state ``[n]``; ValueError where it reports an error."""
+        """ẋ = f(x) from the C code for one state ``[n]``, modulated around :attr:`obstacles` if any.
+
+        ValueError where the C code reports an error.
+        """
         x = np.ascontiguousarray(x, np.float64)
         if x.shape != (self.n_dim,):
             raise ValueError(f"the C policy takes one state of {self.n_dim} numbers, got shape {x.shape}")
         out = np.zeros(self.n_dim)
-        code = self._velocity(x, out)
+        if self._obstacles:
+            function = f"{self.name}_velocity_obstacles"
+            code = self._velocity_obstacles(x, self._obstacles, len(self._obstacles), out)
+        else:
+            function, code = f"{self.name}_velocity", self._velocity(x, out)
         if code:
-            raise ValueError(f"{self.name}_velocity returned {code}: {_ERRORS.get(code, 'an error')} ({x.tolist()})")
+            raise ValueError(f"{function} returned {code}: {_ERRORS.get(code, 'an error')} ({x.tolist()})")
         return out
 
     def potential(self, x) -> float:
         """V(x) from the C code for one state ``[n]``."""
         return float(self._potential(np.ascontiguousarray(x, np.float64)))
+
+    def with_obstacles(self, obstacles: list[Obstacle] | tuple[Obstacle, ...]) -> CompiledPolicy:
+        """This policy avoiding ``obstacles`` (they replace any set before; ``[]`` for none): the same library.
+
+        Checked as :meth:`RuntimePolicy.with_obstacles` checks them (ConfigError for one that
+        contains the goal); the C code checks them again on every call. Nothing is compiled: the
+        obstacles are passed to ``<name>_velocity_obstacles`` at each :meth:`velocity`.
+        """
+        runtime = self.runtime.with_obstacles(obstacles)
+        new = object.__new__(CompiledPolicy)
+        new.__dict__.update(self.__dict__)  # the loaded library and its function handles are shared
+        new.runtime, new._obstacles = runtime, c_obstacles(runtime.obstacles, runtime.n_dim)
+        return new
 
     def with_goal(self, goal, name: str | None = None) -> CompiledPolicy:
         """The policy moved to ``goal`` (:meth:`RuntimePolicy.with_goal`, rigid), exported and compiled anew."""

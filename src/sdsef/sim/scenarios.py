@@ -290,14 +290,14 @@ def outside(policy: SimPolicy, demos: Sequence[np.ndarray], config: SimConfig = 
 def obstacle(policy, demos: Sequence[np.ndarray], config: SimConfig = SimConfig()) -> ScenarioResult:
     """From every demonstration's start, a sphere halfway along the demonstrated path avoided (module docstring).
 
-    ``policy`` needs ``with_obstacles`` (:class:`~sdsef.runtime.RuntimePolicy`); the C export takes
-    obstacles at run time too (``<name>_velocity_obstacles``), but :class:`CompiledPolicy` does not
-    pass them yet.
+    ``policy`` needs ``with_obstacles``: :class:`~sdsef.runtime.RuntimePolicy`, or
+    :class:`~sdsef.export_c.library.CompiledPolicy`, which passes the sphere to the C code's
+    ``<name>_velocity_obstacles`` at every tick.
     """
     from sdsef.obstacle_placement import obstacles_on_path
 
     if not hasattr(policy, "with_obstacles"):
-        raise SdsefError("the obstacle scenario drives the numpy runtime (RuntimePolicy.with_obstacles); drop --c")
+        raise SdsefError(f"the obstacle scenario needs a policy with with_obstacles; {type(policy).__name__} has none")
     starts = _starts(demos)
     spheres = obstacles_on_path(demos, kinds=("sphere",), fractions=(0.5,), size=config.obstacle_size)
     avoiding = policy.with_obstacles(spheres)  # refuses a sphere that contains the goal
