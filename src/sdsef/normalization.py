@@ -21,7 +21,10 @@ import numpy as np
 
 from sdsef.errors import DataError
 
-__all__ = ["Normalizer", "check_groups"]
+__all__ = ["NORMALIZATIONS", "Normalizer", "check_groups", "normalization_groups"]
+
+#: The ways a model may normalise its data (``ModelConfig.normalization``).
+NORMALIZATIONS = ("per-axis", "shared")
 
 
 def check_groups(groups: Sequence[Sequence[int]] | None, n_dim: int) -> tuple[tuple[int, ...], ...]:
@@ -51,6 +54,25 @@ def check_groups(groups: Sequence[Sequence[int]] | None, n_dim: int) -> tuple[tu
             seen.add(int(k))
         out.append(tuple(int(k) for k in axes))
     return tuple(out)
+
+
+def normalization_groups(
+    groups: Sequence[Sequence[int]] | None, n_dim: int, normalization: str
+) -> tuple[tuple[int, ...], ...]:
+    """The axis groups :meth:`Normalizer.fit` gets for a model's ``normalization``.
+
+    ``"per-axis"``: ``groups`` as given (the data's own, e.g. a pose chart's Gibbs axes).
+    ``"shared"``: those, and one more group of every axis in none of them, so that the
+    positions keep the shape of their box (a 12 cm by 59 cm box stays 0.2 by 1, not 1 by 1).
+    """
+    groups = check_groups(groups, n_dim)
+    if normalization == "per-axis":
+        return groups
+    if normalization != "shared":
+        raise ValueError(f"unknown normalization {normalization!r}; choose one of {', '.join(NORMALIZATIONS)}")
+    grouped = {k for g in groups for k in g}
+    rest = tuple(k for k in range(n_dim) if k not in grouped)
+    return (*groups, rest) if len(rest) > 1 else groups
 
 
 @dataclass(frozen=True)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from sdsef.cli.common import fit_default, model_default
+from sdsef.cli.common import add_off_data_options, fit_default, funnel_width, model_default
 from sdsef.errors import SdsefError
 
 __all__ = ["BENCH_SUITES", "add_parser", "run"]
@@ -24,6 +24,7 @@ def add_parser(sub) -> None:
     p.add_argument("--seed", type=int, default=fit_default("seed"))
     p.add_argument("--layers", type=int, default=model_default("n_layers"), help="coupling layers K")
     p.add_argument("--features", type=int, default=model_default("n_features"), help="Fourier features m")
+    add_off_data_options(p)
     p.add_argument(
         "--workers", type=int, help="processes working on shapes side by side (default: 2 on a CPU, 1 on a GPU)"
     )
@@ -63,7 +64,10 @@ def run(args: argparse.Namespace) -> int:
     if args.suite not in BENCH_SUITES:
         raise SdsefError(f"unknown benchmark suite {args.suite!r}; the suites are: {', '.join(BENCH_SUITES)}")
     config = FitConfig(
-        model=ModelConfig(n_layers=args.layers, n_features=args.features), steps=args.steps, seed=args.seed
+        model=ModelConfig(n_layers=args.layers, n_features=args.features, normalization=args.normalization),
+        steps=args.steps,
+        seed=args.seed,
+        funnel_width=funnel_width(args),
     )
     options: dict[str, Any] = dict(
         config=config, n_starts=args.starts, progress=not args.quiet, reference=args.reference

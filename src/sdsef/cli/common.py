@@ -17,8 +17,10 @@ if TYPE_CHECKING:  # the data loaders, the model and training are imported where
 
 __all__ = [
     "add_data_options",
+    "add_off_data_options",
     "data_spec",
     "fit_default",
+    "funnel_width",
     "load_data",
     "load_model",
     "load_pose_data",
@@ -151,6 +153,34 @@ def model_default(name: str) -> Any:
     from sdsef.model.policy import ModelConfig
 
     return getattr(ModelConfig(), name)
+
+
+def add_off_data_options(parser) -> None:
+    """``--normalization`` and ``--funnel``: how the field behaves off the demonstrations (docs/off-the-demos.md)."""
+    from sdsef.normalization import NORMALIZATIONS
+
+    parser.add_argument(
+        "--normalization",
+        choices=NORMALIZATIONS,
+        default=model_default("normalization"),
+        help="per-axis: every axis stretched to [-0.5, 0.5] (the paper's, the default); "
+        "shared: one scale for the positions, so the data box keeps its shape",
+    )
+    parser.add_argument(
+        "--funnel",
+        type=float,
+        default=fit_default("funnel_width"),
+        metavar="WIDTH",
+        help="width of the funnel of samples that pull a pushed state back onto the demos, as a fraction of "
+        "the data box's widest span (default %(default)s; 0: fit the demos alone, as the paper does)",
+    )
+
+
+def funnel_width(args: argparse.Namespace) -> float | None:
+    """``--funnel`` as ``FitConfig.funnel_width``: 0 is None (no funnel); a negative width is refused."""
+    if args.funnel < 0:
+        raise SdsefError(f"--funnel must be >= 0 (0: no funnel), got {args.funnel}")
+    return args.funnel or None
 
 
 def print_metrics(evaluation, name: str) -> None:

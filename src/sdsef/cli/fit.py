@@ -6,7 +6,16 @@ import argparse
 import sys
 from typing import TYPE_CHECKING
 
-from sdsef.cli.common import add_data_options, fit_default, load_data, model_default, spec_for_record, wrote
+from sdsef.cli.common import (
+    add_data_options,
+    add_off_data_options,
+    fit_default,
+    funnel_width,
+    load_data,
+    model_default,
+    spec_for_record,
+    wrote,
+)
 from sdsef.outputs import check_output, data_inputs
 
 if TYPE_CHECKING:  # JAX is imported when a fit starts, not with the command line
@@ -47,6 +56,7 @@ def add_parser(sub) -> None:
     g.add_argument("--features", type=int, default=model_default("n_features"), help="Fourier features m")
     g.add_argument("--length-scale", type=float, default=model_default("length_scale"))
     g.add_argument("--potential", choices=POTENTIALS, default=model_default("potential"))
+    add_off_data_options(g)
     g.add_argument(
         "--epsilon", type=float, default=model_default("epsilon"),
         help="smoothing radius of the soft-l2 potential, normalised units",
@@ -75,10 +85,12 @@ def _fit_config(args: argparse.Namespace):
         potential=args.potential,
         epsilon=args.epsilon,
         learn_speed=not args.no_speed,
+        normalization=args.normalization,
     )
     return FitConfig(
         model=model,
         steps=args.steps,
+        funnel_width=funnel_width(args),
         learning_rate=args.lr,
         batch_size=None if args.batch_size == 0 else args.batch_size,
         loss=args.loss,

@@ -25,7 +25,7 @@ from sdsef.model.flow import Flow
 from sdsef.model.potentials import POTENTIALS, potential_gradient, potential_value
 from sdsef.model.speed import SpeedScaling
 from sdsef.modelspec import MAX_FEATURES, MAX_LAYERS
-from sdsef.normalization import Normalizer
+from sdsef.normalization import NORMALIZATIONS, Normalizer
 
 __all__ = ["ModelConfig", "Policy"]
 
@@ -41,6 +41,10 @@ class ModelConfig:
         potential: ``"l2"`` (paper), ``"soft-l2"`` or ``"quadratic"``.
         epsilon: smoothing radius of ``soft-l2``, normalised units.
         learn_speed: learn the positive speed factor α(x) (the authors' code does).
+        normalization: how the data box becomes [−0.5, 0.5]: ``"per-axis"`` (the paper's: each
+            axis stretched to span 1 on its own) or ``"shared"`` (one scale for every axis outside
+            the data's own axis groups, from the widest span: the box keeps its shape). Shared
+            fits RoboTasks better without the funnel and LASA worse (docs/off-the-demos.md).
     """
 
     n_layers: int = 10
@@ -49,6 +53,7 @@ class ModelConfig:
     potential: str = "l2"
     epsilon: float = 0.02
     learn_speed: bool = True
+    normalization: str = "per-axis"
 
     def __post_init__(self):
         # The model file's bounds (sdsef.modelspec): a fit must not produce a model nothing can load.
@@ -62,6 +67,10 @@ class ModelConfig:
             raise ConfigError(f"unknown potential {self.potential!r}; choose one of {', '.join(POTENTIALS)}")
         if not self.epsilon > 0:
             raise ConfigError(f"epsilon must be > 0, got {self.epsilon}")
+        if self.normalization not in NORMALIZATIONS:
+            raise ConfigError(
+                f"unknown normalization {self.normalization!r}; choose one of {', '.join(NORMALIZATIONS)}"
+            )
 
 
 @jax.tree_util.register_dataclass

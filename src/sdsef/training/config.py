@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import warnings
 from collections.abc import Sequence
 from dataclasses import InitVar, dataclass, field, replace
@@ -51,6 +52,14 @@ class FitConfig:
             bounds the flow's scales, which the far field needs, see the README).
             ``weight_decay=`` is its former name, still accepted with a
             :class:`DeprecationWarning`.
+        funnel_width: σ of the funnel around the demos, as a fraction of the data box's widest
+            span (the funnel is round in the data, :func:`~sdsef.training.objective.funnel_widths`):
+            points p = x + δ beside every second sample, each with the target velocity of its
+            nearest demo sample j plus the pull (x_j − p)/τ (:mod:`sdsef.training.objective`).
+            None: the demos alone (the paper). 0.05 is where LASA's accuracy holds and 10 cm
+            pushes of the RoboTasks skills stay near the demos (docs/off-the-demos.md).
+        funnel_time: τ as a fraction of the demos' mean duration (0.1: a 10 s demo pulls a
+            pushed state back with a 1 s time constant).
         loss: ``"mse"`` (mean ‖ẋ − f(x)‖², the paper's) or ``"smooth-l1"`` (the
             authors' code), of the residuals divided by the demos' RMS speed, so
             that ``l2_penalty`` weighs the same against the fit on fast and
@@ -79,6 +88,8 @@ class FitConfig:
     learning_rate: float = 5e-3
     schedule: str = "cosine"
     l2_penalty: float = 1e-3
+    funnel_width: float | None = 0.05
+    funnel_time: float = 0.1
     loss: str = "mse"
     clip_norm: float | None = 1.0
     batch_size: int | None = 256
@@ -113,6 +124,10 @@ class FitConfig:
             raise ConfigError(f"unknown loss {self.loss!r}; choose {' or '.join(LOSSES)}")
         if self.l2_penalty < 0:
             raise ConfigError(f"l2_penalty must be >= 0, got {self.l2_penalty}")
+        if self.funnel_width is not None and not (self.funnel_width > 0 and math.isfinite(self.funnel_width)):
+            raise ConfigError(f"funnel_width must be > 0 (or None for no funnel), got {self.funnel_width}")
+        if not (self.funnel_time > 0 and math.isfinite(self.funnel_time)):
+            raise ConfigError(f"funnel_time must be > 0, got {self.funnel_time}")
         if self.clip_norm is not None and not self.clip_norm > 0:
             raise ConfigError(f"clip_norm must be > 0 or None, got {self.clip_norm}")
         if self.batch_size is not None and self.batch_size < 1:

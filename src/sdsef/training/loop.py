@@ -175,7 +175,7 @@ class Run:
         self.demos, self.config = demos, resolve(config, sum(demos.lengths))
         policy = initial_policy(demos, self.config)
         self.normalizer = policy.normalizer
-        self.data = training_data(demos, policy.normalizer)
+        self.data = training_data(demos, policy.normalizer, self.config)
         self.trained, self.fixed = partition(policy, trainable_mask(policy))
         self.best = Best(self.trained)
         self._judge = compiled_judge(step_key(self.config))
