@@ -128,7 +128,9 @@ def main() -> int:
     if args.funnel is not None:
         options["funnel_width"] = args.funnel or None
     config = sdsef.FitConfig(**options)
-    settings = f"seed {args.seed}, funnel {config.funnel_width}, {model.normalization} normalisation, push {args.push} m"
+    settings = (
+        f"seed {args.seed}, funnel {config.funnel_width}, {model.normalization} normalisation, push {args.push} m"
+    )
     rows = []
     for task in args.tasks:
         positions = 0.01 * np.load(data / f"{task}.npy")[:, :, :3]
@@ -137,7 +139,9 @@ def main() -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_bytes(out / "results.md", render(rows, settings).encode())
-    atomic_write_bytes(out / "results.json", (json.dumps({"settings": settings, "rows": rows}, indent=2) + "\n").encode())
+    atomic_write_bytes(
+        out / "results.json", (json.dumps({"settings": settings, "rows": rows}, indent=2) + "\n").encode()
+    )
     print(render(rows, settings))
     return 0
 
