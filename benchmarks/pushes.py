@@ -63,9 +63,9 @@ def pushed_states(policy, demos: Demonstrations, push: float) -> np.ndarray:
 
 def excursions(paths: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Each path's largest distance from the nearest of ``points`` (every 5th state, every 10th point)."""
-    from scipy.spatial import cKDTree
+    from scipy.spatial import KDTree
 
-    tree = cKDTree(points[::10])
+    tree = KDTree(points[::10])
     return np.array([tree.query(p[::5])[0].max() for p in paths])
 
 

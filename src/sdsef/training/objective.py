@@ -74,12 +74,12 @@ def funnel_samples(
     velocity is then the target, so the funnel never contradicts the data. Nearness is
     measured in units of ``widths``, the metric in which the funnel is round.
     """
-    from scipy.spatial import cKDTree
+    from scipy.spatial import KDTree
 
     rng = np.random.default_rng(seed)
     widths = np.broadcast_to(np.asarray(widths, np.float64), x.shape[1:])
     points = x[::2] + widths * rng.standard_normal(x[::2].shape)
-    _, nearest = cKDTree(x / widths).query(points / widths)
+    _, nearest = KDTree(x / widths).query(points / widths)
     return points, v[nearest] + pull_rate * (x[nearest] - points)
 
 
