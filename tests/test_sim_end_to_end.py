@@ -60,18 +60,23 @@ def test_after_a_10_cm_push_the_arm_converges_again(reach_model, tmp_path):
     assert not (tmp_path / "push_filmstrip.png").exists()  # --frames 0
 
 
+def numpy_and_c(model: Path, scenario: str, out: Path) -> tuple[dict, dict]:
+    """The JSON documents of one start of ``scenario`` driven by the numpy runtime and by the C policy."""
+    runs = []
+    for flag in ((), ("--c",)):
+        folder = out / ("c" if flag else "numpy")
+        res = sdsef("sim", model, "--scenario", scenario, "--starts", "1", "--frames", "0", "--out", folder, *flag)
+        assert res.returncode == 0, res.stdout + res.stderr
+        runs.append(json.loads((folder / f"{scenario}.json").read_text()))
+    assert runs[1]["policy"].startswith("C export")
+    return runs[0], runs[1]
+
+
 @pytest.mark.slow
 @pytest.mark.skipif(CC is None, reason=NO_CC)
 def test_the_compiled_c_policy_drives_the_same_loop(reach_model, tmp_path):
-    runs = {}
-    for flag in ((), ("--c",)):
-        out = tmp_path / ("c" if flag else "numpy")
-        res = sdsef("sim", reach_model, "--scenario", "moved-goal", "--starts", "1", "--frames", "0", "--out", out,
-                    *flag)  # fmt: skip
-        assert res.returncode == 0, res.stdout + res.stderr
-        runs[bool(flag)] = json.loads((out / "moved-goal.json").read_text())
-    assert runs[True]["policy"].startswith("C export")
-    numpy_run, c_run = runs[False]["reports"][0], runs[True]["reports"][0]
+    numpy_doc, c_doc = numpy_and_c(reach_model, "moved-goal", tmp_path)
+    numpy_run, c_run = numpy_doc["reports"][0], c_doc["reports"][0]
     # C and numpy agree to ~1e-11 in f: the same simulation, to far below a micrometre
     for key in ("final_error", "path_deviation", "tick_deviation"):
         assert c_run[key] == pytest.approx(numpy_run[key], abs=1e-6)
@@ -96,15 +101,9 @@ def test_a_sphere_on_the_demonstrated_path_is_avoided_and_the_goal_still_reached
 @pytest.mark.slow
 @pytest.mark.skipif(CC is None, reason=NO_CC)
 def test_the_compiled_c_policy_avoids_the_same_sphere(reach_model, tmp_path):
-    runs = {}
-    for flag in ((), ("--c",)):
-        out = tmp_path / ("c" if flag else "numpy")
-        res = sdsef("sim", reach_model, "--scenario", "obstacle", "--starts", "1", "--frames", "0", "--out", out,
-                    *flag)  # fmt: skip
-        assert res.returncode == 0, res.stdout + res.stderr
-        runs[bool(flag)] = json.loads((out / "obstacle.json").read_text())
-    assert runs[True]["policy"].startswith("C export") and runs[True]["obstacles"] == runs[False]["obstacles"]
-    numpy_run, c_run = runs[False]["reports"][0], runs[True]["reports"][0]
+    numpy_doc, c_doc = numpy_and_c(reach_model, "obstacle", tmp_path)
+    assert c_doc["obstacles"] == numpy_doc["obstacles"]
+    numpy_run, c_run = numpy_doc["reports"][0], c_doc["reports"][0]
     assert c_run["hand_gamma"] > 1.0  # the C code's modulation kept the hand out of the sphere
     for key in ("final_error", "path_deviation", "hand_gamma"):
         assert c_run[key] == pytest.approx(numpy_run[key], abs=1e-6)
