@@ -241,3 +241,30 @@ def test_a_policy_that_is_not_3_d_is_refused():
     flat = [d[:, :2] for d in demos()]
     with pytest.raises(SdsefError, match="the demos have 2 axes"):
         reproduce(LinearPolicy([0.45, 0.1, 0.3]), flat, FAST)
+
+
+@pytest.mark.slow  # a few seconds of simulated motion
+def test_the_gif_holds_the_filmstrips_frames_at_their_simulated_times(tmp_path):
+    import io
+
+    from PIL import Image
+
+    from sdsef.sim.figures import gif_bytes, save_figures
+
+    one = demos()[:1]
+    result = reproduce(LinearPolicy(one[0][-1]), one, SimConfig(frames=4, loop=LoopConfig(duration=6.0)))
+    frames = result.traces[0].frames
+    assert len(frames) == 4
+    gif = Image.open(io.BytesIO(gif_bytes(result)))
+    assert gif.n_frames == 4 and gif.size == frames[0][1].shape[1::-1]
+    shown = []
+    for k in range(gif.n_frames):
+        gif.seek(k)
+        shown.append(gif.info["duration"])
+    gaps = np.diff([t for t, _ in frames]) * 1000
+    np.testing.assert_allclose(shown[:-1], gaps, atol=10)  # GIF delays are kept in 10 ms units
+    written = save_figures(result, one, tmp_path / "reproduce", gif=True)
+    assert str(tmp_path / "reproduce.gif") in written and (tmp_path / "reproduce.gif").read_bytes()[:6] == b"GIF89a"
+    result.traces[0].frames = frames[:1]
+    with pytest.raises(ValueError, match="recorded 1 frame"):
+        gif_bytes(result)

@@ -44,11 +44,12 @@ def reach_model(tmp_path_factory) -> Path:
 
 @pytest.mark.slow
 def test_reproduce_from_every_demo_start_meets_the_acceptance(reach_model, tmp_path):
-    res = sdsef("sim", reach_model, "--scenario", "reproduce", "--out", tmp_path, "--frames", "3")
+    res = sdsef("sim", reach_model, "--scenario", "reproduce", "--out", tmp_path, "--frames", "3", "--gif")
     assert res.returncode == 0, res.stdout + res.stderr
     assert_accepted(json.loads((tmp_path / "reproduce.json").read_text()), starts=3)
     for name in ("reproduce_filmstrip.png", "reproduce_paths.png"):
         assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (tmp_path / "reproduce.gif").read_bytes()[:6] == b"GIF89a"
 
 
 @pytest.mark.slow
@@ -133,3 +134,9 @@ def test_robottasks_openbox_default_fit_meets_the_acceptance(tmp_path):
     )
     assert res.returncode == 0, res.stdout + res.stderr
     assert_accepted(json.loads((tmp_path / "reproduce.json").read_text()), starts=3)
+
+
+def test_a_gif_without_frames_is_refused(tmp_path):
+    path, _ = saved(tmp_path, 3)
+    res = sdsef("sim", path, "--scenario", "reproduce", "--out", tmp_path / "out", "--frames", "0", "--gif")
+    assert res.returncode == 2 and "--gif needs --frames 2 or more, got 0" in res.stderr

@@ -32,7 +32,7 @@ def add_parser(sub) -> None:
         help="run the policy on a simulated Franka Panda (pip install 'sdsef[sim]')",
         description="Closed loop on a simulated Franka Panda (PyBullet, headless): 1 kHz control, the policy's "
         "velocity at the end effector mapped to the joints. Positions are metres in the robot's base frame. "
-        "Writes OUT/<scenario>_filmstrip.png, _paths.png and .json; exit status 1 where a start misses the "
+        "Writes OUT/<scenario>_filmstrip.png, _paths.png and .json (and .gif with --gif); exit status 1 where a start misses the "
         "acceptance (final error <= 5 mm and no joint limit reached; for reproduce, moved-goal and obstacle also "
         "the path within 1 cm of the policy's own rollout; for obstacle also the hand outside the sphere).",
     )
@@ -50,6 +50,9 @@ def add_parser(sub) -> None:
     )
     p.add_argument("--starts", type=int, metavar="N", help="use only the first N starts")
     p.add_argument("--frames", type=int, default=6, help="filmstrip images (0: none)")
+    p.add_argument(
+        "--gif", action="store_true", help="also write OUT/<scenario>.gif of the first start (try --frames 40)"
+    )
     p.add_argument(
         "--push-force",
         type=float,
@@ -109,6 +112,8 @@ def run(args: argparse.Namespace) -> int:
     from sdsef.sim import SimConfig, run_scenario
     from sdsef.sim.figures import save_figures
 
+    if args.gif and args.frames < 2:  # the options first: before any file is read
+        raise SdsefError(f"--gif needs --frames 2 or more, got {args.frames}")
     spec = data_spec(args)
     out = Path(args.out)
     if out.exists() and not out.is_dir():
@@ -116,7 +121,7 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     stem = out / args.scenario
     inputs = [args.model, *data_inputs(spec[0])]
-    for suffix in ("_filmstrip.png", "_paths.png", ".json"):
+    for suffix in ("_filmstrip.png", "_paths.png", ".json", ".gif"):
         check_output(f"{stem}{suffix}", inputs, what="--out file")
     if args.c and (out / "c").is_dir():
         for name in ("sdsef_sim_model.h", "sdsef_sim_model.c", "libsdsef_sim.so", "libsdsef_sim_moved.so"):
@@ -135,7 +140,7 @@ def run(args: argparse.Namespace) -> int:
     )
     result = run_scenario(args.scenario, policy, trajectories, config)
     _print(result, what, demos.name)
-    for path in save_figures(result, list(demos.trajectories), stem):
+    for path in save_figures(result, list(demos.trajectories), stem, gif=args.gif):
         wrote(path)
         print(f"wrote {path}")
     doc = {

@@ -1,11 +1,13 @@
-"""Figures of a scenario: a filmstrip of the arm (TinyRenderer frames) and the 3-D end-effector paths over the demos.
+"""Figures of a scenario: a filmstrip of the arm (TinyRenderer frames), the 3-D end-effector paths over the demos,
+and optionally the frames as an animated GIF.
 
 Built on :class:`matplotlib.figure.Figure` (no pyplot state, no window) and written atomically
-with :func:`sdsef.plot.save_png`.
+with :func:`sdsef.plot.save_png`; the GIF with Pillow (matplotlib's own image library).
 """
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
 
 import numpy as np
@@ -14,7 +16,7 @@ from matplotlib.ticker import MaxNLocator
 
 from sdsef.sim.scenarios import ScenarioResult
 
-__all__ = ["filmstrip_figure", "paths_figure", "save_figures"]
+__all__ = ["filmstrip_figure", "gif_bytes", "paths_figure", "save_figures"]
 
 
 def filmstrip_figure(result: ScenarioResult) -> Figure:
@@ -104,12 +106,36 @@ def paths_figure(result: ScenarioResult, demos: Sequence[np.ndarray]) -> Figure:
     return fig
 
 
-def save_figures(result: ScenarioResult, demos: Sequence[np.ndarray], stem) -> list[str]:
-    """Write ``<stem>_filmstrip.png`` (when frames were recorded) and ``<stem>_paths.png``; returns the paths."""
+def gif_bytes(result: ScenarioResult) -> bytes:
+    """The first start's camera frames as an animated GIF, each shown for the simulated time to the next one."""
+    import io
+
+    from PIL import Image
+
+    frames = result.traces[0].frames if result.traces else []
+    if len(frames) < 2:
+        raise ValueError(f"scenario {result.name!r} recorded {len(frames)} frame(s); a GIF needs at least 2")
+    times = [t for t, _ in frames]
+    # Real time: a frame lasts until the next one (the last as long as the one before it); GIF counts in ms.
+    durations = [max(20, round(1000 * (b - a))) for a, b in itertools.pairwise(times)]
+    images = [Image.fromarray(np.asarray(image, dtype=np.uint8)[..., :3]) for _, image in frames]
+    buf = io.BytesIO()
+    images[0].save(buf, format="GIF", save_all=True, append_images=images[1:], duration=[*durations, durations[-1]],
+                   loop=0)  # fmt: skip
+    return buf.getvalue()
+
+
+def save_figures(result: ScenarioResult, demos: Sequence[np.ndarray], stem, gif: bool = False) -> list[str]:
+    """Write ``<stem>_filmstrip.png`` (when frames were recorded), ``<stem>_paths.png`` and, with ``gif``,
+    ``<stem>.gif``; returns the paths."""
+    from sdsef.modelfile import atomic_write_bytes
     from sdsef.plot import save_png  # matplotlib's writer for every figure of sdsef (atomic)
 
     written = []
     if result.traces and result.traces[0].frames:
         written.append(save_png(filmstrip_figure(result), f"{stem}_filmstrip.png"))
     written.append(save_png(paths_figure(result, demos), f"{stem}_paths.png"))
+    if gif:
+        atomic_write_bytes(f"{stem}.gif", gif_bytes(result))
+        written.append(f"{stem}.gif")
     return written
