@@ -1,6 +1,7 @@
 """Where a fitted field goes after a push: the RoboTasks skills pushed 10 cm off their reproductions.
 
-    python benchmarks/pushes.py [--tasks openbox ...] [--seed 0] [--funnel 0.05] [--normalization per-axis]
+    python benchmarks/pushes.py [--tasks openbox ...] [--seed 0] [--funnel 0.05] [--funnel-time 0.1]
+                                [--normalization per-axis]
                                 [--push 0.10] [--out runs/pushes]
 
 The table of docs/off-the-demos.md. For each skill (positions cm × 0.01 = metres, dt 0.01 s, read as
@@ -115,6 +116,7 @@ def main() -> int:
     ap.add_argument("--tasks", nargs="+", choices=TASKS, default=list(TASKS))
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--funnel", type=float, help="FitConfig.funnel_width (0: none; default: the library's)")
+    ap.add_argument("--funnel-time", type=float, help="FitConfig.funnel_time (default: the library's)")
     ap.add_argument("--normalization", choices=("per-axis", "shared"))
     ap.add_argument("--push", type=float, default=0.10, help="push distance, m (default 0.10)")
     ap.add_argument("--out", default="runs/pushes")
@@ -127,6 +129,8 @@ def main() -> int:
     options: dict = {"model": model, "seed": args.seed, "progress": False}
     if args.funnel is not None:
         options["funnel_width"] = args.funnel or None
+    if args.funnel_time is not None:
+        options["funnel_time"] = args.funnel_time
     config = sdsef.FitConfig(**options)
     settings = (
         f"seed {args.seed}, funnel {config.funnel_width}, {model.normalization} normalisation, push {args.push} m"

@@ -58,8 +58,10 @@ class FitConfig:
             nearest demo sample j plus the pull (x_j − p)/τ (:mod:`sdsef.training.objective`).
             None: the demos alone (the paper). 0.05 is where LASA's accuracy holds and 10 cm
             pushes of the RoboTasks skills stay near the demos (docs/off-the-demos.md).
-        funnel_time: τ as a fraction of the demos' mean duration (0.1: a 10 s demo pulls a
-            pushed state back with a 1 s time constant).
+        funnel_time: τ as a fraction of the demos' mean duration (0.3: a 10 s demo pulls a
+            pushed state back with a 3 s time constant). 0.1 pulled harder and fitted RoboTasks a
+            little better, but bent a known 7-D field's off-demo flow three times as much
+            (docs/off-the-demos.md).
         loss: ``"mse"`` (mean ‖ẋ − f(x)‖², the paper's) or ``"smooth-l1"`` (the
             authors' code), of the residuals divided by the demos' RMS speed, so
             that ``l2_penalty`` weighs the same against the fit on fast and
@@ -89,7 +91,7 @@ class FitConfig:
     schedule: str = "cosine"
     l2_penalty: float = 1e-3
     funnel_width: float | None = 0.05
-    funnel_time: float = 0.1
+    funnel_time: float = 0.3
     loss: str = "mse"
     clip_norm: float | None = 1.0
     batch_size: int | None = 256
