@@ -26,6 +26,7 @@ REWINDING = FitConfig(
     chunk=10,
     learning_rate=0.1,
     schedule="constant",
+    funnel_width=None,  # the demos alone: which seeds blow up below was measured without the funnel
     progress=False,
 )
 
