@@ -117,11 +117,11 @@ class CompiledPolicy:
             raise ValueError(f"the C policy takes one state of {self.n_dim} numbers, got shape {x.shape}")
         out = np.zeros(self.n_dim)
         if self._obstacles:
-            function = f"{self.name}_velocity_obstacles"
             code = self._velocity_obstacles(x, self._obstacles, len(self._obstacles), out)
         else:
-            function, code = f"{self.name}_velocity", self._velocity(x, out)
-        if code:
+            code = self._velocity(x, out)
+        if code:  # the function's name is spelled out only for the message: this runs at every control tick
+            function = f"{self.name}_velocity{'_obstacles' if self._obstacles else ''}"
             raise ValueError(f"{function} returned {code}: {_ERRORS.get(code, 'an error')} ({x.tolist()})")
         return out
 

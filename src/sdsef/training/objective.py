@@ -36,6 +36,7 @@ __all__ = [
     "FUNNEL_WEIGHT",
     "TrainingData",
     "funnel_samples",
+    "funnel_widths",
     "initial_policy",
     "loss",
     "trainable_mask",
