@@ -32,7 +32,9 @@ from pathlib import Path
 import numpy as np
 
 from sdsef.errors import ModelFileError
+from sdsef.inputs import open_regular
 from sdsef.modelspec import MAX_LAYERS
+from sdsef.outputs import refuse_special_output
 
 __all__ = ["FORMAT_VERSION", "atomic_write_bytes", "read_model_file", "write_model_file"]
 
@@ -70,6 +72,8 @@ def atomic_write_files(files: list[tuple[str | os.PathLike, bytes]]) -> None:
     the temporary files already sit beside their targets), either every file
     is new or none is.
     """
+    for path, _ in files:  # again at the write: the check before the work may be minutes old
+        refuse_special_output(path)
     temps: list[tuple[str, Path]] = []
     try:
         for path, data in files:
@@ -188,24 +192,17 @@ def read_model_file(path: str | os.PathLike) -> tuple[dict, dict[str, np.ndarray
     :func:`sdsef.modelspec.model_spec` checks what the content means.
     """
     path = Path(path)
-    try:
-        info = path.stat()
-    except FileNotFoundError:
-        raise ModelFileError(f"{path}: no such model file") from None
-    except OSError as e:
-        raise ModelFileError(f"{path}: cannot be read ({e.strerror})") from None
-    if stat.S_ISDIR(info.st_mode):
+    if os.path.isdir(path):
         raise ModelFileError(f"{path}: is a folder, not a model file")
-    if not stat.S_ISREG(info.st_mode):
-        raise ModelFileError(f"{path}: not a regular file")
-    if info.st_size > MAX_FILE_BYTES:
-        raise ModelFileError(f"{path}: {info.st_size} bytes, more than a model file may hold ({MAX_FILE_BYTES})")
-    try:
-        with path.open("rb") as f:
-            # One byte more than stat said, so that a file still growing is noticed.
-            raw = f.read(info.st_size + 1)
-    except OSError as e:
-        raise ModelFileError(f"{path}: cannot be read ({e.strerror})") from None
+    with open_regular(path, error=ModelFileError, what="model file") as f:
+        size = os.fstat(f.fileno()).st_size
+        if size > MAX_FILE_BYTES:
+            raise ModelFileError(f"{path}: {size} bytes, more than a model file may hold ({MAX_FILE_BYTES})")
+        try:
+            # One byte more than fstat said, so that a file still growing is noticed.
+            raw = f.read(size + 1)
+        except OSError as e:
+            raise ModelFileError(f"{path}: cannot be read ({e.strerror})") from None
     if not raw.startswith(_MAGIC):
         raise ModelFileError(f"{path}: not an sdsef model file (no SDSEF header)")
     if len(raw) < len(_MAGIC) + 8 + _DIGEST or len(raw) > MAX_FILE_BYTES:
