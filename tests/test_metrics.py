@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import math
+import tracemalloc
 
 import numpy as np
 import pytest
 
+from sdsef import metrics, rotations
 from sdsef.errors import DataError
 from sdsef.metrics import (
     average_dtw_distance,
@@ -138,6 +140,113 @@ def test_matches_reference_recursion(ta, tb, n):
     a, b = _curves(100 * ta + 10 * tb + n, ta, tb, n)
     assert dtw_distance(a, b) == pytest.approx(_reference_dp(a, b, lambda c, m: c + m), rel=1e-12)
     assert frechet_distance(a, b) == pytest.approx(_reference_dp(a, b, max), rel=1e-12)
+
+
+# ---------------------------------------------------------------------------
+# Linear memory: against a full-matrix reference, and the peak allocation
+# ---------------------------------------------------------------------------
+
+
+def _full_matrix_dp(cost: np.ndarray) -> tuple[float, float]:
+    """(DTW, Fréchet) from the whole ``[Ta, Tb]`` cost matrix: the O(Ta·Tb)-memory textbook DP."""
+    ta, tb = cost.shape
+    dtw = np.full((ta + 1, tb + 1), np.inf)  # row / column 0: the +inf border
+    fre = np.full((ta + 1, tb + 1), np.inf)
+    dtw[0, 0] = fre[0, 0] = 0.0  # feeds exactly cost[0, 0] into cell (0, 0)
+    for i in range(ta):
+        for j in range(tb):
+            dtw[i + 1, j + 1] = cost[i, j] + min(dtw[i, j + 1], dtw[i + 1, j], dtw[i, j])
+            fre[i + 1, j + 1] = max(cost[i, j], min(fre[i, j + 1], fre[i + 1, j], fre[i, j]))
+    return float(dtw[ta, tb]), float(fre[ta, tb])
+
+
+def _euclidean_matrix(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.sqrt(np.sum((a[:, None, :] - b[None, :, :]) ** 2, axis=-1))
+
+
+def _unit_quaternions(rng: np.random.Generator, t: int) -> np.ndarray:
+    q = rng.normal(size=(t, 4))
+    return q / np.linalg.norm(q, axis=1, keepdims=True)
+
+
+def _random_shapes(count: int) -> list[tuple[int, int, int]]:
+    rng = np.random.default_rng(24)
+    shapes = [(1, 1, 1), (1, 17, 2), (17, 1, 3), (1, 40, 4), (40, 1, 1), (2, 33, 2), (33, 2, 4)]
+    while len(shapes) < count:
+        ta, tb = (int(x) for x in rng.integers(2, 60, size=2))
+        if ta != tb:
+            shapes.append((ta, tb, len(shapes) % 4 + 1))
+    return shapes
+
+
+def _close(got: float, want: float) -> bool:
+    return abs(got - want) <= 1e-12 * max(abs(want), 1.0)
+
+
+@pytest.mark.parametrize("ta,tb,n", _random_shapes(28))
+def test_linear_memory_sweep_matches_full_matrix_dp(ta, tb, n):
+    a, b = _curves(7000 + 97 * ta + tb, ta, tb, n)
+    want_dtw, want_frechet = _full_matrix_dp(_euclidean_matrix(a, b))
+    assert _close(dtw_distance(a, b), want_dtw)
+    assert _close(average_dtw_distance(a, b), want_dtw / tb)
+    assert _close(frechet_distance(a, b), want_frechet)
+    # trajectory_metrics pairs points one to one: the leading min(Ta, Tb) of both.
+    t = min(ta, tb)
+    got = trajectory_metrics(a[:t], b[:t])
+    want_dtw, want_frechet = _full_matrix_dp(_euclidean_matrix(a[:t], b[:t]))
+    assert _close(got["dtwd"], want_dtw / t)
+    assert _close(got["frechet"], want_frechet)
+
+
+@pytest.mark.parametrize("t", [1, 2, 3, 8, 25, 61])
+def test_orientation_metrics_match_full_matrix_dp(t):
+    rng = np.random.default_rng(300 + t)
+    qa, qb = _unit_quaternions(rng, t), _unit_quaternions(rng, t)
+    cost = np.degrees(rotations.geodesic_angle(qa[:, None, :], qb[None, :, :]))  # the definition
+    want_dtw, want_frechet = _full_matrix_dp(cost)
+    got = orientation_metrics(qa, qb)
+    assert _close(got["angle_rmse"], float(np.sqrt(np.mean(np.diagonal(cost) ** 2))))
+    assert _close(got["angle_dtwd"], want_dtw / t)
+    assert _close(got["angle_frechet"], want_frechet)
+
+
+@pytest.mark.parametrize("cells,diagonals", [(1, 1), (40, 3), (300, 1000)])
+def test_results_do_not_depend_on_the_cost_block_size(monkeypatch, cells, diagonals):
+    # Blocks of one anti-diagonal, of a few, and of many: the very same numbers.
+    cases = [_curves(5 + n, ta, tb, n) for ta, tb, n in [(37, 23, 3), (23, 37, 2), (1, 9, 1), (30, 30, 4)]]
+    rng = np.random.default_rng(8)
+    qa, qb = _unit_quaternions(rng, 29), _unit_quaternions(rng, 29)
+    before = [(dtw_distance(a, b), frechet_distance(a, b)) for a, b in cases], orientation_metrics(qa, qb)
+    monkeypatch.setattr(metrics, "_BLOCK_CELLS", cells)
+    monkeypatch.setattr(metrics, "_BLOCK_DIAGONALS", diagonals)
+    after = [(dtw_distance(a, b), frechet_distance(a, b)) for a, b in cases], orientation_metrics(qa, qb)
+    assert after == before
+
+
+def _peak_bytes(func, *args) -> int:
+    tracemalloc.start()
+    try:
+        func(*args)
+        return tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+
+
+def test_peak_memory_is_far_below_a_cost_matrix():
+    # 3000 x 3000 doubles would be 72 MB for the cost matrix alone (and 288 MB for the
+    # [T, T, 4] quaternion products); the sweep holds O(Ta + Tb) plus one cost block.
+    a, b = _curves(1, 3000, 3000, 3)
+    assert _peak_bytes(trajectory_metrics, a, b) < 6e6
+    assert _peak_bytes(dtw_distance, a, b[:1000]) < 6e6
+    rng = np.random.default_rng(2)
+    assert _peak_bytes(orientation_metrics, _unit_quaternions(rng, 1500), _unit_quaternions(rng, 1500)) < 12e6
+
+
+@pytest.mark.slow
+def test_peak_memory_of_20000_samples_stays_under_50_mb():
+    # The cost matrix would be 3.2 GB.
+    a, b = _curves(2, 20_000, 20_000, 3)
+    assert _peak_bytes(trajectory_metrics, a, b) < 50e6
 
 
 # ---------------------------------------------------------------------------

@@ -35,17 +35,22 @@ point distance ``d(i, j) = ||a_i - b_j||_2``.
         F(i, j) = max(d(i, j), min(F(i-1, j), F(i, j-1), F(i-1, j-1)))
         Frechet = F(Ta-1, Tb-1)
 
-Implementation: the full ``[Ta, Tb]`` cost matrix is computed with numpy, and
-the dynamic programme is swept one anti-diagonal ``i + j = k`` at a time; every
-cell of an anti-diagonal depends only on the two previous anti-diagonals, so
-each step is a handful of vectorised operations on a strided view of the cost
-matrix (``Ta + Tb - 1`` steps in total, no Python loop over cells).
-
 ``orientation_metrics(qa, qb)``
     The same three for orientations, unit quaternions ``[T, 4]`` (w, x, y, z), with
     the geodesic angle ``d(i, j) = 2 atan2(||vec(qa_i* ⊗ qb_j)||, |w(qa_i* ⊗ qb_j)|)``
     (the angle of the rotation between them, in [0°, 180°], the same for q and −q)
     as the point distance, in degrees.
+
+Implementation, in memory linear in ``Ta + Tb``: the dynamic programme is swept
+one anti-diagonal ``i + j = k`` at a time; every cell of an anti-diagonal depends
+only on the two previous anti-diagonals, so DTW and Fréchet are swept together
+over three rolling diagonal buffers each (``Ta + Tb - 1`` steps of a handful of
+vectorised operations, no Python loop over cells). No ``[Ta, Tb]`` cost matrix is
+built: the costs are computed from the points for a block of consecutive
+anti-diagonals at a time (``_BLOCK_CELLS`` cells, or one anti-diagonal when the
+shorter curve is longer than that), with the same floating-point operations as a full
+matrix would use (per-coordinate squared differences summed in coordinate
+order, then the square root), so the results do not depend on the block size.
 
 Invalid input (not 2-D, empty, non-finite, mismatched dimensions, and for RMSE
 mismatched lengths) raises :class:`sdsef.errors.DataError`, a ``ValueError``.
@@ -53,7 +58,10 @@ mismatched lengths) raises :class:`sdsef.errors.DataError`, a ``ValueError``.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
 
 from sdsef import rotations
 from sdsef.errors import DataError
@@ -91,67 +99,127 @@ def _validate(a, b) -> tuple[np.ndarray, np.ndarray]:
     return a, b
 
 
-def _cost_matrix(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``C[i, j] = ||a_i - b_j||``, accumulated one coordinate at a time.
+#: Cells of cost computed at once (a block of anti-diagonals): 64 Ki doubles, 512 KiB a buffer.
+_BLOCK_CELLS = 1 << 16
+#: At most this many anti-diagonals a block (beyond it the per-block overhead is already negligible).
+_BLOCK_DIAGONALS = 256
 
-    The direct difference (rather than ``|a|^2 + |b|^2 - 2 a.b``) keeps full
-    relative precision for nearby points.
+# A block function ``fill(k0, nb, c0, w)`` returns an ``[nb, w, ...]`` array over the cells
+# (i, k - i) for anti-diagonals k = k0 .. k0+nb-1 (rows of the block) and sweep rows
+# i = c0 .. c0+w-1 (columns): a cost provider the ``[nb, w]`` costs, where cells outside
+# the grid get finite garbage that is never read.
+CostFill = Callable[[int, int, int, int], np.ndarray]
+
+
+def _block_diagonals(rows: int, cols: int) -> int:
+    """How many anti-diagonals one cost block spans: a single row takes all of them at once."""
+    if rows == 1:
+        return cols
+    return max(1, min(_BLOCK_DIAGONALS, _BLOCK_CELLS // rows))
+
+
+def _reversed_windows(cols: np.ndarray, rows: int) -> CostFill:
+    """``win(k0, nb, c0, w)[r, c] = cols[k0 + r - (c0 + c)]`` along axis 0, a strided view.
+
+    ``cols`` is stored reversed, padded with ``rows - 1`` zeros at both ends, so that
+    every (k, i) of a block indexes inside it (the padding only feeds unread cells);
+    the windows are built once, so a block costs a few slices, not a new view.
     """
-    sq = np.subtract.outer(a[:, 0], b[:, 0])
-    np.square(sq, out=sq)
-    if a.shape[1] > 1:
-        diff = np.empty_like(sq)
-        for d in range(1, a.shape[1]):
-            np.subtract.outer(a[:, d], b[:, d], out=diff)
-            np.square(diff, out=diff)
-            sq += diff
-    return np.sqrt(sq, out=sq)
+    tb, pad = cols.shape[0], rows - 1
+    padded = np.zeros((tb + 2 * pad, *cols.shape[1:]))
+    padded[pad : pad + tb] = cols[::-1]
+    # windows[s, i] = padded[s + i]; cell (k, i) is cols[k - i] = padded[pad + tb - 1 - k + i].
+    windows = np.moveaxis(sliding_window_view(padded, rows, axis=0), -1, 1)
+
+    def win(k0: int, nb: int, c0: int, w: int) -> np.ndarray:
+        top = pad + tb - k0  # one past the window of diagonal k0
+        return windows[top - nb : top, c0 : c0 + w][::-1]
+
+    return win
 
 
-def _warp_dp(cost: np.ndarray, combine) -> float:
-    """Value at ``(Ta-1, Tb-1)`` of ``V(i,j) = combine(cost(i,j), min of the 3 predecessors)``.
+def _euclidean_costs(rows: np.ndarray, cols: np.ndarray) -> CostFill:
+    """Cost provider of ``||rows_i - cols_j||`` for the sweep (``rows`` the shorter curve).
 
-    ``combine`` is ``np.add`` (DTW) or ``np.maximum`` (Fréchet).
+    Per cell the same operations, in the same order, as a full cost matrix
+    ``sum_d (a_id - b_jd)^2`` then ``sqrt`` (``(x - y)^2 == (y - x)^2`` exactly, so
+    which curve is ``rows`` does not matter): identical numbers, block by block.
     """
-    ta, tb = cost.shape
-    if ta == 1 or tb == 1:
-        # A single row or column: the path is forced through every cell.
-        flat = cost.ravel()
-        return float(flat.sum() if combine is np.add else flat.max())
-    if ta > tb:
-        # Both recursions are symmetric under transposition; keep the row count
-        # (the width of the diagonal buffers) the smaller one.
-        cost = cost.T
-        ta, tb = tb, ta
-    flat = np.ascontiguousarray(cost).ravel()
-    stride = tb - 1  # flat index of (i, k - i) is k + i * (tb - 1)
+    n = rows.shape[1]
+    at = np.ascontiguousarray(rows.T)  # [n, Ta]: one contiguous row per coordinate
+    wins = [_reversed_windows(cols[:, d], rows.shape[0]) for d in range(n)]
+    size = _block_diagonals(rows.shape[0], cols.shape[0]) * rows.shape[0]
+    sq_buf, diff_buf = np.empty(size), np.empty(size if n > 1 else 0)
 
-    # Three rotating buffers, one per anti-diagonal k = i + j. Position p holds
-    # row i = p - 1; position 0 is a permanent +inf sentinel for row -1, and
+    def fill(k0: int, nb: int, c0: int, w: int) -> np.ndarray:
+        sq = sq_buf[: nb * w].reshape(nb, w)
+        np.subtract(at[0, c0 : c0 + w], wins[0](k0, nb, c0, w), out=sq)
+        np.square(sq, out=sq)
+        if n > 1:
+            diff = diff_buf[: nb * w].reshape(nb, w)
+            for d in range(1, n):
+                np.subtract(at[d, c0 : c0 + w], wins[d](k0, nb, c0, w), out=diff)
+                np.square(diff, out=diff)
+                sq += diff
+        return np.sqrt(sq, out=sq)
+
+    return fill
+
+
+def _warp_dp(ta: int, tb: int, fill: CostFill) -> tuple[float, float]:
+    """``(DTW, Fréchet)``: the values at ``(ta-1, tb-1)`` of both recursions, in one sweep.
+
+    ``V(i,j) = combine(cost(i,j), min of the 3 predecessors)`` with ``combine``
+    ``np.add`` (DTW) and ``np.maximum`` (Fréchet); ``ta <= tb`` (both recursions
+    are symmetric under transposition, so callers put the shorter curve on the
+    rows: the diagonal buffers are ``ta + 2`` long).
+    """
+    block = _block_diagonals(ta, tb)
+    if ta == 1:
+        # A single row: the path is forced through every cell.
+        flat = fill(0, tb, 0, 1).ravel()
+        return float(flat.sum()), float(flat.max())
+
+    # Three rotating buffers per recursion, one per anti-diagonal k = i + j. Position
+    # p holds row i = p - 1; position 0 is a permanent +inf sentinel for row -1, and
     # position ta + 1 a +inf pad for row ta. Diagonal k only writes its valid rows
-    # lo_k..hi_k, so a buffer may keep stale values from diagonal k - 3 outside
-    # that range, but those are never read: diagonals k + 1 and k + 2 read rows
-    # lo_k - 1 .. hi_k + 1 of it, where row lo_k - 1 is only read while lo stays
-    # at 0 (the sentinel), and row hi_k + 1 only while hi is still growing
-    # (hi = k), when no earlier diagonal has reached that row (still +inf).
-    prev2 = np.full(ta + 2, np.inf)  # diagonal k - 2
-    prev1 = np.full(ta + 2, np.inf)  # diagonal k - 1
-    cur = np.full(ta + 2, np.inf)
-    prev1[1] = flat[0]  # diagonal 0: the single cell (0, 0)
-    tmp = np.empty(ta + 1)
-    for k in range(1, ta + tb - 1):
-        lo = k - tb + 1 if k >= tb else 0  # first valid row i on this diagonal
-        hi = k if k < ta else ta - 1  # last valid row
-        m = hi - lo + 1
-        t = tmp[:m]
-        # predecessors of (i, k-i): (i-1, k-i) and (i, k-i-1) on diagonal k-1,
-        # (i-1, k-i-1) on diagonal k-2.
-        np.minimum(prev1[lo : hi + 1], prev1[lo + 1 : hi + 2], out=t)
-        np.minimum(t, prev2[lo : hi + 1], out=t)
-        start = k + lo * stride
-        combine(flat[start : start + (m - 1) * stride + 1 : stride], t, out=cur[lo + 1 : hi + 2])
-        prev2, prev1, cur = prev1, cur, prev2
-    return float(prev1[ta])
+    # lo_k..hi_k, so a buffer may keep stale values from diagonal k - 3 outside that
+    # range, but those are never read: diagonals k + 1 and k + 2 read rows
+    # lo_k - 1 .. hi_k + 1 of it, where row lo_k - 1 is only read while lo stays at
+    # 0 (the sentinel), and row hi_k + 1 only while hi is still growing (hi = k),
+    # when no earlier diagonal has reached that row (still +inf).
+    d2, d1, d0 = (np.full(ta + 2, np.inf) for _ in range(3))  # DTW: diagonals k-2, k-1, k
+    f2, f1, f0 = (np.full(ta + 2, np.inf) for _ in range(3))  # Fréchet: the same
+    t_buf, u_buf = np.empty(ta + 1), np.empty(ta + 1)
+    last = ta + tb - 1
+    for k0 in range(0, last, block):
+        k1 = min(k0 + block, last)
+        c0 = k0 - tb + 1 if k0 >= tb else 0  # first valid row of the block's first diagonal
+        cost = fill(k0, k1 - k0, c0, min(k1 - 1, ta - 1) + 1 - c0)
+        if k0 == 0:
+            d1[1] = f1[1] = cost[0, 0]  # diagonal 0: the single cell (0, 0)
+        for k in range(max(k0, 1), k1):
+            lo = k - tb + 1 if k >= tb else 0  # first valid row i on this diagonal
+            hi = k if k < ta else ta - 1  # last valid row
+            c = cost[k - k0, lo - c0 : hi + 1 - c0]
+            # predecessors of (i, k-i): (i-1, k-i) and (i, k-i-1) on diagonal k-1,
+            # (i-1, k-i-1) on diagonal k-2.
+            t, u = t_buf[: hi - lo + 1], u_buf[: hi - lo + 1]
+            np.minimum(d1[lo : hi + 1], d1[lo + 1 : hi + 2], out=t)
+            np.minimum(t, d2[lo : hi + 1], out=t)
+            np.add(c, t, out=d0[lo + 1 : hi + 2])
+            np.minimum(f1[lo : hi + 1], f1[lo + 1 : hi + 2], out=u)
+            np.minimum(u, f2[lo : hi + 1], out=u)
+            np.maximum(c, u, out=f0[lo + 1 : hi + 2])
+            d2, d1, d0 = d1, d0, d2
+            f2, f1, f0 = f1, f0, f2
+    return float(d1[ta]), float(f1[ta])
+
+
+def _euclidean_warp(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+    """``(DTW, Fréchet)`` of validated curves ``a``, ``b``."""
+    rows, cols = (a, b) if a.shape[0] <= b.shape[0] else (b, a)
+    return _warp_dp(rows.shape[0], cols.shape[0], _euclidean_costs(rows, cols))
 
 
 def rmse(a, b) -> float:
@@ -170,19 +238,19 @@ def _rmse(a: np.ndarray, b: np.ndarray) -> float:
 def dtw_distance(a, b) -> float:
     """Sum of Euclidean costs along the optimal DTW warping path (unit step weights)."""
     a, b = _validate(a, b)
-    return _warp_dp(_cost_matrix(a, b), np.add)
+    return _euclidean_warp(a, b)[0]
 
 
 def average_dtw_distance(a, b) -> float:
     """``dtw_distance(a, b) / len(b)``: DTW normalised by the demonstration's length."""
     a, b = _validate(a, b)
-    return _warp_dp(_cost_matrix(a, b), np.add) / b.shape[0]
+    return _euclidean_warp(a, b)[0] / b.shape[0]
 
 
 def frechet_distance(a, b) -> float:
     """Discrete Fréchet distance (Eiter & Mannila 1994) with Euclidean point distance."""
     a, b = _validate(a, b)
-    return _warp_dp(_cost_matrix(a, b), np.maximum)
+    return _euclidean_warp(a, b)[1]
 
 
 def trajectory_metrics(a, b) -> dict[str, float]:
@@ -193,12 +261,8 @@ def trajectory_metrics(a, b) -> dict[str, float]:
     """
     a, b = _validate(a, b)
     err = _rmse(a, b)
-    cost = _cost_matrix(a, b)
-    return {
-        "rmse": err,
-        "dtwd": _warp_dp(cost, np.add) / b.shape[0],
-        "frechet": _warp_dp(cost, np.maximum),
-    }
+    dtw, frechet = _euclidean_warp(a, b)
+    return {"rmse": err, "dtwd": dtw / b.shape[0], "frechet": frechet}
 
 
 def _as_quaternions(q, name: str) -> np.ndarray:
@@ -223,9 +287,24 @@ def orientation_metrics(qa, qb) -> dict[str, float]:
     qa, qb = _as_quaternions(qa, "qa"), _as_quaternions(qb, "qb")
     if qa.shape[0] != qb.shape[0]:
         raise DataError(f"orientation metrics need curves of equal length, got shapes {qa.shape} and {qb.shape}")
-    cost = np.degrees(rotations.geodesic_angle(qa[:, None, :], qb[None, :, :]))
+    paired = np.degrees(rotations.geodesic_angle(qa, qb))  # the cells (t, t)
+    dtw, frechet = _warp_dp(qa.shape[0], qb.shape[0], _angle_costs(qa, qb))
     return {
-        "angle_rmse": float(np.sqrt(np.mean(np.square(np.diagonal(cost))))),
-        "angle_dtwd": _warp_dp(cost, np.add) / qb.shape[0],
-        "angle_frechet": _warp_dp(cost, np.maximum),
+        "angle_rmse": float(np.sqrt(np.mean(np.square(paired)))),
+        "angle_dtwd": dtw / qb.shape[0],
+        "angle_frechet": frechet,
     }
+
+
+def _angle_costs(qa: np.ndarray, qb: np.ndarray) -> CostFill:
+    """Cost provider of the geodesic angle in degrees, ``qa`` on the rows (``len(qa) == len(qb)``).
+
+    :func:`sdsef.rotations.geodesic_angle` is elementwise, so a block of cells gets
+    the same numbers as the full ``[T, T]`` angle matrix would.
+    """
+    win = _reversed_windows(qb, qa.shape[0])
+
+    def fill(k0: int, nb: int, c0: int, w: int) -> np.ndarray:
+        return np.degrees(rotations.geodesic_angle(qa[None, c0 : c0 + w, :], win(k0, nb, c0, w)))
+
+    return fill
