@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import os
 import socket
 import subprocess
 import sys
+import threading
+import time
 from concurrent.futures import Executor, Future
 
 import numpy as np
@@ -13,7 +17,7 @@ import pytest
 
 from helpers import synthetic_demos
 from sdsef.cli import main
-from sdsef.errors import ClusterError, ConfigError, TrainingError
+from sdsef.errors import ClusterError, ConfigError, SdsefError, TrainingError
 from sdsef.executors import InlineExecutor, iter_outcomes, map_on_executor
 from sdsef.sweep import cells_of, load_spec, parse_spec, run_sweep, worker
 from sdsef.training import FitConfig, TrainingResult, initial_policy
@@ -91,7 +95,7 @@ def test_a_setting_keeps_its_id_when_the_grid_grows(spec_file):
         ('data = ["lasa:Angle"]\n[model]\nn_layers = 2.5', "n_layers: 2.5 is not of type int"),
         ('data = ["lasa:Angle"]\n[model]\nlearn_speed = 1', "learn_speed: 1 is not of type bool"),
         ('data = ["lasa:Angle"]\n[fit]\nschedule = "none"', "the setting schedule = 'none': unknown schedule 'none'"),
-        ('data = ["lasa:Angle"]\n[fit]\nsteps = [10, 0]', "the setting steps = 0: steps must be >= 1"),
+        ('data = ["lasa:Angle"]\n[fit]\nsteps = [10, 0]', "the setting steps = 0: steps must be"),
         ('data = ["lasa:Angle"]\nworkers = 2', "unknown key 'workers'"),
         ('data = ["lasa:Angle", "lasa:Angle"]', "share the name 'Angle'"),
         ('data = [{spec = "x.npz", step = 1}]', "data[0]: unknown key 'step'"),
@@ -307,7 +311,7 @@ def test_outcomes_separate_task_errors_from_lost_workers():
 
 def test_sweep_command_line_errors_are_one_line(spec_file, tmp_path, capsys):
     assert main(["sweep", str(tmp_path / "nope.toml"), "--out", str(tmp_path / "o")]) == 2
-    assert "cannot read the sweep spec" in capsys.readouterr().err
+    assert "no such sweep spec" in capsys.readouterr().err
     bad = tmp_path / "bad.toml"
     bad.write_text('data = ["lasa:Angle"]\n[model]\nn_layer = 3\n')
     assert main(["sweep", str(bad), "--out", str(tmp_path / "o")]) == 2
@@ -379,3 +383,405 @@ def test_bench_cluster_errors_are_one_line_and_write_nothing(tmp_path, capsys, a
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and message in err, err
     assert not out.exists()
+
+
+# -- hostile specs, cells/ folders and workers (issue 24) --------------------------------
+
+
+def _within(seconds, fn, *args, **kwargs):
+    """``fn(*args, **kwargs)``, failing the test (not hanging it) if it has not returned within ``seconds``."""
+    out: dict = {}
+
+    def target():
+        try:
+            out["value"] = fn(*args, **kwargs)
+        except BaseException as e:  # handed to the test below
+            out["error"] = e
+
+    thread = threading.Thread(target=target, daemon=True)
+    thread.start()
+    thread.join(seconds)
+    assert not thread.is_alive(), f"{getattr(fn, '__name__', fn)} blocked for {seconds} s"
+    if "error" in out:
+        raise out["error"]
+    return out["value"]
+
+
+def test_a_spec_that_is_not_a_regular_file_is_refused_without_blocking(tmp_path, capsys):
+    fifo = tmp_path / "grid.toml"
+    os.mkfifo(fifo)
+    with pytest.raises(ConfigError, match=r"grid\.toml: sweep spec is a FIFO, not a regular file"):
+        _within(20, load_spec, fifo)
+    assert _within(20, main, ["sweep", str(fifo), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("sdsef: error: ") and "FIFO" in err
+    with pytest.raises(ConfigError, match="character device"):
+        _within(20, load_spec, "/dev/zero")
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        # counted from the lists' lengths before anything is built, however many lists there are
+        ("seeds = " + str(list(range(1000))) + "\n[fit]\nsteps = " + str(list(range(1, 1001))), "2000000 cells"),
+        ("[fit]\n" + "\n".join(f"f{i} = [1, 2, 3]" for i in range(3000)), "more than 1e+18 cells"),
+    ],
+)
+def test_a_spec_of_too_many_cells_is_refused_before_it_is_expanded(tmp_path, text, message):
+    from sdsef.sweep.spec import MAX_CELLS
+
+    start = time.perf_counter()
+    with pytest.raises(ConfigError) as e:
+        parse_spec('data = ["lasa:Angle", "lasa:CShape"]\n' + text, tmp_path / "grid.toml")
+    assert time.perf_counter() - start < 2.0  # expanding 10^6 settings took ~2 minutes
+    assert message in str(e.value) and f"at most {MAX_CELLS}" in str(e.value) and "\n" not in str(e.value)
+
+
+def test_the_largest_spec_parses_in_time_linear_in_its_cells(tmp_path):
+    from sdsef.sweep.spec import MAX_CELLS
+
+    def grid(n):
+        return f'data = ["lasa:Angle"]\nseeds = [0, 1]\n[fit]\nsteps = {list(range(1, n // 2 + 1))}'
+
+    parse_spec(grid(100), tmp_path / "warm.toml")  # imports
+    times = []
+    for n in (MAX_CELLS // 10, MAX_CELLS):
+        start = time.perf_counter()
+        assert parse_spec(grid(n), tmp_path / "grid.toml").n_cells == n
+        times.append(time.perf_counter() - start)
+    assert times[1] < 30 * max(times[0], 0.01)  # ten times the cells: not a hundred times the time
+    with pytest.raises(ConfigError, match=f"{MAX_CELLS + 2} cells"):
+        parse_spec(grid(MAX_CELLS + 2), tmp_path / "grid.toml")
+
+
+_BIG = "9" * 400
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("[fit]\nlearning_rate = inf", "[fit] learning_rate: inf is not a finite number"),
+        ("[fit]\nlearning_rate = [1e-3, nan]", "[fit] learning_rate: nan is not a finite number"),
+        ("[fit]\nl2_penalty = 1e300", "[fit] l2_penalty: 1e+300 is not a finite number of size at most"),
+        (f"[fit]\nl2_penalty = {_BIG}", "[fit] l2_penalty: 999"),
+        ("[fit]\nsteps = 99999999999999999999", "[fit] steps: 99999999999999999999 is out of range"),
+        ("[model]\nlength_scale = -inf", "[model] length_scale: -inf is not a finite number"),
+        ("seeds = [0, 1099511627776]", "seeds: 1099511627776 is not a whole number in 0.."),
+        ("seeds = [-1]", "seeds: -1 is not a whole number"),
+        ("starts = 1000000", "starts must be a whole number in 0..10000, got 1000000"),
+        ("starts = 1.5", "starts must be a whole number"),
+        ('data = [{spec = "x.npz", dt = inf}]', "data[0]: dt: inf is not a finite number"),
+        ('data = [{spec = "x\\u0000.npz"}]', "data[0]: spec must be a non-empty string (of no NUL"),
+        (f'data = [{{spec = "x.npz", name = "{"n" * 200}"}}]', "name must be at most 100"),
+        ("a = " + "9" * 5000, "not valid TOML (Exceeds the limit"),
+        ("a = " + "[" * 100_000 + "]" * 100_000, "nested too deeply"),
+        ("[fit]\nschedule = '" + "x" * 100_000 + "'", "the setting schedule = 'xxx"),
+    ],
+)
+def test_every_value_of_every_cell_is_checked_at_load(tmp_path, text, message):
+    if not text.startswith("data"):
+        text = 'data = ["lasa:Angle"]\n' + text
+    with pytest.raises(ConfigError, match=r"grid\.toml: ") as e:
+        parse_spec(text, tmp_path / "grid.toml")
+    assert message in str(e.value), str(e.value)[:300]
+    assert "\n" not in str(e.value) and len(str(e.value)) < 600  # a value is quoted, never a megabyte of it
+
+
+def test_a_seed_a_fit_cannot_take_is_refused_at_load_not_in_a_worker(tmp_path, monkeypatch):
+    # The cell's own FitConfig is built at load: whatever FitConfig refuses for a seed is refused there.
+    from sdsef.training import config as training_config
+
+    original = training_config.FitConfig.__post_init__
+
+    def strict(self, weight_decay):
+        original(self, weight_decay)
+        if self.seed > 7:
+            raise ConfigError(f"seed must be at most 7, got {self.seed}")
+
+    monkeypatch.setattr(training_config.FitConfig, "__post_init__", strict)
+    with pytest.raises(ConfigError, match=r"grid\.toml: seeds: 8 with l2_penalty = 0\.001: seed must be at most 7"):
+        parse_spec('data = ["lasa:Angle"]\nseeds = [0, 8]\n[fit]\nl2_penalty = [1e-3, 0.1]', tmp_path / "grid.toml")
+
+
+def _odd_files(folder, cell, data):
+    """``{kind: (path, how to make it)}``: files that are not sdsef's own under a cell's names."""
+    record, model, failure = (
+        folder / f"{cell.stem}.json",
+        folder / cell.model_name,
+        folder / f"{cell.stem}.failed.json",
+    )
+    return {
+        "record FIFO": (record, os.mkfifo),
+        "record link to /dev/zero": (record, lambda p: p.symlink_to("/dev/zero")),
+        "model link to the data": (model, lambda p: p.symlink_to(data)),
+        "failure record FIFO": (failure, os.mkfifo),
+        "record folder": (record, os.mkdir),
+    }
+
+
+@pytest.mark.parametrize(
+    "kind",
+    ["record FIFO", "record link to /dev/zero", "model link to the data", "failure record FIFO", "record folder"],
+)
+def test_a_cell_file_that_is_not_a_regular_file_refuses_the_sweep_in_one_line(tmp_path, fake_fits, capsys, kind):
+    spec = _small(tmp_path)
+    out = tmp_path / "out"
+    run_sweep(spec, out, progress=False)
+    cell = cells_of(load_spec(spec))[3]
+    path, make = _odd_files(out / "cells", cell, tmp_path / "a.npz")[kind]
+    path.unlink(missing_ok=True)
+    make(path)
+    data = (tmp_path / "a.npz").read_bytes()
+    with pytest.raises(SdsefError) as e:
+        _within(30, run_sweep, spec, out, executor=RefusingExecutor(), progress=False)
+    assert str(path) in str(e.value) and "\n" not in str(e.value)
+    assert _within(30, main, ["sweep", str(spec), "--out", str(out), "-q"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and str(path) in err
+    assert (tmp_path / "a.npz").read_bytes() == data  # nothing written through a link
+
+
+def test_a_record_naming_other_files_or_a_bad_row_is_not_finished(tmp_path, fake_fits):
+    spec = _small(tmp_path)
+    out = tmp_path / "out"
+    run_sweep(spec, out, progress=False)
+    cells = cells_of(load_spec(spec))
+    edits = {
+        0: lambda r: r["files"].update({"a.npz": "0" * 64}),  # a record lists one file: the cell's own model
+        1: lambda r: r["row"].update(rmse="fast"),  # the tables average it: a number or not finished
+        2: lambda r: r["row"].update(dtwd=None),
+    }
+    for i, edit in edits.items():
+        path = out / "cells" / f"{cells[i].stem}.json"
+        record = json.loads(path.read_text())
+        edit(record)
+        path.write_text(json.dumps(record))
+    executor = FlakyExecutor()
+    again = run_sweep(spec, out, executor=executor, progress=False)
+    assert (again.fitted, again.skipped, again.failed) == (3, 3, 0)
+    assert sorted(executor.submitted) == sorted(cells[i].seed for i in edits)
+
+
+def _good(demos, config, starts):
+    return _fake_fit(demos, config, starts)
+
+
+class _RecordFails(TrainingResult):
+    def record(self):
+        raise RuntimeError("the record exploded (fake)")
+
+
+def _garbage(kind, demos, config):
+    good = _fake_fit(demos, config, 0)
+    row = good["row"]
+    return {
+        "None": None,
+        "a string": "not a result",
+        "no row": {"result": good["result"]},
+        "result of the wrong type": {"result": "policy", "row": row},
+        "row of the wrong type": {"result": good["result"], "row": [1, 2, 3]},
+        "row without rmse": {"result": good["result"], "row": {k: v for k, v in row.items() if k != "rmse"}},
+        "rmse nan": {"result": good["result"], "row": dict(row, rmse=float("nan"))},
+        "rmse a string": {"result": good["result"], "row": dict(row, rmse="small")},
+        "best_loss inf": {"result": good["result"], "row": dict(row, best_loss=float("inf"))},
+        "nan per demo": {"result": good["result"], "row": dict(row, rmse_per_demo=[1.0, float("nan")])},
+        "an unserialisable row": {"result": good["result"], "row": dict(row, extra=object())},
+        "a row of 5 MB": {"result": good["result"], "row": dict(row, note="x" * (5 << 20))},
+        "a policy of another dimension": {
+            "result": dataclasses.replace(good["result"], policy=initial_policy(synthetic_demos(3), config)),
+            "row": row,
+        },
+        "recording raises": {"result": _RecordFails(*dataclasses.astuple(good["result"])), "row": row},
+        "a policy of NaNs": {"result": dataclasses.replace(good["result"], policy=_nan_policy(good)), "row": row},
+    }[kind]
+
+
+def _nan_policy(good):
+    import jax
+
+    return jax.tree.map(lambda a: a * float("nan"), good["result"].policy)  # saved, but no loader takes it
+
+
+GARBAGE = [
+    "None",
+    "a string",
+    "no row",
+    "result of the wrong type",
+    "row of the wrong type",
+    "row without rmse",
+    "rmse nan",
+    "rmse a string",
+    "best_loss inf",
+    "nan per demo",
+    "an unserialisable row",
+    "a row of 5 MB",
+    "a policy of another dimension",
+    "recording raises",
+    "a policy of NaNs",
+]
+
+
+@pytest.mark.parametrize("kind", GARBAGE)
+def test_a_malformed_worker_result_fails_its_cell_never_the_sweep(tmp_path, monkeypatch, kind):
+    def fit(demos, config, starts):
+        return _garbage(kind, demos, config) if config.seed == 1 else _fake_fit(demos, config, starts)
+
+    monkeypatch.setattr(worker, "fit_cell", fit)
+    spec = _small(tmp_path)
+    out = tmp_path / "out"
+    executor = FlakyExecutor()
+    summary = run_sweep(spec, out, executor=executor, progress=False)
+    assert (summary.fitted, summary.failed, summary.lost) == (4, 2, 0)
+    assert len(executor.submitted) == 6  # a malformed answer is the cell's failure: not retried
+    cells = cells_of(load_spec(spec))
+    for row, cell in zip(summary.rows, cells):
+        assert (row["status"] == "failed") == (cell.seed == 1)
+        assert (out / "cells" / cell.model_name).exists() == (cell.seed != 1)  # no model left for a failed cell
+        if cell.seed == 1:
+            assert row["error"] and "\n" not in row["error"] and len(row["error"]) <= 600
+            failure = json.loads((out / "cells" / f"{cell.stem}.failed.json").read_text())
+            assert failure["error"] == row["error"]
+    assert len(list(csv_rows(out / "cells.csv"))) == 6 and "## Failed cells" in (out / "results.md").read_text()
+    monkeypatch.setattr(worker, "fit_cell", _good)
+    again = run_sweep(spec, out, executor=FlakyExecutor(), progress=False)
+    assert (again.fitted, again.skipped, again.failed) == (2, 4, 0)
+
+
+def test_a_worker_row_cannot_overwrite_the_cells_identity(tmp_path, monkeypatch):
+    def fit(demos, config, starts):
+        good = _fake_fit(demos, config, starts)
+        return {"result": good["result"], "row": dict(good["row"], data="evil", seed=99, status="failed", model="/x")}
+
+    monkeypatch.setattr(worker, "fit_cell", fit)
+    summary = run_sweep(_small(tmp_path), tmp_path / "out", progress=False)
+    assert summary.fitted == 6
+    assert {(r["data"], r["status"]) for r in summary.rows} == {("a", "ok"), ("b", "ok")}
+    assert sorted(r["seed"] for r in summary.rows) == [0, 0, 1, 1, 2, 2]
+
+
+class _AnswersGarbage(Executor):
+    """An executor whose futures come back with something other than run_task's (pid, value, error)."""
+
+    def __init__(self, answer):
+        self.answer = answer
+
+    def submit(self, fn, /, *args, **kwargs):
+        future = Future()
+        future.set_result(self.answer)
+        return future
+
+
+@pytest.mark.parametrize(
+    "answer", [None, "text", (1, 2), (None, 1, None), (7, 1, "not an exception"), (7, 1, SystemExit())]
+)
+def test_an_answer_that_is_not_run_tasks_fails_its_task_and_is_not_retried(answer):
+    (outcome,) = iter_outcomes(_AnswersGarbage(answer), _boom, [(1,)], retries=2)
+    assert not outcome.ok and outcome.lost == [] and "malformed" in outcome.message
+    with pytest.raises(ClusterError, match="malformed"):
+        map_on_executor(_AnswersGarbage(answer), _boom, [(1,)])
+
+
+def test_fit_many_refuses_a_result_that_is_not_a_training_result_in_one_line(monkeypatch):
+    import sdsef.fit_many as fm
+
+    monkeypatch.setattr(fm, "_train_in_worker", lambda demos, config: {"policy": "nope"})
+    with pytest.raises(TrainingError, match=r"^skill 0: the worker's result is dict, not a TrainingResult$"):
+        fm.fit_many([synthetic_demos(2)], FitConfig(steps=3), executor=InlineExecutor())
+
+
+# -- trusting a cluster ------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "text, warned",
+    [
+        ("local", False),
+        ("local:2", False),
+        ("tcp://127.0.0.1:8786", False),
+        ("tcp://127.8.9.10:8786", False),
+        ("127.0.0.1:8786", False),
+        ("tcp://localhost:8786", False),
+        ("LOCALHOST:8786", False),
+        ("tcp://[::1]:8786", False),
+        ("[::1]:8786", False),
+        ("tls://[::ffff:127.0.0.1]:8786", False),
+        ("inproc://10.0.0.7/1234/1", False),
+        ("tcp://10.0.0.7:8786", True),
+        ("10.0.0.7:8786", True),
+        ("tcp://head:8786", True),
+        ("tls://scheduler.example.org:8786", True),
+        ("tcp://[2001:db8::1]:8786", True),
+        ("tcp://0.0.0.0:8786", True),
+        ("tcp://localhost.example.org:8786", True),
+        ("ucx://192.168.1.2:13337", True),
+    ],
+)
+def test_a_cluster_beyond_the_loopback_is_warned_about_from_its_text_alone(text, warned):
+    from sdsef.cluster import parse_cluster, trust_warning
+
+    warning = trust_warning(parse_cluster(text))  # parse-only: nothing is resolved or contacted
+    assert (warning is not None) == warned
+    if warning is not None:
+        assert text in warning and "trusted like code" in warning and "pickles" in warning and "\n" not in warning
+
+
+def test_a_scheduler_file_is_warned_about_and_must_be_a_small_regular_file(tmp_path):
+    from sdsef.cluster import parse_cluster, trust_warning
+
+    sched = tmp_path / "sched.json"
+    sched.write_text('{"address": "tcp://127.0.0.1:8786"}')
+    assert "scheduler file" in trust_warning(parse_cluster(str(sched)))  # what it names is the file's to say
+    fifo = tmp_path / "fifo.json"
+    os.mkfifo(fifo)
+    with pytest.raises(ConfigError, match="scheduler file is a FIFO"):
+        _within(20, parse_cluster, str(fifo))
+    with pytest.raises(ConfigError, match="no such scheduler file"):
+        parse_cluster(str(tmp_path / "gone.json"))
+    big = tmp_path / "big.json"
+    big.write_bytes(b" " * (2 << 20))
+    with pytest.raises(ConfigError, match="not a scheduler file"):
+        parse_cluster(str(big))
+
+
+def _no_network(monkeypatch, attempts):
+    """Dask replaced by a fake whose Client records where it was pointed and refuses: nothing is contacted."""
+    import types
+
+    import sdsef.cluster as cluster
+
+    def client(*args, **kwargs):
+        attempts.append((args, kwargs))
+        raise OSError("connection refused (fake)")
+
+    fake = types.SimpleNamespace(Client=client)
+    monkeypatch.setattr(cluster, "_import_engine", lambda: (types.SimpleNamespace(), fake))
+
+
+@pytest.mark.parametrize("command", ["sweep", "bench"])
+def test_commands_warn_on_stderr_before_using_a_remote_cluster_or_scheduler_file(
+    tmp_path, capsys, monkeypatch, fake_fits, command
+):
+    attempts: list = []
+    _no_network(monkeypatch, attempts)
+    spec = _small(tmp_path)
+    sched = tmp_path / "sched.json"
+    sched.write_text('{"address": "tcp://10.0.0.7:8786"}')
+
+    def run(where):
+        if command == "sweep":
+            argv = ["sweep", str(spec), "--out", str(tmp_path / "o"), "-q", "--cluster", where]
+        else:
+            argv = ["bench", "lasa", "--shapes", "Angle", "--out", str(tmp_path / "o"), "-q", "--cluster", where]
+        assert main(argv) == 2  # the fake refuses every connection
+        return capsys.readouterr().err.splitlines()
+
+    for where in ("tcp://10.0.0.7:8786", str(sched)):
+        err = run(where)
+        assert (
+            len(err) == 2 and err[0].startswith(f"sdsef: warning: --cluster {where}") and "trusted like code" in err[0]
+        )
+        assert err[1].startswith("sdsef: error: ") and "no Dask scheduler answered" in err[1]
+    err = run("tcp://127.0.0.1:8786")
+    assert len(err) == 1 and err[0].startswith("sdsef: error: ")  # loopback: no warning
+    assert len(attempts) == 3

@@ -19,10 +19,20 @@ rest of sdsef (:mod:`sdsef.executors`) knows no engine. Every key is unique
 (``pure=False``): a task submitted again after its worker was lost is a new
 task, not the failed one. Dask is imported here only, and only when a cluster
 is asked for (docs/cluster.md has the measurements behind the choice).
+
+**A cluster is trusted like code.** Dask sends tasks and their results as
+pickles: whoever runs the scheduler or a worker can run any code in this
+process, and this process runs code on them. :func:`open_cluster` therefore
+says so on stderr (:func:`trust_warning`, logged as ``sdsef: warning: ...``
+by the command line) for every address that is not this machine's loopback
+(127.0.0.0/8, ::1, ``localhost``) and for every scheduler file, whose
+content decides where to connect. That is decided from the text alone:
+nothing is resolved or contacted to decide it.
 """
 
 from __future__ import annotations
 
+import ipaddress
 import logging
 import os
 import re
@@ -33,14 +43,19 @@ from typing import Any
 
 from sdsef.errors import ClusterError, ConfigError
 from sdsef.executors import describe_error
+from sdsef.inputs import regular_size
 
-__all__ = ["CONNECT_TIMEOUT", "Cluster", "ClusterSpec", "open_cluster", "parse_cluster"]
+__all__ = ["CONNECT_TIMEOUT", "Cluster", "ClusterSpec", "open_cluster", "parse_cluster", "trust_warning"]
+
+logger = logging.getLogger(__name__)
 
 #: Seconds to wait for a cluster's scheduler before giving up with a one-line error.
 CONNECT_TIMEOUT = 5.0
 
 _INSTALL = "pip install 'sdsef[cluster]' (Dask distributed)"
 _ADDRESS = re.compile(r"^(tcp|tls|ucx|inproc)://\S+$|^[\w.\-\[\]:]+:\d+$")
+# A scheduler file is a few hundred bytes of JSON that Dask reads whole.
+_MAX_SCHEDULER_FILE_BYTES = 1 << 20
 
 
 @dataclass(frozen=True)
@@ -70,14 +85,55 @@ def parse_cluster(text: str) -> ClusterSpec:
             raise ConfigError(f"--cluster {text}: local:N needs a whole number of workers N >= 1")
         return ClusterSpec(text, n_workers=int(count))
     if text.endswith(".json"):
-        if not Path(text).is_file():
-            raise ConfigError(f"--cluster {text}: no such scheduler file")
+        size = regular_size(Path(text), error=ConfigError, what="scheduler file")  # a FIFO would block Dask
+        if size > _MAX_SCHEDULER_FILE_BYTES:
+            raise ConfigError(f"--cluster {text}: {size} bytes, not a scheduler file (at most 1 MiB)")
         return ClusterSpec(text, scheduler_file=text)
     if not _ADDRESS.match(text):
         raise ConfigError(
             f"--cluster {text!r}: expected local, local:N, tcp://HOST:PORT, HOST:PORT or a scheduler FILE.json"
         )
     return ClusterSpec(text, address=text)
+
+
+def _host(address: str) -> str:
+    """The host part of ``[PROTOCOL://]HOST[:PORT][/...]`` (brackets of an IPv6 literal removed)."""
+    rest = address.partition("://")[2] if "://" in address else address
+    rest = rest.split("/", 1)[0]
+    if rest.startswith("["):
+        return rest[1:].partition("]")[0]
+    if rest.count(":") > 1:  # a bare IPv6 address, port or not: the whole of it is tried as the host
+        return rest
+    return rest.partition(":")[0]
+
+
+def _loopback(host: str) -> bool:
+    if host.lower() in ("localhost", "localhost."):
+        return True
+    try:
+        ip = ipaddress.ip_address(host)
+    except ValueError:
+        return False  # a name: where it leads is not known without resolving it
+    mapped = getattr(ip, "ipv4_mapped", None)
+    return bool(ip.is_loopback or (mapped is not None and mapped.is_loopback))
+
+
+def trust_warning(spec: ClusterSpec) -> str | None:
+    """The one-line warning that ``spec`` names a cluster beyond this machine's loopback; None if it does not.
+
+    Decided from the text only (no name is resolved, nothing is contacted):
+    ``local[:N]``, ``inproc://`` and an address on 127.0.0.0/8, ``::1`` or
+    ``localhost`` need none; any other address, and every scheduler file, does.
+    """
+    trust = (
+        "is trusted like code: Dask moves tasks and results as pickles, so whoever runs the scheduler or a worker "
+        "can run code in this process and the reverse (docs/cluster.md)"
+    )
+    if spec.scheduler_file is not None:
+        return f"--cluster {spec.text}: a scheduler file names a cluster that {trust}"
+    if spec.address is None or spec.address.startswith("inproc://") or _loopback(_host(spec.address)):
+        return None
+    return f"--cluster {spec.text} is not on this machine's loopback; that cluster {trust}"
 
 
 class Cluster:
@@ -154,12 +210,18 @@ def _start_local(n_workers: int, dask: Any, distributed: Any) -> Any:
 def open_cluster(text: str | ClusterSpec, timeout: float = CONNECT_TIMEOUT) -> Cluster:
     """Connect to the cluster ``text`` names (:func:`parse_cluster`); start it first for ``local``.
 
+    Logs :func:`trust_warning` (logger ``sdsef.cluster``, level WARNING) before
+    connecting to anything beyond this machine's loopback.
+
     Raises:
         ConfigError: ``text`` names no cluster.
         ClusterError: Dask is not installed, or the scheduler did not answer
             within ``timeout`` seconds (or answered nonsense).
     """
     spec = parse_cluster(text) if isinstance(text, str) else text
+    warning = trust_warning(spec)
+    if warning is not None:
+        logger.warning("warning: %s", warning)
     dask, distributed = _import_engine()
     if spec.local:
         assert spec.n_workers is not None

@@ -16,7 +16,10 @@ are told apart:
 Each task's outcome is an :class:`Outcome`; :func:`iter_outcomes` yields them
 in the order they finish, never raising for one task, so that a caller can
 record a failure and go on (``sdsef sweep``) or stop at the first one
-(:func:`~sdsef.fit_many.fit_many`).
+(:func:`~sdsef.fit_many.fit_many`). A worker's answer that is not what
+:func:`run_task` sends (a worker of another version, a user's executor that
+returns something else) is that task's failure, not a lost worker and never
+an exception here; what the value itself holds is for the caller to check.
 """
 
 from __future__ import annotations
@@ -37,6 +40,7 @@ __all__ = [
     "Outcome",
     "apply_worker_settings",
     "describe_error",
+    "error_line",
     "iter_outcomes",
     "map_on_executor",
     "parent_jax_options",
@@ -55,6 +59,9 @@ INHERITED_JAX_OPTIONS = (
 #: Tasks submitted but not finished at any time: enough to keep a large cluster busy,
 #: few enough that the arguments of a 1500-cell sweep are not all held by the scheduler at once.
 MAX_IN_FLIGHT = 256
+
+#: The most characters of a task's error kept in its one-line message (a worker may send any).
+MAX_MESSAGE = 500
 
 
 class InlineExecutor(Executor):
@@ -80,7 +87,8 @@ class Outcome:
             None. A non-:class:`~sdsef.errors.SdsefError` arrives as a RuntimeError
             naming its type (its own class may not exist on this side).
         lost: one line per try whose worker was lost (the engine's error).
-        pid: the process id of the worker that ran the last try (None if it never came back).
+        pid: the process id of the worker that ran the last try (None if it never came back;
+            0 if its answer named none, being malformed).
     """
 
     index: int
@@ -97,7 +105,7 @@ class Outcome:
     def message(self) -> str:
         """The failure in one line ("" when the task succeeded)."""
         if self.error is not None:
-            return " ".join(str(self.error).split()) or type(self.error).__name__
+            return _clip(" ".join(str(self.error).split())) or type(self.error).__name__
         if self.pid is None:
             return f"the worker was lost {len(self.lost)} time(s); last: {self.lost[-1] if self.lost else '?'}"
         return ""
@@ -163,6 +171,29 @@ def describe_error(e: BaseException) -> str:
     return f"{type(e).__name__}: {text}" if text else type(e).__name__
 
 
+def _clip(text: str) -> str:
+    return text if len(text) <= MAX_MESSAGE else text[: MAX_MESSAGE - 3] + "..."
+
+
+def error_line(e: BaseException) -> str:
+    """An error as a user reads it, on one line: an SdsefError's own message, any other :func:`describe_error`."""
+    if isinstance(e, _sdsef_error()):
+        return _clip(" ".join(str(e).split())) or type(e).__name__
+    return describe_error(e)
+
+
+def _answer(answer: Any) -> tuple[int, Any, Exception | None]:
+    """``(pid, value, error)`` of a worker's answer; a malformed one as pid 0 and a ClusterError saying so."""
+    if isinstance(answer, tuple) and len(answer) == 3:
+        pid, value, error = answer
+        if isinstance(pid, int) and not isinstance(pid, bool) and (error is None or isinstance(error, Exception)):
+            return pid, value, error
+    from sdsef.errors import ClusterError
+
+    shown = type(answer).__name__ + (f" of {len(answer)}" if isinstance(answer, tuple) else "")
+    return 0, None, ClusterError(f"the worker's answer is malformed ({shown}, not (pid, value, error))")
+
+
 def iter_outcomes(
     executor: Executor,
     fn: Callable,
@@ -208,7 +239,7 @@ def iter_outcomes(
             for future in done:
                 i = running.pop(future)
                 try:
-                    pid, value, error = future.result()
+                    answer = future.result()
                 except Exception as e:  # the worker never answered: lost, not failed
                     outcomes[i].lost.append(describe_error(e))
                     if len(outcomes[i].lost) <= retries:
@@ -217,7 +248,7 @@ def iter_outcomes(
                     yield outcomes.pop(i)
                     continue
                 outcome = outcomes.pop(i)
-                outcome.pid, outcome.value, outcome.error = pid, value, error
+                outcome.pid, outcome.value, outcome.error = _answer(answer)
                 yield outcome
     finally:
         for future in running:

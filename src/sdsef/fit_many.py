@@ -39,14 +39,20 @@ from concurrent.futures import Executor, ProcessPoolExecutor
 from dataclasses import replace
 from typing import TYPE_CHECKING, Any
 
-from sdsef.errors import ConfigError
-from sdsef.executors import DEFAULT_RETRIES, apply_worker_settings, map_on_executor, parent_jax_options
+from sdsef.errors import ConfigError, TrainingError
+from sdsef.executors import (
+    DEFAULT_RETRIES,
+    apply_worker_settings,
+    describe_error,
+    map_on_executor,
+    parent_jax_options,
+)
 
 if TYPE_CHECKING:  # JAX is imported in a worker only after its initializer has run
     from sdsef.data.demos import Demonstrations
     from sdsef.training import FitConfig, TrainingResult
 
-__all__ = ["DEFAULT_WORKERS", "fit_many", "map_in_workers", "to_host"]
+__all__ = ["DEFAULT_WORKERS", "checked_result", "fit_many", "map_in_workers", "to_host"]
 
 #: The default number of processes of :func:`fit_many` (see the module docstring).
 DEFAULT_WORKERS = 1
@@ -100,11 +106,33 @@ def to_host(result: TrainingResult) -> TrainingResult:
     return replace(result, policy=jax.device_get(result.policy))
 
 
-def _to_device(result: TrainingResult) -> TrainingResult:
+def checked_result(value: Any, what: str) -> TrainingResult:
+    """``value`` if it is a :class:`~sdsef.training.TrainingResult` holding a Policy; else TrainingError naming ``what``.
+
+    What a worker sends back is not trusted to be what it should: another sdsef
+    version, a user's executor or a bug may send anything, and it must fail in
+    one line rather than deep inside whatever uses it.
+    """
+    from sdsef.model.policy import Policy
+    from sdsef.training import TrainingResult
+
+    if not isinstance(value, TrainingResult):
+        raise TrainingError(f"{what} is {type(value).__name__}, not a TrainingResult")
+    if not isinstance(value.policy, Policy):
+        raise TrainingError(f"{what} holds {type(value.policy).__name__}, not a Policy")
+    return value
+
+
+def _to_device(result: Any, what: str) -> TrainingResult:
+    """A worker's result, checked (:func:`checked_result`), with its policy's arrays on this process's device."""
     import jax
     import jax.numpy as jnp
 
-    return replace(result, policy=jax.tree.map(jnp.asarray, result.policy))
+    result = checked_result(result, what)
+    try:
+        return replace(result, policy=jax.tree.map(jnp.asarray, result.policy))
+    except Exception as e:  # a Policy whose leaves are not arrays
+        raise TrainingError(f"{what}: its policy cannot be used ({describe_error(e)})") from None
 
 
 def _train_in_worker(demos: Demonstrations, config: FitConfig) -> TrainingResult:
@@ -155,7 +183,8 @@ def fit_many(
     Raises:
         ConfigError: ``workers`` < 1, ``workers`` with ``executor`` or ``batched``,
             or a list of configs of the wrong length.
-        TrainingError: a fit failed (the first one to, with the others abandoned).
+        TrainingError: a fit failed (the first one to, with the others abandoned),
+            or a worker sent back something other than a TrainingResult (:func:`checked_result`).
         ClusterError: a worker of ``executor`` was lost more than ``retries`` times on one fit.
     """
     demos_list = list(demos_list)
@@ -185,7 +214,7 @@ def fit_many(
     results: list = [None] * len(args)
 
     def arrived(i: int, result: TrainingResult) -> None:
-        results[i] = _to_device(result)
+        results[i] = _to_device(result, f"skill {i}: the worker's result")
         if on_result is not None:
             on_result(i, results[i])
 

@@ -26,7 +26,8 @@ def add_parser(sub) -> None:
         "--cluster",
         metavar="ADDRESS",
         help="fit on a Dask cluster: local[:N] (N worker processes here), tcp://HOST:PORT or a scheduler "
-        "FILE.json (needs sdsef[cluster]); default: in this process",
+        "FILE.json (needs sdsef[cluster]); default: in this process. A cluster is trusted like code (Dask "
+        "sends pickles): a warning is printed for any address beyond this machine's loopback",
     )
     p.add_argument(
         "--retries",

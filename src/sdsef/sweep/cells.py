@@ -14,7 +14,15 @@ run killed at any moment leaves either no record (the cell is fitted again)
 or a complete one. Anything else in the folder (a record of other data or
 another configuration, a truncated model, a stale failure record
 ``STEM.failed.json``) means the cell is fitted again and its files replaced.
-The folder is untrusted like any file: records are read as bounded JSON only.
+The folder is untrusted like any file. sdsef writes only regular files
+there (by renaming complete ones into place), so anything else under a cell's
+names (a FIFO, a device, a socket, a folder, a symbolic link, to
+``/dev/zero`` or anywhere) is a mistake or an attack: the sweep refuses it in
+one line naming the file before it fits anything (:func:`check_cell_files`),
+rather than block on it, read it without end or write through it. Records are
+read as bounded JSON only (at most 4 MiB; a record names exactly the cell's own
+model), and a model file is hashed in pieces, at most
+:data:`~sdsef.modelfile.MAX_FILE_BYTES` of it.
 """
 
 from __future__ import annotations
@@ -22,17 +30,21 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import os
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from sdsef.modelfile import atomic_write_bytes
+from sdsef.errors import SdsefError
+from sdsef.inputs import open_regular, read_regular, regular_size
+from sdsef.modelfile import MAX_FILE_BYTES, atomic_write_bytes
 from sdsef.sweep.spec import DataSet, Setting, SweepSpec
 
 __all__ = [
     "RECORD_FORMAT",
     "Cell",
     "cells_of",
+    "check_cell_files",
     "demos_digest",
     "finished",
     "identity",
@@ -43,6 +55,7 @@ __all__ = [
 RECORD_FORMAT = "sdsef-sweep-cell"
 _RECORD_VERSION = 1
 _MAX_RECORD_BYTES = 4 << 20
+_PIECE = 1 << 20  # bytes hashed at a time
 
 
 @dataclass(frozen=True)
@@ -92,54 +105,116 @@ def identity(cell: Cell, digest: str, starts: int) -> dict:
     return json.loads(json.dumps(ident))  # as it reads back from a record (lists, not tuples)
 
 
+def _files(folder: Path, cell: Cell) -> tuple[Path, Path, Path]:
+    """The cell's record, model and failure record."""
+    return folder / f"{cell.stem}.json", folder / cell.model_name, folder / f"{cell.stem}.failed.json"
+
+
+def check_cell_files(folder: Path, cell: Cell) -> None:
+    """SdsefError (one line naming the file) if a file of ``cell`` exists and is not a regular file.
+
+    Checked without following links (``lstat``): a link is refused too, since
+    the sweep would otherwise read a record through it, or write a model
+    through it onto whatever it names.
+    """
+    for path in _files(folder, cell):
+        if path.is_symlink():
+            raise SdsefError(
+                f"{path}: a symbolic link in a sweep's cells folder; sdsef writes only regular files there "
+                "(remove it and run again)"
+            )
+        if os.path.lexists(path):
+            regular_size(path, what="sweep cell file")  # refuses, naming what it is (a FIFO, a device, ...)
+
+
 def _sha256(path: Path) -> str | None:
-    try:
-        return hashlib.sha256(path.read_bytes()).hexdigest()
-    except OSError:
+    """SHA-256 of the regular file ``path``, read in pieces; None if it is missing or over MAX_FILE_BYTES.
+
+    Anything but a regular file is refused (SdsefError), never read.
+    """
+    if not path.exists():
         return None
+    h = hashlib.sha256()
+    with open_regular(path, what="sweep cell file") as f:
+        if os.fstat(f.fileno()).st_size > MAX_FILE_BYTES:
+            return None
+        total = 0
+        try:
+            while piece := f.read(_PIECE):
+                total += len(piece)
+                if total > MAX_FILE_BYTES:  # it grew while read
+                    return None
+                h.update(piece)
+        except OSError as e:
+            raise SdsefError(f"{path}: cannot be read ({e.strerror})") from None
+    return h.hexdigest()
 
 
 def finished(folder: Path, cell: Cell, ident: dict) -> dict | None:
-    """The metrics row of ``cell`` if it is finished in ``folder`` with identity ``ident``, else None."""
-    path = folder / f"{cell.stem}.json"
+    """The metrics row of ``cell`` if it is finished in ``folder`` with identity ``ident``, else None.
+
+    Raises SdsefError (one line naming it) for a file of the cell's that is not
+    a regular file (:func:`check_cell_files`).
+    """
+    check_cell_files(folder, cell)
+    path, model, _ = _files(folder, cell)
+    if not path.exists() or regular_size(path, what="sweep cell record") > _MAX_RECORD_BYTES:
+        return None  # not sdsef's record (it writes none that large): the cell is fitted again
+    raw = read_regular(path, _MAX_RECORD_BYTES, what="sweep cell record")
     try:
-        if path.stat().st_size > _MAX_RECORD_BYTES:
-            return None
-        record = json.loads(path.read_bytes())
-    except (OSError, ValueError, RecursionError):
+        record = json.loads(raw)
+    except (ValueError, RecursionError):
         return None
     if not isinstance(record, dict) or record.get("format") != RECORD_FORMAT:
         return None
     if record.get("version") != _RECORD_VERSION or record.get("identity") != ident:
         return None
     files, row = record.get("files"), record.get("row")
-    if not isinstance(files, dict) or not files or not isinstance(row, dict):
+    # The record names the cell's own model and nothing else: a record naming other files
+    # (any number of them, any size) would make the scan hash whatever it lists.
+    if not isinstance(files, dict) or list(files) != [cell.model_name] or not isinstance(row, dict):
         return None
-    for name, digest in files.items():
-        if not isinstance(name, str) or "/" in name or "\\" in name or name.startswith("."):
-            return None
-        if _sha256(folder / name) != digest:
-            return None
+    if _sha256(model) != files[cell.model_name]:
+        return None
     return row
 
 
 def write_finished(folder: Path, cell: Cell, ident: dict, result, demos, row: dict) -> None:
-    """Save the cell's model, then its done-record (both atomically), and drop a failure record it had."""
-    from sdsef.io import save
+    """Save the cell's model, check that it loads back, then write its done-record; drop a failure record it had.
 
-    model = folder / cell.model_name
-    save(result.policy, model, config=cell.config, source=cell.data.source(), demos=demos, extra=result.record())
-    digest = _sha256(model)
-    record = {
-        "format": RECORD_FORMAT,
-        "version": _RECORD_VERSION,
-        "cell": cell.stem,
-        "identity": ident,
-        "files": {cell.model_name: digest},
-        "row": row,
-    }
-    atomic_write_bytes(folder / f"{cell.stem}.json", (json.dumps(record, indent=1) + "\n").encode())
-    (folder / f"{cell.stem}.failed.json").unlink(missing_ok=True)
+    Both files are written atomically, the record last. Raises (SdsefError for
+    what the result got wrong) if the model cannot be written or loaded back,
+    or the record would not be finite JSON of at most 4 MiB; a model written
+    by this call is then removed, so the cell is fitted again by the next run.
+    """
+    from sdsef.io import load, save
+
+    record_path, model, failed = _files(folder, cell)
+    saved = False
+    try:
+        save(result.policy, model, config=cell.config, source=cell.data.source(), demos=demos, extra=result.record())
+        saved = True
+        load(model)  # a model nothing can load is no finished cell
+        record = {
+            "format": RECORD_FORMAT,
+            "version": _RECORD_VERSION,
+            "cell": cell.stem,
+            "identity": ident,
+            "files": {cell.model_name: _sha256(model)},
+            "row": row,
+        }
+        try:
+            data = (json.dumps(record, indent=1, allow_nan=False) + "\n").encode()
+        except (TypeError, ValueError) as e:
+            raise SdsefError(f"{record_path}: the cell's row is not JSON of finite numbers ({e})") from None
+        if len(data) > _MAX_RECORD_BYTES:
+            raise SdsefError(f"{record_path}: the cell's record would be {len(data)} bytes, over {_MAX_RECORD_BYTES}")
+    except BaseException:
+        if saved and model.is_file() and not model.is_symlink():
+            model.unlink(missing_ok=True)
+        raise
+    atomic_write_bytes(record_path, data)
+    failed.unlink(missing_ok=True)
 
 
 def write_failed(folder: Path, cell: Cell, ident: dict | None, error: str, tries: int) -> None:

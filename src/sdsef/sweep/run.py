@@ -9,6 +9,12 @@ or its worker was lost once too often) is recorded as failed with its error
 and the sweep goes on. The model and done-record of each finished cell are
 written here as it arrives (:mod:`sdsef.sweep.cells`), so an interrupted sweep
 keeps every cell finished so far, and running it again fits only the rest.
+
+Whatever a worker sends back is checked before it is recorded
+(:func:`~sdsef.sweep.worker.checked`): an answer of the wrong type, a row
+missing a metric or holding a non-finite one, a model that does not load back,
+or any exception while the cell is recorded fails that cell alone, with a
+one-line reason in its row and ``.failed.json``; the other cells go on.
 """
 
 from __future__ import annotations
@@ -20,12 +26,21 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from sdsef.errors import SdsefError
-from sdsef.executors import DEFAULT_RETRIES, MAX_IN_FLIGHT, InlineExecutor, Outcome, describe_error, iter_outcomes
+from sdsef.executors import DEFAULT_RETRIES, MAX_IN_FLIGHT, InlineExecutor, Outcome, error_line, iter_outcomes
 from sdsef.modelfile import atomic_write_files
 from sdsef.outputs import check_output, data_inputs
 from sdsef.progress import Progress
 from sdsef.sweep import worker
-from sdsef.sweep.cells import Cell, cells_of, demos_digest, finished, identity, write_failed, write_finished
+from sdsef.sweep.cells import (
+    Cell,
+    cells_of,
+    check_cell_files,
+    demos_digest,
+    finished,
+    identity,
+    write_failed,
+    write_finished,
+)
 from sdsef.sweep.report import aggregate, render_cells_csv, render_markdown, render_results_csv
 from sdsef.sweep.spec import SweepSpec, load_spec
 
@@ -62,11 +77,11 @@ class SweepSummary:
 
 
 def _row(cell: Cell, spec: SweepSpec, status: str, tries: int, metrics: dict | None = None, error: str = "") -> dict:
-    row = {"data": cell.data.name, "setting": cell.setting.id, "seed": cell.seed}
+    # The metrics first: a row from a worker or a record cannot overwrite the cell's own identity.
+    row = {k: v for k, v in (metrics or {}).items() if not k.endswith("_per_demo")}
+    row.update(data=cell.data.name, setting=cell.setting.id, seed=cell.seed)
     row.update({k: cell.setting.values.get(k) for k in spec.varied})
     row.update(status=status, tries=tries, model=cell.model_name if status == "ok" else "", error=error)
-    if metrics is not None:
-        row.update({k: v for k, v in metrics.items() if not k.endswith("_per_demo")})
     return row
 
 
@@ -79,14 +94,23 @@ def _load_data(spec: SweepSpec) -> tuple[dict, dict[str, str]]:
         try:
             demos[d.name] = load_demos(d.spec, dt=d.dt, columns=d.columns)
         except SdsefError as e:  # the message names the file and the problem
-            errors[d.name] = " ".join(str(e).split())
+            errors[d.name] = error_line(e)
         except Exception as e:  # a bug in a loader is still only this data set's failure
-            errors[d.name] = f"data {d.spec}: {describe_error(e)}"
+            errors[d.name] = f"data {d.spec}: {error_line(e)}"
     return demos, errors
 
 
+def _resumed(folder: Path, cell: Cell, ident: dict, spec: SweepSpec) -> dict | None:
+    """The row of ``cell`` if an earlier run finished it; None (fit it again) if not, or its row is not one."""
+    row = finished(folder, cell, ident)
+    try:
+        return None if row is None else worker.checked_row(row, spec.starts, "its record's row")
+    except SdsefError:  # a record edited or damaged in a way its checksum of the model cannot see
+        return None
+
+
 def _check_outputs(spec: SweepSpec, out: Path) -> Path:
-    """``out/cells``, after checking that no output is an input (the spec, a data file)."""
+    """``out/cells``, after checking that no output is an input (the spec, a data file) and every cell file is regular."""
     inputs: list[str | os.PathLike] = [spec.path]
     for d in spec.data:
         inputs += data_inputs(d.spec)
@@ -96,6 +120,8 @@ def _check_outputs(spec: SweepSpec, out: Path) -> Path:
     if cells.exists() and not cells.is_dir():
         raise SdsefError(f"{cells}: exists and is not a folder")
     cells.mkdir(exist_ok=True)
+    for cell in cells_of(spec):  # before anything is read or written: one odd file refuses the sweep
+        check_cell_files(cells, cell)
     return cells
 
 
@@ -124,7 +150,9 @@ def run_sweep(
 
     Raises:
         ConfigError: a bad spec (before anything is written).
-        SdsefError: an output that cannot be written or is an input.
+        SdsefError: an output that cannot be written or is an input, or a file
+            under a cell's name in ``cells/`` that is not a regular file
+            (:func:`~sdsef.sweep.cells.check_cell_files`; before anything is fitted).
     """
     from sdsef.bench.jobs import out_folder
 
@@ -137,14 +165,14 @@ def run_sweep(
     todo: list[tuple[Cell, dict]] = []
     for cell in cells_of(spec):
         if cell.data.name in load_errors:
-            rows[cell.stem] = _row(cell, spec, "failed", 0, error=load_errors[cell.data.name])
-            write_failed(folder, cell, None, load_errors[cell.data.name], 0)
+            error = _record_failure(folder, cell, None, load_errors[cell.data.name], 0)
+            rows[cell.stem] = _row(cell, spec, "failed", 0, error=error)
             summary.failed += 1
             if on_cell is not None:
                 on_cell(rows[cell.stem], None)
             continue
         ident = identity(cell, demos_digest(demos[cell.data.name]), spec.starts)
-        metrics = finished(folder, cell, ident)
+        metrics = _resumed(folder, cell, ident, spec)
         if metrics is None:
             todo.append((cell, ident))
         else:
@@ -179,20 +207,39 @@ def _fit_cells(todo, demos, spec, folder, executor, retries, summary, rows, bar,
             cell, ident = todo[outcome.index]
             tries = len(outcome.lost) + (1 if outcome.pid is not None else 0)
             summary.lost += len(outcome.lost)
-            if outcome.ok:
-                value = outcome.value
-                write_finished(folder, cell, ident, value["result"], demos[cell.data.name], value["row"])
-                rows[cell.stem] = _row(cell, spec, "ok", tries, value["row"])
+            row, error = _record(folder, cell, ident, outcome, demos, spec) if outcome.ok else (None, outcome.message)
+            if row is not None:
+                rows[cell.stem] = _row(cell, spec, "ok", tries, row)
                 summary.fitted += 1
             else:
-                rows[cell.stem] = _row(cell, spec, "failed", tries, error=outcome.message)
-                write_failed(folder, cell, ident, outcome.message, tries)
+                rows[cell.stem] = _row(
+                    cell, spec, "failed", tries, error=_record_failure(folder, cell, ident, error, tries)
+                )
                 summary.failed += 1
             bar.update(status=f"{cell.stem} {rows[cell.stem]['status']}")
             if on_cell is not None:
                 on_cell(rows[cell.stem], outcome)
     finally:
         outcomes.close()
+
+
+def _record(folder: Path, cell: Cell, ident: dict, outcome: Outcome, demos: dict, spec: SweepSpec):
+    """Check a worker's answer and write the finished cell: ``(its row, "")``, or ``(None, why it failed)``."""
+    try:
+        result, row = worker.checked(outcome.value, demos[cell.data.name], spec.starts)
+        write_finished(folder, cell, ident, result, demos[cell.data.name], row)
+    except Exception as e:  # whatever the answer held, it fails this cell only
+        return None, error_line(e)
+    return row, ""
+
+
+def _record_failure(folder: Path, cell: Cell, ident: dict | None, error: str, tries: int) -> str:
+    """Write the cell's failure record; ``error``, and why the record could not be written if it could not."""
+    try:
+        write_failed(folder, cell, ident, error, tries)
+    except Exception as e:  # the row still says why the cell failed
+        return f"{error}; its failure record was not written ({error_line(e)})"
+    return error
 
 
 def _write_tables(spec: SweepSpec, out: Path, summary: SweepSummary) -> None:

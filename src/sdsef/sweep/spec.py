@@ -23,6 +23,18 @@ relative paths are relative to the spec file's folder. Anything the file gets
 wrong (an unknown key or field, a value of the wrong type, an empty grid, a
 setting :class:`~sdsef.training.FitConfig` refuses, two data sets of one name)
 is a :class:`~sdsef.errors.ConfigError` naming it, before any fit.
+
+The file is hostile until checked, and nothing it holds is expanded before it
+is bounded: it is read only if it is a regular file of at most 1 MiB; the
+number of cells (data sets × seeds × the product of the grid lengths) is
+counted from the lists' lengths and refused above :data:`MAX_CELLS` before a
+single data set or setting is built, so parsing is linear in the file's size;
+and every value of every cell is checked here, not in a worker minutes later:
+numbers finite and at most :data:`MAX_MAGNITUDE` in size (whole numbers at
+most :data:`MAX_WHOLE`), ``starts`` at most :data:`MAX_STARTS`, and every
+cell's own configuration (its setting with its seed) built once, so that
+:class:`~sdsef.training.FitConfig`'s ranges (of seeds, restarts, steps, ...)
+refuse the spec at load, naming the value.
 """
 
 from __future__ import annotations
@@ -41,12 +53,36 @@ from pathlib import Path
 from typing import Any
 
 from sdsef.errors import ConfigError
+from sdsef.inputs import read_regular
 
-__all__ = ["MAX_CELLS", "DataSet", "Setting", "SweepSpec", "load_spec", "parse_spec"]
+__all__ = [
+    "MAX_CELLS",
+    "MAX_MAGNITUDE",
+    "MAX_STARTS",
+    "MAX_WHOLE",
+    "DataSet",
+    "Setting",
+    "SweepSpec",
+    "load_spec",
+    "parse_spec",
+]
 
-#: The most cells a spec may have (data sets × settings × seeds).
-MAX_CELLS = 1_000_000
+#: The most cells a spec may have (data sets × settings × seeds). A cell is a fit of
+#: seconds to minutes: 10^4 of them are 28 core-hours at 10 s each (an hour on 32 workers),
+#: a resumed run hashes every finished model again, and a bigger study is several sweeps.
+#: It also bounds parsing: building a setting takes ~0.1 ms (10^4 settings: ~1 s).
+MAX_CELLS = 10_000
+#: The largest magnitude of a number in a spec: no field means anything beyond it, and
+#: training computes in float32, where squares of larger values overflow.
+MAX_MAGNITUDE = 1e12
+#: The largest whole number a field may take: JAX counts steps in 32-bit integers.
+MAX_WHOLE = 2**31 - 1
+#: The most random starts of a cell's stability check (the library's own default is 1000).
+MAX_STARTS = 10_000
 _MAX_SPEC_BYTES = 1 << 20
+_HUGE = 10**18
+# A cell's files are named <data>_<setting>_seed<k>.failed.json: well under the 255 bytes of a file name.
+_MAX_NAME = 100
 _TOP_KEYS = ("data", "seeds", "starts", "fit", "model")
 _DATA_KEYS = ("spec", "dt", "columns", "name")
 # Not grid fields: the seed has its own list, the model is the [model] table, bars are off on workers.
@@ -102,12 +138,7 @@ class SweepSpec:
 def load_spec(path: str | os.PathLike) -> SweepSpec:
     """Read and check the sweep file ``path`` (see the module docstring)."""
     path = Path(path)
-    try:
-        if path.stat().st_size > _MAX_SPEC_BYTES:
-            raise ConfigError(f"{path}: a sweep spec of more than {_MAX_SPEC_BYTES} bytes")
-        raw = path.read_bytes()
-    except OSError as e:
-        raise ConfigError(f"{path}: cannot read the sweep spec ({e.strerror})") from None
+    raw = read_regular(path, _MAX_SPEC_BYTES, error=ConfigError, what="sweep spec")
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError:
@@ -120,24 +151,68 @@ def parse_spec(text: str, path: str | os.PathLike = "sweep.toml") -> SweepSpec:
     path = Path(path)
     try:
         doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise ConfigError(f"{path}: not valid TOML ({' '.join(str(e).split())})") from None
+    except RecursionError:
+        raise ConfigError(f"{path}: not valid TOML (arrays or tables nested too deeply)") from None
+    except ValueError as e:  # TOMLDecodeError, and a whole number of more digits than Python converts
+        raise ConfigError(f"{path}: not valid TOML ({' '.join(str(e).split())[:200]})") from None
     unknown = [k for k in doc if k not in _TOP_KEYS]
     if unknown:
-        raise ConfigError(f"{path}: unknown key {unknown[0]!r}; a sweep spec has {', '.join(_TOP_KEYS)}")
+        raise ConfigError(f"{path}: unknown key {_shown(unknown[0])}; a sweep spec has {', '.join(_TOP_KEYS)}")
+    _check_size(doc, path)
     data = _data_sets(doc.get("data"), path)
     seeds = _seeds(doc.get("seeds", [0]), path)
     starts = doc.get("starts", 0)
-    if isinstance(starts, bool) or not isinstance(starts, int) or starts < 0:
-        raise ConfigError(f"{path}: starts must be a whole number >= 0, got {starts!r}")
+    if isinstance(starts, bool) or not isinstance(starts, int) or not 0 <= starts <= MAX_STARTS:
+        raise ConfigError(f"{path}: starts must be a whole number in 0..{MAX_STARTS}, got {_shown(starts)}")
     grids = _grids(doc, path)
-    size = len(data) * len(seeds) * math.prod(len(v) for v in grids.values())
-    if size > MAX_CELLS:
-        raise ConfigError(f"{path}: {size} cells; a sweep may have at most {MAX_CELLS}")
     settings = _settings(grids, path)
+    _check_cells(settings, seeds, path)
     varied = tuple(name for name, values in grids.items() if len(values) > 1)
     fixed = {name: values[0] for name, values in grids.items() if len(values) == 1}
     return SweepSpec(path, data, seeds, settings, varied, fixed, starts)
+
+
+def _shown(value: Any) -> str:
+    """``repr(value)``, cut short: a message quotes a value, never a megabyte of it."""
+    text = repr(value)
+    return text if len(text) <= 60 else f"{text[:57]}..."
+
+
+def _check_size(doc: dict, path: Path) -> None:
+    """ConfigError unless the spec has at most MAX_CELLS cells, counted from its lists' lengths alone.
+
+    Runs before any data set or setting is built: a spec of 10^6 cells is
+    refused in the time it takes to read its lists, not expanded first. A list
+    that is empty or not a list counts 1 here; the checks after this one name it.
+    """
+    lengths = [len(v) if isinstance(v, list) else 1 for v in (doc.get("data"), doc.get("seeds", [0]))]
+    for table in ("fit", "model"):
+        entries = doc.get(table, {})
+        if isinstance(entries, dict):
+            lengths += [len(v) if isinstance(v, list) else 1 for v in entries.values()]
+    size = 1
+    for n in lengths:
+        size *= max(n, 1)
+        if size > _HUGE:  # the product of a file's thousand lists would itself be a huge number
+            break
+    if size > MAX_CELLS:
+        count = str(size) if size <= _HUGE else f"more than {_HUGE:.0e}"
+        raise ConfigError(f"{path}: {count} cells; a sweep may have at most {MAX_CELLS} (split it into several)")
+
+
+def _check_cells(settings: tuple[Setting, ...], seeds: tuple[int, ...], path: Path) -> None:
+    """Build every cell's FitConfig (its setting with its seed) once: its own rules, e.g. the seeds' range, now.
+
+    At most MAX_CELLS configurations, ~20 µs each: a spec whose cell would
+    fail in a worker (a seed JAX cannot take) is refused at load instead.
+    """
+    for setting in settings:
+        for seed in seeds:
+            try:
+                replace(setting.config, seed=seed)
+            except ConfigError as e:
+                where = ", ".join(f"{k} = {_shown(v)}" for k, v in setting.values.items())
+                raise ConfigError(f"{path}: seeds: {seed}{f' with {where}' if where else ''}: {str(e)[:200]}") from None
 
 
 def _data_sets(entries: Any, path: Path) -> tuple[DataSet, ...]:
@@ -150,7 +225,7 @@ def _data_sets(entries: Any, path: Path) -> tuple[DataSet, ...]:
         data = _data_set(entry, f"{path}: data[{i}]", path.parent)
         if data.name in found:
             raise ConfigError(
-                f"{path}: data sets {found[data.name].spec} and {data.spec} share the name {data.name!r}; "
+                f"{path}: data sets {_shown(found[data.name].spec)} and {_shown(data.spec)} share the name {data.name!r}; "
                 "give one a name = ..."
             )
         found[data.name] = data
@@ -161,23 +236,30 @@ def _data_set(entry: Any, where: str, folder: Path) -> DataSet:
     if isinstance(entry, str):
         entry = {"spec": entry}
     if not isinstance(entry, dict):
-        raise ConfigError(f"{where}: expected a data spec or a table with spec = ..., got {entry!r}")
+        raise ConfigError(f"{where}: expected a data spec or a table with spec = ..., got {_shown(entry)}")
     unknown = [k for k in entry if k not in _DATA_KEYS]
     if unknown:
-        raise ConfigError(f"{where}: unknown key {unknown[0]!r}; a data table has {', '.join(_DATA_KEYS)}")
+        raise ConfigError(f"{where}: unknown key {_shown(unknown[0])}; a data table has {', '.join(_DATA_KEYS)}")
     spec, dt, columns = entry.get("spec"), entry.get("dt"), entry.get("columns")
-    if not isinstance(spec, str) or not spec:
-        raise ConfigError(f"{where}: spec must be a non-empty string")
-    if dt is not None and (isinstance(dt, bool) or not isinstance(dt, int | float) or not dt > 0):
-        raise ConfigError(f"{where}: dt must be a number > 0, got {dt!r}")
+    if not isinstance(spec, str) or not spec or "\0" in spec:
+        raise ConfigError(f"{where}: spec must be a non-empty string (of no NUL character)")
+    if dt is not None:
+        dt = _value(dt, (float,), f"{where}: dt")
+        if not dt > 0:
+            raise ConfigError(f"{where}: dt must be a number > 0, got {dt!r}")
     if columns is not None and not isinstance(columns, str):
-        raise ConfigError(f'{where}: columns must be a string such as "0:3", got {columns!r}')
+        raise ConfigError(f'{where}: columns must be a string such as "0:3", got {_shown(columns)}')
     if not spec.startswith("lasa:"):
-        spec = str((folder / spec).resolve())
+        try:
+            spec = str((folder / spec).resolve())
+        except (OSError, RuntimeError) as e:  # a name too long, a loop of links
+            raise ConfigError(f"{where}: spec {_shown(spec)}: not a usable path ({e})") from None
     default = spec[len("lasa:") :] if spec.startswith("lasa:") else Path(spec).stem
     name = entry.get("name", re.sub(r"[^A-Za-z0-9_.\-]", "_", default))
-    if not isinstance(name, str) or not _NAME.match(name):
-        raise ConfigError(f"{where}: name must be letters, digits, '_', '.' or '-', got {name!r}")
+    if not isinstance(name, str) or not _NAME.match(name) or len(name) > _MAX_NAME:
+        raise ConfigError(
+            f"{where}: name must be at most {_MAX_NAME} letters, digits, '_', '.' or '-', got {_shown(name)}"
+        )
     return DataSet(name, spec, None if dt is None else float(dt), columns)
 
 
@@ -187,8 +269,8 @@ def _seeds(seeds: Any, path: Path) -> tuple[int, ...]:
     if not seeds:
         raise ConfigError(f"{path}: seeds: empty grid (give at least one seed)")
     for s in seeds:
-        if isinstance(s, bool) or not isinstance(s, int) or s < 0:
-            raise ConfigError(f"{path}: seeds: {s!r} is not a whole number >= 0")
+        if isinstance(s, bool) or not isinstance(s, int) or not 0 <= s <= MAX_WHOLE:
+            raise ConfigError(f"{path}: seeds: {_shown(s)} is not a whole number in 0..{MAX_WHOLE}")
     if len(set(seeds)) != len(seeds):
         raise ConfigError(f"{path}: seeds: a seed is given twice")
     return tuple(seeds)
@@ -206,19 +288,25 @@ def _field_types(cls: type, skip: tuple[str, ...]) -> dict[str, tuple[type, ...]
 
 
 def _value(value: Any, types: tuple[type, ...], where: str) -> Any:
+    """``value`` as a field of ``types`` takes it; ConfigError for another type, a non-finite or absurd number."""
     if value == "none" and type(None) in types:
         return None
     if isinstance(value, bool):
         if bool in types:
             return value
-    elif isinstance(value, int) and int in types:
+    elif isinstance(value, int) and (int in types or float in types):
+        if abs(value) > (MAX_WHOLE if int in types else MAX_MAGNITUDE):
+            limit = MAX_WHOLE if int in types else f"{MAX_MAGNITUDE:g}"
+            raise ConfigError(f"{where}: {_shown(value)} is out of range (at most {limit} in size)")
+        return value if int in types else float(value)
+    elif isinstance(value, float) and float in types:
+        if not (math.isfinite(value) and abs(value) <= MAX_MAGNITUDE):
+            raise ConfigError(f"{where}: {value!r} is not a finite number of size at most {MAX_MAGNITUDE:g}")
         return value
-    elif isinstance(value, int | float) and float in types:
-        return float(value)
     elif isinstance(value, str) and str in types:
         return value
     names = " or ".join("none" if t is type(None) else t.__name__ for t in types)
-    raise ConfigError(f"{where}: {value!r} is not of type {names}")
+    raise ConfigError(f"{where}: {_shown(value)} is not of type {names}")
 
 
 def _grids(doc: dict, path: Path) -> dict[str, list]:
@@ -234,7 +322,9 @@ def _grids(doc: dict, path: Path) -> dict[str, list]:
         types = _field_types(cls, skip)
         for name, values in entries.items():
             if name not in types:
-                raise ConfigError(f"{path}: [{table}] has no field {name!r}; {cls.__name__} fields: {', '.join(types)}")
+                raise ConfigError(
+                    f"{path}: [{table}] has no field {_shown(name)}; {cls.__name__} fields: {', '.join(types)}"
+                )
             values = values if isinstance(values, list) else [values]
             if not values:
                 raise ConfigError(f"{path}: [{table}] {name}: empty grid (give at least one value)")
@@ -258,8 +348,8 @@ def _settings(grids: dict[str, list], path: Path) -> tuple[Setting, ...]:
             config = FitConfig(model=model, **{k: v for k, v in values.items() if k not in model_fields})
         except ConfigError as e:
             shown = {k: v for k, v in values.items() if len(grids[k]) > 1} or values
-            setting = ", ".join(f"{k} = {v!r}" for k, v in shown.items())
-            raise ConfigError(f"{path}: the setting {setting}: {e}") from None
+            setting = ", ".join(f"{k} = {_shown(v)}" for k, v in shown.items())
+            raise ConfigError(f"{path}: the setting {setting}: {str(e)[:200]}") from None
         config = replace(config, seed=0, progress=False)
         digest = hashlib.sha256(json.dumps(dataclasses.asdict(config), sort_keys=True).encode()).hexdigest()
         settings.append(Setting(f"s{digest[:8]}", {k: v for k, v in values.items() if len(grids[k]) > 1}, config))
