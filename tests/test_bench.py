@@ -70,14 +70,23 @@ def test_fit_many_rejects_bad_arguments():
     assert fit_many([], workers=2) == []
 
 
-def test_reference_table_is_parsed_and_a_missing_file_is_no_table(tmp_path):
+def test_reference_table_is_parsed_and_a_missing_file_is_an_error(tmp_path):
+    from sdsef.errors import ConfigError
+
     table = bench.parse_reference_table(FAKE_REFERENCE)
     assert set(table) == {"Angle", "Other"}
     assert table["Angle"]["rmse"] == 1.25 and table["Angle"]["dtwd"] == 2.5
     assert table["Angle"]["frechet"] == 3.75 and table["Angle"]["train_seconds"] == 111
     assert table["Angle"]["s_epoch"] == 0.5  # the footnote mark is dropped
     assert bench.parse_reference_table("no table here\n| a | b |\n") == {}
-    assert bench.read_reference(tmp_path / "absent.md") == {}
+    (tmp_path / "ref.md").write_text(FAKE_REFERENCE, encoding="utf-8")
+    assert bench.read_reference(tmp_path / "ref.md") == table
+    # Named explicitly, a reference that is not there (or holds no table) is a mistake, not "no table".
+    with pytest.raises(ConfigError, match=r"absent\.md: no such reference table"):
+        bench.read_reference(tmp_path / "absent.md")
+    (tmp_path / "prose.md").write_text("no table here\n| a | b |\n", encoding="utf-8")
+    with pytest.raises(ConfigError, match="no markdown table"):
+        bench.read_reference(tmp_path / "prose.md")
     assert bench.read_reference(None) == {}
 
 
@@ -141,7 +150,7 @@ def test_bench_lasa_writes_every_file(tmp_path, capsys):
         (["bench", "lasa", "--workers", "0"], "workers"),
         (["bench", "lasa", "--starts", "0"], "start"),
         (["bench", "lasa", "--steps", "0"], "steps"),
-        (["bench", "lasa", "--reference", "absent.md"], "reference table absent.md: no such file"),
+        (["bench", "lasa", "--reference", "absent.md"], "absent.md: no such reference table"),
     ],
 )
 def test_bench_errors_are_one_line_and_write_nothing(tmp_path, capsys, argv, message):

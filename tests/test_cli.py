@@ -223,7 +223,7 @@ def test_potential_and_its_smoothing_radius_reach_the_model_file(tmp_path, capsy
     bad = tmp_path / "bad.sdsef"
     assert main([*fit, "--out", str(bad), "--potential", "soft-l2", "--epsilon", "0"]) == 2
     err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and "epsilon must be > 0" in err, err
+    assert len(err.splitlines()) == 1 and "--epsilon: must be a finite number > 0" in err, err  # the parser's line
     assert not bad.exists()
 
 

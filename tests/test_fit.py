@@ -137,11 +137,38 @@ def test_random_features_are_not_trained(demos2d):
         dict(schedule="x"),
         dict(select="best"),
         dict(restarts=0),
+        # Not finite, out of range or over a cap: refused by the library, not only the command line.
+        dict(learning_rate=float("inf")),
+        dict(learning_rate=float("nan")),
+        dict(learning_rate=0.0),
+        dict(l2_penalty=float("inf")),
+        dict(l2_penalty=float("nan")),
+        dict(funnel_width=float("nan")),
+        dict(funnel_width=float("inf")),
+        dict(funnel_width=2.0),
+        dict(funnel_time=float("nan")),
+        dict(clip_norm=float("inf")),
+        dict(steps=10**6),
+        dict(steps=1.5),
+        dict(restarts=10**4),
+        dict(seed=-1),
+        dict(seed=2**40),
+        dict(chunk=0),
+        dict(patience=0),
     ],
 )
 def test_bad_configuration_is_a_clear_error(bad):
-    with pytest.raises(ConfigError):
+    with pytest.raises(ConfigError) as e:
         FitConfig(**bad)
+    (field,) = bad
+    assert field in str(e.value) and "\n" not in str(e.value)
+
+
+def test_the_caps_themselves_are_accepted():
+    from sdsef.training.config import MAX_FUNNEL_WIDTH, MAX_RESTARTS, MAX_SEED, MAX_STEPS
+
+    config = FitConfig(steps=MAX_STEPS, restarts=MAX_RESTARTS, seed=MAX_SEED, funnel_width=MAX_FUNNEL_WIDTH)
+    assert (config.steps, config.restarts, config.seed) == (MAX_STEPS, MAX_RESTARTS, MAX_SEED)
 
 
 def test_fit_works_in_3_and_7_dimensions():

@@ -268,3 +268,56 @@ def test_the_gif_holds_the_filmstrips_frames_at_their_simulated_times(tmp_path):
     result.traces[0].frames = frames[:1]
     with pytest.raises(ValueError, match="recorded 1 frame"):
         gif_bytes(result)
+
+
+# -- configuration: every number finite and within its cap ----------------------------
+
+INF, NAN = float("inf"), float("nan")
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [
+        dict(push_force=INF),
+        dict(push_force=NAN),
+        dict(push_force=-10.0),
+        dict(push_force=1e6),
+        dict(push_distance=NAN),
+        dict(push_distance=0.0),
+        dict(push_duration=1e9),
+        dict(outside_margin=-0.1),
+        dict(outside_margin=INF),
+        dict(obstacle_size=NAN),
+        dict(obstacle_size=5.0),
+        dict(frames=-1),
+        dict(frames=10**6),
+        dict(frames=2.5),
+        dict(base_position=(0.0, 0.0, INF)),
+        dict(base_position=(1e6, 0.0, 0.0)),
+        dict(goal_shift=(NAN, 0.0, 0.0)),
+        dict(loop=LoopConfig(control_dt=2e-5)),  # 10^6 ticks of 20 s, but a run may stretch to 90 s
+    ],
+    ids=lambda bad: next(iter(bad)) + "=" + str(next(iter(bad.values())))[:20],
+)
+def test_sim_config_refuses_what_is_not_finite_or_over_its_cap(bad):
+    from sdsef.errors import ConfigError
+
+    with pytest.raises(ConfigError) as e:
+        SimConfig(**bad)
+    assert "\n" not in str(e.value) and (next(iter(bad)) in str(e.value) or "ticks" in str(e.value))
+
+
+@pytest.mark.parametrize(
+    "bad", [dict(duration=1e7), dict(duration=INF), dict(control_dt=NAN), dict(physics_substeps=10**6)]
+)
+def test_loop_config_caps_the_run(bad):
+    from sdsef.errors import ConfigError
+
+    with pytest.raises(ConfigError):
+        LoopConfig(**bad)
+
+
+def test_importing_the_simulation_prints_nothing():
+    # PyBullet's C module prints its build time on stderr: beside a command's one-line error.
+    res = subprocess.run([sys.executable, "-c", "import sdsef.sim"], capture_output=True, text=True, check=True)
+    assert res.stderr == "" and res.stdout == ""

@@ -20,6 +20,7 @@ from sdsef.bench.report import render_csv, render_markdown
 from sdsef.data.lasa import LASA_SHAPES, load_lasa
 from sdsef.errors import ConfigError
 from sdsef.modelfile import atomic_write_bytes
+from sdsef.outputs import check_output
 from sdsef.plot import plot_grid, plot_metric_boxplot
 from sdsef.training import FitConfig
 
@@ -28,8 +29,8 @@ __all__ = ["run_lasa_bench"]
 
 def _check_arguments(
     shapes: Sequence[str] | None, workers: int | None, n_starts: int, reference: str | os.PathLike | None
-) -> tuple[list[str], int]:
-    """The shapes and the number of processes; a ConfigError before any work where an argument is wrong."""
+) -> tuple[list[str], int, dict]:
+    """The shapes, the number of processes and the reference table; a ConfigError before any work where one is wrong."""
     shapes = list(LASA_SHAPES if shapes is None else shapes)
     if not shapes:
         raise ConfigError("no LASA shapes to benchmark")
@@ -43,19 +44,32 @@ def _check_arguments(
         raise ConfigError(f"workers must be >= 1, got {workers}")
     if n_starts < 1:
         raise ConfigError(f"the stability check needs at least one start, got {n_starts}")
-    # Given explicitly, a table that is not there is a mistake, to be found before any fitting.
-    if reference is not None and not Path(reference).is_file():
-        raise ConfigError(f"reference table {os.fspath(reference)}: no such file")
-    return shapes, min(workers, len(shapes))
-
-
-def _reference(reference: str | os.PathLike | None, rows: list[dict]) -> dict:
-    """The reference table's rows of the benchmarked shapes, and where they came from."""
+    # Read and parsed now, not after 30 fits: a table that is missing, a FIFO, too large, not
+    # UTF-8 or without a table is a mistake, to be found before any fitting.
     table = read_reference(reference)
+    return shapes, min(workers, len(shapes)), table
+
+
+def _reference(reference: str | os.PathLike | None, table: dict, rows: list[dict]) -> dict:
+    """The reference table's rows of the benchmarked shapes, and where they came from."""
     return {
         "path": str(reference) if table else None,
         "shapes": {r["shape"]: table[r["shape"]] for r in rows if r["shape"] in table},
     }
+
+
+def _output_folder(out_dir, shapes: list[str], reference: str | os.PathLike | None, resolve: bool) -> Path:
+    """The output folder (absolute with ``resolve``: workers elsewhere write there), created if need be.
+
+    Every file the run will write in it is checked now (:func:`~sdsef.outputs.check_output`), not after the fits.
+    """
+    out = out_folder(out_dir).resolve() if resolve else out_folder(out_dir)
+    names = ["results.json", "results.csv", "results.md", "boxplot.png", "fields.png"]
+    names += [f"{kind}_{name}.{ext}" for name in shapes for kind, ext in (("shape", "png"), ("model", "sdsef"))]
+    inputs = [] if reference is None else [reference]
+    for name in names:
+        check_output(out / name, inputs, what="bench output")
+    return out
 
 
 def _summary(values: dict[str, list[float]]) -> dict:
@@ -108,14 +122,15 @@ def run_lasa_bench(
         The document written to ``results.json``.
 
     Raises:
-        ConfigError: bad arguments, an unknown shape or a ``reference`` that is
-            not a file, all before anything is fitted or written.
+        ConfigError: bad arguments, an unknown shape or a ``reference`` that cannot
+            be read as a table (:func:`~sdsef.bench.read_reference`), all before anything
+            is fitted or written.
     """
     start = time.perf_counter()
-    shapes, workers = _check_arguments(shapes, workers, n_starts, reference)
+    shapes, workers, table = _check_arguments(shapes, workers, n_starts, reference)
     config = replace(config or FitConfig(), progress=progress and workers == 1 and executor is None)
     demos_list = [load_lasa(name) for name in shapes]  # unknown names fail before any output
-    out = out_folder(out_dir).resolve() if executor is not None else out_folder(out_dir)  # workers write there
+    out = _output_folder(out_dir, shapes, reference, resolve=executor is not None)
 
     jobs = [(name, {"spec": f"lasa:{name}", "dt": None, "columns": None}, config, n_starts, out) for name in shapes]
     done = run_jobs(jobs, workers, progress, "LASA", executor=executor)
@@ -145,7 +160,7 @@ def run_lasa_bench(
             "stability_seconds_sum": float(sum(r["stability_seconds"] for r in rows)),
         },
         "environment": environment_info(workers),
-        "reference": _reference(reference, rows),
+        "reference": _reference(reference, table, rows),
     }
     atomic_write_bytes(out / "results.json", (json.dumps(doc, indent=2) + "\n").encode())
     atomic_write_bytes(out / "results.csv", render_csv(rows).encode())

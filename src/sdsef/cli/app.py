@@ -3,17 +3,20 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import os
 import signal
 import sys
+import warnings
+from collections.abc import Iterator
 from pathlib import Path
 
 from sdsef.cli import bench, check, demo, evaluate, export, fit, plot, shapes, sim, sweep
 from sdsef.cli.common import written
 from sdsef.errors import SdsefError
 
-__all__ = ["DESCRIPTION", "Terminated", "build_parser", "main", "use_compilation_cache"]
+__all__ = ["DESCRIPTION", "MAX_WARNINGS", "Terminated", "UsageError", "build_parser", "main", "use_compilation_cache"]
 
 DESCRIPTION = """\
 Learn globally stable motion policies from a few demonstrations
@@ -39,11 +42,27 @@ unpickled; sizes are capped (README, "Security").
 # The subcommands, in the order `sdsef --help` lists them.
 COMMANDS = (fit, check, evaluate, plot, demo, bench, sweep, export, sim, shapes)
 
+#: The most distinct Python warnings a command reports (one line each) at its end.
+MAX_WARNINGS = 10
+
+
+class UsageError(SdsefError):
+    """A command line the parser refuses (an unknown option, a missing argument, a value out of range)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, with its errors as one line (``sdsef: error: ...``, exit 2) like every other error.
+
+    argparse's own prints the usage (several lines) and exits; the subcommands' parsers are
+    made by this class too (``add_subparsers`` uses the parent's class).
+    """
+
+    def error(self, message: str):  # type: ignore[override]
+        raise UsageError(f"{self.prog}: {message} (`{self.prog} --help` lists the options)")
+
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="sdsef", description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
+    parser = _Parser(prog="sdsef", description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for command in COMMANDS:
         command.add_parser(sub)
@@ -85,16 +104,57 @@ def _one_line(text: str) -> str:
     return " ".join(text.split())
 
 
+@contextlib.contextmanager
+def _warnings_held(held: list[str]) -> Iterator[None]:
+    """Python warnings (numpy's RuntimeWarnings, say) collected as one line each in ``held``, not printed.
+
+    Python prints a warning as ``file:line: Category: message`` and the source line: two lines
+    beside a command's own, and before its one-line error. Held, each distinct warning becomes
+    one line ``sdsef: warning: ...`` once the command has run (:func:`main`), and none where it
+    ends in an error, whose line is the message. ``SDSEF_DEBUG=1`` leaves warnings as Python shows them.
+    """
+    if os.environ.get("SDSEF_DEBUG"):
+        yield
+        return
+
+    seen: set[tuple[str, str]] = set()
+
+    def hold(message, category, filename, lineno, file=None, line=None):
+        key = (category.__name__, _one_line(str(message))[:300])
+        if key not in seen and len(held) < MAX_WARNINGS:  # the same message from elsewhere: no new line
+            seen.add(key)
+            held.append(f"{key[1]} ({key[0]}, {Path(filename).name}:{lineno})")
+
+    with warnings.catch_warnings():
+        warnings.showwarning = hold
+        yield
+
+
 def main(argv: list[str] | None = None) -> int:
     # A path that is not UTF-8 must not turn a message into a UnicodeEncodeError.
     for stream in (sys.stdout, sys.stderr):
         if hasattr(stream, "reconfigure"):
             stream.reconfigure(errors="backslashreplace")
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except UsageError as e:
+        print(f"sdsef: error: {_one_line(str(e))}", file=sys.stderr)
+        return 2
     if args.command is None:
         parser.print_help()
         return 2
+    held: list[str] = []
+    with _warnings_held(held):
+        code = _run(args)
+    if code in (0, 1):  # an error's, or an interruption's, one line is the whole message
+        for text in held:
+            print(f"sdsef: warning: {text}", file=sys.stderr)
+    return code
+
+
+def _run(args: argparse.Namespace) -> int:
+    """``args.func(args)``; every error one line on stderr and its exit status (module docstring of sdsef.cli)."""
     written.clear()
     previous = signal.getsignal(signal.SIGTERM)
     try:

@@ -5,12 +5,24 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from sdsef.cli.common import add_off_data_options, fit_default, funnel_width, model_default
+from sdsef.cli.common import (
+    add_model_options,
+    add_off_data_options,
+    add_seed_option,
+    add_steps_option,
+    funnel_width,
+    whole,
+)
 from sdsef.errors import SdsefError
 
-__all__ = ["BENCH_SUITES", "add_parser", "run"]
+__all__ = ["BENCH_SUITES", "MAX_BENCH_STARTS", "MAX_WORKERS", "add_parser", "run"]
 
 BENCH_SUITES = ("lasa",)
+#: The most random starts per shape's stability check (`sdsef check`'s default is 10,000; 30 shapes
+#: of 100,000 starts take about as long as their fits).
+MAX_BENCH_STARTS = 100_000
+#: The most worker processes (never more than the shapes are used).
+MAX_WORKERS = 256
 
 
 def add_parser(sub) -> None:
@@ -18,15 +30,14 @@ def add_parser(sub) -> None:
     p.add_argument("suite", metavar="SUITE", help="the benchmark: lasa (all LASA shapes)")
     p.add_argument("--shapes", nargs="+", metavar="NAME", help="only these shapes (default: all)")
     p.add_argument("--out", default="runs/lasa", metavar="DIR", help="output folder (default runs/lasa)")
-    p.add_argument(
-        "--steps", type=int, default=fit_default("steps"), help="optimiser steps per fit (default: by the data's size)"
-    )
-    p.add_argument("--seed", type=int, default=fit_default("seed"))
-    p.add_argument("--layers", type=int, default=model_default("n_layers"), help="coupling layers K")
-    p.add_argument("--features", type=int, default=model_default("n_features"), help="Fourier features m")
+    add_steps_option(p, "optimiser steps per fit")
+    add_seed_option(p)
+    add_model_options(p)
     add_off_data_options(p)
     p.add_argument(
-        "--workers", type=int, help="processes working on shapes side by side (default: 2 on a CPU, 1 on a GPU)"
+        "--workers",
+        type=whole(1, MAX_WORKERS),
+        help="processes working on shapes side by side (default: 2 on a CPU, 1 on a GPU)",
     )
     p.add_argument(
         "--cluster",
@@ -34,7 +45,12 @@ def add_parser(sub) -> None:
         help="run the shapes on a Dask cluster: local[:N] (N worker processes here), tcp://HOST:PORT or a "
         "scheduler FILE.json; --out must be a folder the workers share (needs sdsef[cluster], docs/cluster.md)",
     )
-    p.add_argument("--starts", type=int, default=1000, help="random starts per stability check")
+    p.add_argument(
+        "--starts",
+        type=whole(1, MAX_BENCH_STARTS),
+        default=1000,
+        help=f"random starts per stability check (default %(default)s, at most {MAX_BENCH_STARTS:,})",
+    )
     p.add_argument(
         "--reference",
         metavar="FILE",

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import math
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, cast
 
@@ -16,8 +18,12 @@ if TYPE_CHECKING:  # the data loaders, the model and training are imported where
     from sdsef.rotations import QuatOrder
 
 __all__ = [
+    "MAX_SAMPLES_OPTION",
     "add_data_options",
+    "add_model_options",
     "add_off_data_options",
+    "add_seed_option",
+    "add_steps_option",
     "data_spec",
     "fit_default",
     "funnel_width",
@@ -26,12 +32,18 @@ __all__ = [
     "load_pose_data",
     "load_position_model",
     "model_default",
+    "number",
     "print_metrics",
     "print_orientation_metrics",
     "spec_for_record",
+    "whole",
     "written",
     "wrote",
 ]
+
+#: The highest ``--max-samples``: 10^8 samples of 7 axes are 5.6 GB as float64, as much as a
+#: command should take however a file's time stamps ask to be resampled.
+MAX_SAMPLES_OPTION = 100_000_000
 
 #: Files written by this run (path -> what it holds), named in the message if it is interrupted.
 written: dict[str, str] = {}
@@ -42,17 +54,62 @@ def wrote(path, note: str = "") -> None:
     written[str(path)] = note
 
 
+def number(lo: float | None = None, hi: float | None = None, *, above: bool = False) -> Callable[[str], float]:
+    """An argparse ``type``: a finite float at least ``lo`` (more than ``lo`` with ``above``), at most ``hi``.
+
+    ``float()`` reads ``inf``, ``nan`` and ``1e999``: each is refused by the parser, in one
+    line naming the option, before any file is read.
+    """
+    if lo is None:
+        bound = "" if hi is None else f" <= {hi:g}"
+    else:
+        bound = f" {'>' if above else '>='} {lo:g}" + ("" if hi is None else f" and <= {hi:g}")
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            value = math.nan
+        too_low = lo is not None and (value <= lo if above else value < lo)
+        if not math.isfinite(value) or too_low or (hi is not None and value > hi):
+            raise argparse.ArgumentTypeError(f"must be a finite number{bound}, got {text!r}")
+        return value
+
+    return parse
+
+
+def whole(lo: int, hi: int | None = None) -> Callable[[str], int]:
+    """An argparse ``type``: a whole number in ``lo..hi`` (``hi`` None: no cap), else one line naming the option.
+
+    A count that drives work (steps, starts, frames) gets its documented cap as ``hi``, so
+    one command line cannot ask for hours by a slip of the keyboard.
+    """
+    bound = f">= {lo}" if hi is None else f"in {lo}..{hi:,}"
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be a whole number {bound}, got {text!r}") from None
+        if value < lo or (hi is not None and value > hi):
+            raise argparse.ArgumentTypeError(f"must be {bound}, got {text!r}")
+        return value
+
+    return parse
+
+
 def add_data_options(p: argparse.ArgumentParser) -> None:
     """``--dt``, ``--columns`` and ``--max-samples``: how to read a data file."""
     from sdsef.data.files import MAX_SAMPLES
 
-    p.add_argument("--dt", type=float, help="time step in seconds (needed for .npy files)")
+    p.add_argument("--dt", type=number(0.0, above=True), help="time step in seconds (needed for .npy files)")
     p.add_argument("--columns", help="position columns to use, e.g. 0:3 or 0,1,2")
     p.add_argument(
         "--max-samples",
-        type=int,
+        type=whole(1, MAX_SAMPLES_OPTION),
         metavar="N",
-        help=f"most samples a demo may have, as read or resampled (default {MAX_SAMPLES:,})",
+        help=f"most samples a demo may have, as read or resampled (default {MAX_SAMPLES:,}, "
+        f"at most {MAX_SAMPLES_OPTION:,})",
     )
 
 
@@ -155,9 +212,41 @@ def model_default(name: str) -> Any:
     return getattr(ModelConfig(), name)
 
 
+def add_steps_option(parser, what: str) -> None:
+    """``--steps`` (``what`` it counts), capped at ``FitConfig``'s :data:`~sdsef.training.config.MAX_STEPS`."""
+    from sdsef.training.config import MAX_STEPS
+
+    parser.add_argument(
+        "--steps",
+        type=whole(1, MAX_STEPS),
+        default=fit_default("steps"),
+        help=f"{what}, at most {MAX_STEPS:,} (default: by the data's size)",
+    )
+
+
+def add_seed_option(parser) -> None:
+    """``--seed``, in ``FitConfig``'s range."""
+    from sdsef.training.config import MAX_SEED
+
+    parser.add_argument("--seed", type=whole(0, MAX_SEED), default=fit_default("seed"))
+
+
+def add_model_options(parser) -> None:
+    """``--layers`` and ``--features``, in the ranges a model file may hold."""
+    from sdsef.modelspec import MAX_FEATURES, MAX_LAYERS
+
+    parser.add_argument(
+        "--layers", type=whole(1, MAX_LAYERS), default=model_default("n_layers"), help="coupling layers K"
+    )
+    parser.add_argument(
+        "--features", type=whole(1, MAX_FEATURES), default=model_default("n_features"), help="Fourier features m"
+    )
+
+
 def add_off_data_options(parser) -> None:
     """``--normalization`` and ``--funnel``: how the field behaves off the demonstrations (docs/off-the-demos.md)."""
     from sdsef.normalization import NORMALIZATIONS
+    from sdsef.training.config import MAX_FUNNEL_WIDTH
 
     parser.add_argument(
         "--normalization",
@@ -168,18 +257,17 @@ def add_off_data_options(parser) -> None:
     )
     parser.add_argument(
         "--funnel",
-        type=float,
+        type=number(0.0, MAX_FUNNEL_WIDTH),
         default=fit_default("funnel_width"),
         metavar="WIDTH",
         help="width of the funnel of samples that pull a pushed state back onto the demos, as a fraction of "
-        "the data box's widest span (default %(default)s; 0: fit the demos alone, as the paper does)",
+        f"the data box's widest span, at most {MAX_FUNNEL_WIDTH:g} (default %(default)s; 0: fit the demos "
+        "alone, as the paper does)",
     )
 
 
 def funnel_width(args: argparse.Namespace) -> float | None:
-    """``--funnel`` as ``FitConfig.funnel_width``: 0 is None (no funnel); a negative width is refused."""
-    if args.funnel < 0:
-        raise SdsefError(f"--funnel must be >= 0 (0: no funnel), got {args.funnel}")
+    """``--funnel`` as ``FitConfig.funnel_width``: 0 is None (no funnel); the parser has checked its range."""
     return args.funnel or None
 
 

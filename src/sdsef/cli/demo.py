@@ -34,6 +34,7 @@ def run(args: argparse.Namespace) -> int:
     demos = load_data(spec, None, None)
     out.mkdir(parents=True, exist_ok=True)
     model_path = check_output(out / f"{args.shape}.sdsef", what="model")
+    figure = check_output(out / f"{args.shape}.png", what="figure")  # now, not after the fit
     start = time.perf_counter()
     result = fit_and_save(
         demos, FitConfig(progress=not args.quiet), str(model_path), {"spec": spec, "dt": None, "columns": None}
@@ -41,7 +42,6 @@ def run(args: argparse.Namespace) -> int:
     print(f"fitted {spec} in {result.seconds:.1f} s ({result.n_steps} steps) -> {model_path}")
     evaluation = evaluate(result.policy, demos)
     print_metrics(evaluation, spec)
-    figure = out / f"{args.shape}.png"
     plot_policy(result.policy, demos, figure, reproductions=evaluation.reproductions)
     wrote(figure)
     print(f"wrote {figure}  (total {time.perf_counter() - start:.1f} s)")

@@ -8,12 +8,17 @@ from typing import TYPE_CHECKING
 
 from sdsef.cli.common import (
     add_data_options,
+    add_model_options,
     add_off_data_options,
+    add_seed_option,
+    add_steps_option,
     fit_default,
     funnel_width,
     load_data,
     model_default,
+    number,
     spec_for_record,
+    whole,
     wrote,
 )
 from sdsef.outputs import check_output, data_inputs
@@ -29,6 +34,7 @@ QUICK_STARTS = 1000
 
 def add_parser(sub) -> None:
     from sdsef.model.potentials import POTENTIALS
+    from sdsef.training.config import MAX_RESTARTS
 
     p = sub.add_parser("fit", help="fit a stable policy to demonstrations")
     p.add_argument("data", metavar="DATA", help="lasa:NAME or a data file / folder")
@@ -41,24 +47,26 @@ def add_parser(sub) -> None:
         "this order (never guessed; docs/pose.md)",
     )
     g = p.add_argument_group("training (defaults are the library's)")
+    add_steps_option(g, "optimiser steps")
     g.add_argument(
-        "--steps", type=int, default=fit_default("steps"), help="optimiser steps (default: by the data's size)"
+        "--lr", type=number(0.0, above=True), default=fit_default("learning_rate"), help="peak learning rate"
     )
-    g.add_argument("--lr", type=float, default=fit_default("learning_rate"), help="peak learning rate")
-    g.add_argument("--batch-size", type=int, default=fit_default("batch_size"), help="0 = full batch")
+    g.add_argument("--batch-size", type=whole(0), default=fit_default("batch_size"), help="0 = full batch")
     g.add_argument("--loss", choices=("mse", "smooth-l1"), default=fit_default("loss"))
-    g.add_argument("--seed", type=int, default=fit_default("seed"))
+    add_seed_option(g)
     g.add_argument(
-        "--restarts", type=int, default=fit_default("restarts"), help="fits with other seeds; the best is kept"
+        "--restarts",
+        type=whole(1, MAX_RESTARTS),
+        default=fit_default("restarts"),
+        help=f"fits with other seeds; the best is kept (at most {MAX_RESTARTS})",
     )
     g = p.add_argument_group("model")
-    g.add_argument("--layers", type=int, default=model_default("n_layers"), help="coupling layers K")
-    g.add_argument("--features", type=int, default=model_default("n_features"), help="Fourier features m")
-    g.add_argument("--length-scale", type=float, default=model_default("length_scale"))
+    add_model_options(g)
+    g.add_argument("--length-scale", type=number(0.0, above=True), default=model_default("length_scale"))
     g.add_argument("--potential", choices=POTENTIALS, default=model_default("potential"))
     add_off_data_options(g)
     g.add_argument(
-        "--epsilon", type=float, default=model_default("epsilon"),
+        "--epsilon", type=number(0.0, above=True), default=model_default("epsilon"),
         help="smoothing radius of the soft-l2 potential, normalised units",
     )  # fmt: skip
     g.add_argument("--no-speed", action="store_true", help="do not learn the speed factor")

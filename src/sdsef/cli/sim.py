@@ -6,23 +6,32 @@ import argparse
 import json
 from pathlib import Path
 
-from sdsef.cli.common import add_data_options, data_spec, load_data, wrote
+from sdsef.cli.common import add_data_options, data_spec, load_data, number, whole, wrote
 from sdsef.errors import SdsefError
 from sdsef.outputs import check_output, data_inputs
 
-__all__ = ["add_parser", "run"]
+__all__ = ["MAX_SIM_STARTS", "add_parser", "run"]
 
 SCENARIO_NAMES = ("reproduce", "push", "moved-goal", "outside", "obstacle")
+#: The most starts one `sdsef sim` drives (each a simulated run of seconds to a minute): data with
+#: more demos needs --starts N, so that a file's demo count cannot set the run time.
+MAX_SIM_STARTS = 100
+
+
+# The parser checks that numbers are finite and of the right sign; their caps are SimConfig's
+# (sdsef.sim.scenarios.MAX_*), checked when the options become a SimConfig, before any file is
+# read. Importing sdsef.sim here would import PyBullet for every command's --help.
 
 
 def _triple(text: str) -> tuple[float, float, float]:
     parts = text.split(",")
+    if len(parts) != 3:
+        raise argparse.ArgumentTypeError(f"expected 3 numbers X,Y,Z, got {len(parts)}")
+    coordinate = number()
     try:
-        values = tuple(float(p) for p in parts)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected X,Y,Z in metres, got {text!r}") from None
-    if len(values) != 3:
-        raise argparse.ArgumentTypeError(f"expected 3 numbers X,Y,Z, got {len(values)}")
+        values = tuple(coordinate(p) for p in parts)
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(f"expected X,Y,Z in metres, each a finite number, got {text!r}") from None
     return values[0], values[1], values[2]
 
 
@@ -48,23 +57,28 @@ def add_parser(sub) -> None:
         metavar="X,Y,Z",
         help="where the robot's base stands in the demonstrations' frame, m (default 0,0,0)",
     )
-    p.add_argument("--starts", type=int, metavar="N", help="use only the first N starts")
-    p.add_argument("--frames", type=int, default=6, help="filmstrip images (0: none)")
+    p.add_argument(
+        "--starts",
+        type=whole(1, MAX_SIM_STARTS),
+        metavar="N",
+        help=f"use only the first N starts (at most {MAX_SIM_STARTS}; needed where the data has more demos)",
+    )
+    p.add_argument("--frames", type=whole(0), default=6, help="filmstrip images (0: none; at most 200)")
     p.add_argument(
         "--gif", action="store_true", help="also write OUT/<scenario>.gif of the first start (try --frames 40)"
     )
     p.add_argument(
         "--push-force",
-        type=float,
+        type=number(0.0, above=True),
         metavar="NEWTON",
-        help="push: a force on the hand for 0.1 s instead of a 10 cm joint-space offset",
+        help="push: a force on the hand for 0.1 s instead of a 10 cm joint-space offset (at most 1000)",
     )
     p.add_argument(
         "--obstacle-size",
-        type=float,
+        type=number(0.0, above=True),
         default=0.1,
         metavar="F",
-        help="obstacle: the sphere's radius as a fraction of the data's largest axis range (default 0.1)",
+        help="obstacle: the sphere's radius as a fraction of the data's largest axis range (default 0.1, at most 1)",
     )
     add_data_options(p)
     p.set_defaults(func=run)
@@ -114,6 +128,9 @@ def run(args: argparse.Namespace) -> int:
 
     if args.gif and args.frames < 2:  # the options first: before any file is read
         raise SdsefError(f"--gif needs --frames 2 or more, got {args.frames}")
+    config = SimConfig(
+        base_position=args.base, frames=args.frames, push_force=args.push_force, obstacle_size=args.obstacle_size
+    )
     spec = data_spec(args)
     out = Path(args.out)
     if out.exists() and not out.is_dir():
@@ -126,18 +143,14 @@ def run(args: argparse.Namespace) -> int:
     if args.c and (out / "c").is_dir():
         for name in ("sdsef_sim_model.h", "sdsef_sim_model.c", "libsdsef_sim.so", "libsdsef_sim_moved.so"):
             check_output(out / "c" / name, inputs, what="--c output")
-    if args.starts is not None and args.starts < 1:
-        raise SdsefError(f"--starts must be >= 1, got {args.starts}")
-    if args.frames < 0:
-        raise SdsefError(f"--frames must be >= 0, got {args.frames}")
     demos = load_data(*spec)
+    if args.starts is None and demos.n_demos > MAX_SIM_STARTS:
+        raise SdsefError(
+            f"{demos.name}: {demos.n_demos} demos, more than the {MAX_SIM_STARTS} starts `sdsef sim` drives; "
+            "pass --starts N"
+        )
     trajectories = list(demos.trajectories[: args.starts])
     policy, what = _policy(args, out)
-    if not args.obstacle_size > 0.0:
-        raise SdsefError(f"--obstacle-size must be > 0, got {args.obstacle_size}")
-    config = SimConfig(
-        base_position=args.base, frames=args.frames, push_force=args.push_force, obstacle_size=args.obstacle_size
-    )
     result = run_scenario(args.scenario, policy, trajectories, config)
     _print(result, what, demos.name)
     for path in save_figures(result, list(demos.trajectories), stem, gif=args.gif):

@@ -36,6 +36,8 @@ from sdsef.sim.controller import JointLimits, TaskSpaceController, damped_pseudo
 
 __all__ = [
     "CLEARANCE_STRIDE",
+    "MAX_SUBSTEPS",
+    "MAX_TICKS",
     "REFERENCE_STRIDE",
     "ExternalForce",
     "JointOffset",
@@ -44,6 +46,7 @@ __all__ = [
     "SimPolicy",
     "SwitchPolicy",
     "Trace",
+    "check_ticks",
     "path_deviation",
     "reference_path",
     "report",
@@ -51,6 +54,11 @@ __all__ = [
 ]
 
 
+#: The most control ticks one run may take (1000 s at 1 kHz): a run's trace is kept tick by tick,
+#: ~1 kB a tick, so this bounds a run's memory (~1 GB) and time (~10 min), whatever was asked.
+MAX_TICKS = 1_000_000
+#: The most physics steps per control tick.
+MAX_SUBSTEPS = 100
 REFERENCE_STRIDE = 10  # control steps per RK4 step of the comparison rollout
 # Ticks per measurement of the arm's clearance to obstacles: PyBullet's closest points of every link cost ~0.05 ms,
 # ~7 % of a tick; at 0.3 m/s the hand moves 3 mm in 10 ticks, so a closest approach is missed by 1.5 mm at most.
@@ -97,7 +105,11 @@ Event = SwitchPolicy | JointOffset | ExternalForce
 @dataclass(frozen=True)
 class LoopConfig:
     """Rates and stopping: control every ``control_dt`` s, ``physics_substeps`` physics steps per tick;
-    stop once within ``goal_radius`` (m) of the goal for ``settle`` s after the last event, or at ``duration``."""
+    stop once within ``goal_radius`` (m) of the goal for ``settle`` s after the last event, or at ``duration``.
+
+    Every time finite and > 0, at most :data:`MAX_TICKS` ticks (``duration / control_dt``) and
+    :data:`MAX_SUBSTEPS` physics steps a tick, else a ConfigError.
+    """
 
     control_dt: float = 1e-3
     physics_substeps: int = 1
@@ -108,14 +120,25 @@ class LoopConfig:
     def __post_init__(self) -> None:
         for name in ("control_dt", "duration", "goal_radius", "settle"):
             positive_finite(getattr(self, name), name)
-        if int(self.physics_substeps) != self.physics_substeps or self.physics_substeps < 1:
-            raise ConfigError(f"physics_substeps must be a whole number >= 1, got {self.physics_substeps!r}")
+        substeps = self.physics_substeps
+        if not (math.isfinite(substeps) and int(substeps) == substeps and 1 <= substeps <= MAX_SUBSTEPS):
+            raise ConfigError(f"physics_substeps must be a whole number in 1..{MAX_SUBSTEPS}, got {substeps!r}")
+        check_ticks(self.duration, self.control_dt, "duration")
         if self.physics_dt > 1.0 / 240.0:
             raise ConfigError(f"physics at {1 / self.physics_dt:.0f} Hz; it needs 240 Hz or more")
 
     @property
     def physics_dt(self) -> float:
         return self.control_dt / self.physics_substeps
+
+
+def check_ticks(duration: float, control_dt: float, what: str) -> None:
+    """A ConfigError where a run of ``duration`` s at ``control_dt`` would take more than :data:`MAX_TICKS` ticks."""
+    if duration / control_dt > MAX_TICKS:
+        raise ConfigError(
+            f"{what} {duration:g} s at {control_dt:g} s a tick is {duration / control_dt:,.0f} ticks, "
+            f"more than the {MAX_TICKS:,} a run may take"
+        )
 
 
 @dataclass

@@ -30,6 +30,7 @@ policy does not see); for ``obstacle`` also the end effector outside the sphere 
 from __future__ import annotations
 
 import itertools
+import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
@@ -47,6 +48,7 @@ from sdsef.sim.loop import (
     SimPolicy,
     SwitchPolicy,
     Trace,
+    check_ticks,
     report,
     run_loop,
 )
@@ -54,7 +56,15 @@ from sdsef.sim.world import PandaWorld, side_camera
 
 __all__ = [
     "FINAL_ERROR",
+    "MAX_FRAMES",
+    "MAX_MARGIN",
+    "MAX_OBSTACLE_SIZE",
+    "MAX_OFFSET",
+    "MAX_PUSH_DISTANCE",
+    "MAX_PUSH_DURATION",
+    "MAX_PUSH_FORCE",
     "MIN_HEIGHT",
+    "MOTION_LIMIT",
     "PATH_DEVIATION",
     "PATH_JUDGED",
     "SCENARIOS",
@@ -68,6 +78,16 @@ __all__ = [
     "run_scenario",
 ]
 
+#: The caps of :class:`SimConfig`'s numbers (beyond them a run is not what the scenarios measure):
+MAX_FRAMES = 200  # filmstrip / GIF images (each a render of ~0.1 s and ~1 MB)
+MAX_PUSH_FORCE = 1000.0  # N (the tests push with 200 N)
+MAX_PUSH_DISTANCE = 1.0  # m
+MAX_PUSH_DURATION = 10.0  # s
+MAX_MARGIN = 10.0  # the outside starts' margin, in spans of the demos' box
+MAX_OBSTACLE_SIZE = 1.0  # the sphere's radius, in the data's largest axis range
+MAX_OFFSET = 100.0  # m: |base_position| and |goal_shift| on every axis
+#: The longest a policy's own rollout is followed to find its time to the goal (:func:`motion_time`).
+MOTION_LIMIT = 60.0  # s
 FINAL_ERROR = 0.005  # m
 PATH_DEVIATION = 0.01  # m
 MIN_HEIGHT = 0.1  # m above the base: an outside start lower than this is skipped (the floor)
@@ -79,7 +99,12 @@ PATH_JUDGED = ("reproduce", "moved-goal", "obstacle")
 
 @dataclass(frozen=True)
 class SimConfig:
-    """How the scenarios run; lengths in m, times in s, forces in N (module docstring)."""
+    """How the scenarios run; lengths in m, times in s, forces in N (module docstring).
+
+    Every number finite and within its cap (``MAX_*`` of this module), ``frames`` a whole number,
+    and the longest run a scenario may stretch to within :data:`~sdsef.sim.loop.MAX_TICKS`:
+    a ConfigError naming the field before the simulation starts.
+    """
 
     loop: LoopConfig = field(default_factory=LoopConfig)
     base_position: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -95,6 +120,29 @@ class SimConfig:
     def __post_init__(self) -> None:
         if not 0.0 < self.mid_motion < 1.0:
             raise ConfigError(f"mid_motion must be in (0, 1), got {self.mid_motion!r}")
+        if isinstance(self.frames, bool) or not isinstance(self.frames, (int, np.integer)):
+            raise ConfigError(f"frames must be a whole number, got {self.frames!r}")
+        _in_range("frames", self.frames, 0, MAX_FRAMES, low_open=False)
+        _in_range("push_distance", self.push_distance, 0.0, MAX_PUSH_DISTANCE)
+        if self.push_force is not None:
+            _in_range("push_force", self.push_force, 0.0, MAX_PUSH_FORCE)
+        _in_range("push_duration", self.push_duration, 0.0, MAX_PUSH_DURATION)
+        _in_range("outside_margin", self.outside_margin, 0.0, MAX_MARGIN, low_open=False)
+        _in_range("obstacle_size", self.obstacle_size, 0.0, MAX_OBSTACLE_SIZE)
+        for name in ("base_position", "goal_shift"):
+            value = getattr(self, name)
+            if value is not None and (np.shape(value) != (3,) or not np.all(np.abs(value) <= MAX_OFFSET)):
+                raise ConfigError(f"{name} must be 3 finite numbers within ±{MAX_OFFSET:g} m, got {value!r}")
+        # A run stretches to 1.5x the motion's end (_run_starts): the longest must fit too.
+        longest = max(self.loop.duration, 1.5 * (MOTION_LIMIT + self.push_duration))
+        check_ticks(longest, self.loop.control_dt, "a scenario's longest run,")
+
+
+def _in_range(name: str, value: object, lo: float, hi: float, low_open: bool = True) -> None:
+    """A ConfigError unless ``value`` is a finite number above ``lo`` (or at it, ``low_open=False``) and <= ``hi``."""
+    ok = isinstance(value, (int, float, np.number)) and not isinstance(value, bool) and math.isfinite(value)
+    if not (ok and (value > lo if low_open else value >= lo) and value <= hi):  # type: ignore[operator]
+        raise ConfigError(f"{name} must be a finite number in {'(' if low_open else '['}{lo:g}, {hi:g}], got {value!r}")
 
 
 @dataclass
@@ -133,7 +181,9 @@ class ScenarioResult:
         return out
 
 
-def motion_time(policy: SimPolicy, start: np.ndarray, radius: float, dt: float = 0.01, limit: float = 60.0) -> float:
+def motion_time(
+    policy: SimPolicy, start: np.ndarray, radius: float, dt: float = 0.01, limit: float = MOTION_LIMIT
+) -> float:
     """Seconds the policy's own Euler rollout takes from ``start`` to within ``radius`` of its goal."""
     path = stepping.rollout(
         policy.velocity,

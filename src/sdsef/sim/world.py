@@ -15,6 +15,10 @@ velocity motors with the URDF's effort limits as their forces, against gravity.
 
 from __future__ import annotations
 
+import contextlib
+import os
+import sys
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -22,9 +26,33 @@ import numpy as np
 from sdsef.errors import ConfigError, SdsefError
 from sdsef.sim.controller import JointLimits
 
+
+@contextlib.contextmanager
+def _quiet_stderr() -> Iterator[None]:
+    """File descriptor 2 pointed at /dev/null for a while, and back.
+
+    PyBullet's C module prints ``pybullet build time: ...`` on the process's stderr when it
+    is imported: a line beside a command's own (``sdsef sim``'s one-line error, say).
+    """
+    sys.stderr.flush()
+    try:
+        saved = os.dup(2)
+    except OSError:  # no stderr to keep quiet
+        yield
+        return
+    try:
+        with open(os.devnull, "wb") as null:
+            os.dup2(null.fileno(), 2)
+            yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+
+
 try:
-    import pybullet
-    import pybullet_data
+    with _quiet_stderr():
+        import pybullet
+        import pybullet_data
 except ImportError as e:  # the core package never needs it
     raise ImportError(f"sdsef.sim needs PyBullet: pip install 'sdsef[sim]' ({e})") from None
 

@@ -3,17 +3,22 @@
 from __future__ import annotations
 
 import math
+import operator
 import warnings
 from collections.abc import Sequence
 from dataclasses import InitVar, dataclass, field, replace
 
-from sdsef.errors import ConfigError
+from sdsef.errors import ConfigError, positive_finite
 from sdsef.model.policy import ModelConfig
 
 __all__ = [
     "CHECKPOINTS",
     "LOSSES",
     "MAX_AUTO_STEPS",
+    "MAX_FUNNEL_WIDTH",
+    "MAX_RESTARTS",
+    "MAX_SEED",
+    "MAX_STEPS",
     "MIN_PASSES",
     "MIN_STEPS",
     "SCHEDULES",
@@ -32,6 +37,15 @@ MIN_STEPS = 1500
 MIN_PASSES = 85
 #: ... but not more than this many steps.
 MAX_AUTO_STEPS = 4000
+#: The most steps a run may be given (25x the automatic maximum; ~15 min of a LASA fit on a
+#: 2-core CPU): one mistyped number must not ask for hours.
+MAX_STEPS = 100_000
+#: The most restarts (fits with seeds ``seed``, ``seed + 1``, ...) one configuration may ask for.
+MAX_RESTARTS = 20
+#: The largest seed: JAX's and numpy's generators take it, and ``seed + restarts`` as well.
+MAX_SEED = 2**31 - 1
+#: The widest funnel: the data box's widest span (wider pulls from points nowhere near the demos).
+MAX_FUNNEL_WIDTH = 1.0
 #: With ``chunk=None``: checkpoints judged over a run (one every ``steps / CHECKPOINTS`` steps).
 CHECKPOINTS = 30
 
@@ -40,11 +54,15 @@ CHECKPOINTS = 30
 class FitConfig:
     """How to fit. Defaults were chosen on LASA (see the README, "How the defaults were chosen").
 
+    Every number must be finite and in its range (a :class:`~sdsef.errors.ConfigError`
+    naming the field otherwise), counts whole numbers.
+
     Attributes:
         model: the architecture.
         steps: optimiser steps (the length of the learning-rate schedule).
             None: by the data's size (:func:`resolve`), 1500 for LASA's 1645
-            samples, 3000 for 9000 samples of robot demonstrations.
+            samples, 3000 for 9000 samples of robot demonstrations. At most
+            :data:`MAX_STEPS`.
         learning_rate: Adam's peak learning rate.
         schedule: ``"cosine"`` (decay to 1% of the peak over ``steps``) or ``"constant"``.
         l2_penalty: λ of the penalty λ·‖θ‖² on the trained weights θ, added to
@@ -57,7 +75,8 @@ class FitConfig:
             points p = x + δ beside every second sample, each with the target velocity of its
             nearest demo sample j plus the pull (x_j − p)/τ (:mod:`sdsef.training.objective`).
             None: the demos alone (the paper). 0.05 is where LASA's accuracy holds and 10 cm
-            pushes of the RoboTasks skills stay near the demos (docs/off-the-demos.md).
+            pushes of the RoboTasks skills stay near the demos (docs/off-the-demos.md). At most
+            :data:`MAX_FUNNEL_WIDTH`.
         funnel_time: τ as a fraction of the demos' mean duration (0.3: a 10 s demo pulls a
             pushed state back with a 3 s time constant). 0.1 pulled harder and fitted RoboTasks a
             little better, but bent a known 7-D field's off-demo flow three times as much
@@ -78,8 +97,9 @@ class FitConfig:
             (:func:`~sdsef.training.selection.reproduction_score`), or
             ``"loss"``, those of lowest training loss.
         restarts: fit this many times (seeds ``seed``, ``seed + 1``, …) and keep
-            the run with the best selection score.
-        seed: seeds the random features and the mini-batches: same seed, same model.
+            the run with the best selection score; at most :data:`MAX_RESTARTS`.
+        seed: seeds the random features and the mini-batches: same seed, same model;
+            ``0..MAX_SEED``.
         chunk: steps between checkpoints (judged for ``select``), progress
             reports and early-stopping checks; None: ``steps / 30``.
         progress: show a progress bar with the loss on stderr.
@@ -116,32 +136,48 @@ class FitConfig:
         self._check()
 
     def _check(self) -> None:
-        if self.steps is not None and self.steps < 1:
-            raise ConfigError(f"steps must be >= 1, got {self.steps}")
-        if not self.learning_rate > 0:
-            raise ConfigError(f"learning_rate must be > 0, got {self.learning_rate}")
+        # Every number is checked finite and in range here, not only where the command line
+        # parses it: a sweep spec, a script or a notebook builds FitConfigs too, and an inf
+        # learning rate or a 10^12-step run must fail in one line before any work.
+        if self.steps is not None:
+            _count("steps", self.steps, 1, MAX_STEPS)
+        positive_finite(self.learning_rate, "learning_rate")
         if self.schedule not in SCHEDULES:
             raise ConfigError(f"unknown schedule {self.schedule!r}; choose {' or '.join(SCHEDULES)}")
         if self.loss not in LOSSES:
             raise ConfigError(f"unknown loss {self.loss!r}; choose {' or '.join(LOSSES)}")
-        if self.l2_penalty < 0:
-            raise ConfigError(f"l2_penalty must be >= 0, got {self.l2_penalty}")
-        if self.funnel_width is not None and not (self.funnel_width > 0 and math.isfinite(self.funnel_width)):
-            raise ConfigError(f"funnel_width must be > 0 (or None for no funnel), got {self.funnel_width}")
-        if not (self.funnel_time > 0 and math.isfinite(self.funnel_time)):
-            raise ConfigError(f"funnel_time must be > 0, got {self.funnel_time}")
-        if self.clip_norm is not None and not self.clip_norm > 0:
-            raise ConfigError(f"clip_norm must be > 0 or None, got {self.clip_norm}")
-        if self.batch_size is not None and self.batch_size < 1:
-            raise ConfigError(f"batch_size must be >= 1 or None, got {self.batch_size}")
-        if self.patience is not None and self.patience < 1:
-            raise ConfigError(f"patience must be >= 1 or None, got {self.patience}")
+        if not (math.isfinite(self.l2_penalty) and self.l2_penalty >= 0):
+            raise ConfigError(f"l2_penalty must be a finite number >= 0, got {self.l2_penalty}")
+        if self.funnel_width is not None and not 0 < self.funnel_width <= MAX_FUNNEL_WIDTH:
+            raise ConfigError(
+                f"funnel_width must be in (0, {MAX_FUNNEL_WIDTH:g}] (a fraction of the data box's widest span; "
+                f"None for no funnel), got {self.funnel_width}"
+            )
+        positive_finite(self.funnel_time, "funnel_time")
+        if self.clip_norm is not None:
+            positive_finite(self.clip_norm, "clip_norm")
+        if self.batch_size is not None:
+            _count("batch_size", self.batch_size, 1, None)
+        if self.patience is not None:
+            _count("patience", self.patience, 1, None)
         if self.select not in SELECTIONS:
             raise ConfigError(f"unknown select {self.select!r}; choose {' or '.join(SELECTIONS)}")
-        if self.restarts < 1:
-            raise ConfigError(f"restarts must be >= 1, got {self.restarts}")
-        if self.chunk is not None and self.chunk < 1:
-            raise ConfigError(f"chunk must be >= 1, got {self.chunk}")
+        _count("restarts", self.restarts, 1, MAX_RESTARTS)
+        _count("seed", self.seed, 0, MAX_SEED)
+        if self.chunk is not None:
+            _count("chunk", self.chunk, 1, None)
+
+
+def _count(name: str, value: object, lo: int, hi: int | None) -> int:
+    """``value`` as an int; ConfigError unless it is a whole number in ``lo..hi`` (``hi`` None: no cap)."""
+    try:
+        n = operator.index(value)  # type: ignore[arg-type]
+    except TypeError:
+        raise ConfigError(f"{name} must be a whole number, got {value!r}") from None
+    if n < lo or (hi is not None and n > hi):
+        bound = f">= {lo}" if hi is None else f"in {lo}..{hi:,}"
+        raise ConfigError(f"{name} must be {bound}, got {value!r}")
+    return n
 
 
 def resolve(config: FitConfig, n_samples: int) -> FitConfig:
