@@ -400,3 +400,22 @@ def test_columns_out_of_range(tmp_path: Path):
         load_demos(tmp_path / "pose.npy", dt=0.1, columns=[0, 5])
     with pytest.raises(DataError, match="columns must look like"):
         load_demos(tmp_path / "pose.npy", dt=0.1, columns="x:y")
+
+
+@pytest.mark.parametrize("columns", ["0:3:0", "::0", " 1 : 5 : 0 ", slice(0, 3, 0), slice("a", 3)])
+def test_a_zero_step_or_non_integer_slice_is_a_one_line_error(tmp_path: Path, columns):
+    np.save(tmp_path / "pose.npy", _curves(2, 10, 4))
+    with pytest.raises(DataError, match=r"columns|slice") as error:
+        load_demos(tmp_path / "pose.npy", dt=0.1, columns=columns)
+    assert type(error.value) is DataError and "\n" not in str(error.value)
+    if isinstance(columns, str):
+        assert "a step other than 0" in str(error.value)
+
+
+def test_more_position_columns_than_sdsef_fits_are_refused_before_resampling(tmp_path: Path):
+    np.save(tmp_path / "wide.npy", _curves(2, 10, 65))
+    with pytest.raises(DataError, match=r"^wide\.npy: demo 0: has 65 position columns, more than the 64 sdsef fits"):
+        load_demos(tmp_path / "wide.npy", dt=0.1)
+    assert load_demos(tmp_path / "wide.npy", dt=0.1, columns="0:64").n_dim == 64
+    with pytest.raises(DataError, match=r"columns list 100 columns, more than the 64"):
+        load_demos(tmp_path / "wide.npy", dt=0.1, columns=[0] * 100)

@@ -3,8 +3,12 @@ unpickling anything and without allocating what the file merely declares."""
 
 from __future__ import annotations
 
+import contextlib
+import math
 import os
 import pathlib
+import re
+import signal
 import time
 import tracemalloc
 import warnings
@@ -436,18 +440,20 @@ def _gap_file(path: Path, gap: float) -> Path:
     return path
 
 
-@pytest.mark.parametrize("gap", [1e6, 1e9, 1e300])
+@pytest.mark.parametrize("gap", [1e6, 1e9, 1e38])
 def test_a_gap_in_the_time_stamps_is_refused_before_allocating(tmp_path: Path, gap: float):
     path = _gap_file(tmp_path / "a.npz", gap)
     assert path.stat().st_size < 4096
     message = _refused_lean(path, r"^a\.npz: demo 0: resampling at step 0\.01 s over .* s would make \d+ samples")
     assert f"(limit {MAX_SAMPLES}; pass max_samples=... / --max-samples to allow more)" in message
+    # The gap itself, by size and place, is what a user looks for in the file.
+    assert message.endswith(f"; its time stamps jump by {gap:g} s from sample 3 to 4")
     if gap == 1e6:
         assert "over 1e+06 s would make 100000004 samples" in message
 
 
 def test_uncountable_resampling_is_refused(tmp_path: Path):
-    t = np.array([0.0, 1.0, 2.0, 1e308])
+    t = np.array([0.0, 1.0, 2.0, 1e38])
     pos = np.column_stack([np.linspace(1, 0, 4), np.linspace(2, 0, 4)])
     np.savez(tmp_path / "u.npz", positions=pos[None], time=t[None])
     _refused_lean(
@@ -455,10 +461,15 @@ def test_uncountable_resampling_is_refused(tmp_path: Path):
     )
 
 
-def test_time_stamps_too_far_apart(tmp_path: Path):
+def test_time_stamps_beyond_float32_are_refused(tmp_path: Path):
+    # Once "too far apart" (their differences overflowed float64); now refused by value,
+    # since the model computes in float32, which holds neither.
     t = np.array([-1.5e308, 0.0, 1.5e308])
     np.savez(tmp_path / "f.npz", positions=_curves(1, 3), time=t[None])
-    _refused(tmp_path / "f.npz", r"^f\.npz: demo 0: time stamps too far apart at sample")
+    _refused(
+        tmp_path / "f.npz",
+        r"^f\.npz: demo 0: time stamp -1\.5e\+308 at sample 0 is beyond the float32 range \(±3\.403e\+38\)$",
+    )
 
 
 def test_max_samples_lets_a_larger_resampling_through(tmp_path: Path):
@@ -536,10 +547,22 @@ def test_csv_interleaved_demo_ids_keep_first_appearance_order(tmp_path: Path):
     np.testing.assert_array_equal(demos.trajectories[1], arr[1])
 
 
-def test_csv_numeric_ids_agree_and_nan_id_is_one_demo(tmp_path: Path):
-    rows = ["demo,t,x,y", "1,0,3,3", "1.0,1,2,2", "1,2,0,0", "nan,0,3,3", "NaN,1,1,1", "nan,2,0,0"]
+def test_csv_numeric_ids_agree(tmp_path: Path):
+    rows = ["demo,t,x,y", "1,0,3,3", "1.0,1,2,2", "1,2,0,0", "b,0,3,3", "b,1,1,1", "b,2,0,0"]
     (tmp_path / "n.csv").write_text("\n".join(rows) + "\n")
     assert load_demos(tmp_path / "n.csv").lengths == (3, 3)
+
+
+@pytest.mark.parametrize("bad", ["nan", "NaN", "-nan", "inf", "-Infinity", ""])
+def test_csv_demo_ids_that_are_not_finite_or_empty_are_refused(tmp_path: Path, bad: str):
+    # Once every NaN id merged into one demo, silently; an id must be a finite number or a non-empty string.
+    rows = ["demo,t,x,y", "1,0,3,3", "1,1,2,2", "1,2,0,0", f"{bad},0,3,3", f"{bad},1,1,1", f"{bad},2,0,0"]
+    (tmp_path / "n.csv").write_text("\n".join(rows) + "\n")
+    shown = repr(bad) if bad else "empty"
+    _refused(
+        tmp_path / "n.csv",
+        rf"^n\.csv: line 5: demo id {re.escape(shown)}; an id must be a finite number or a non-empty string$",
+    )
 
 
 def test_csv_size_caps(tmp_path: Path, monkeypatch):
@@ -651,3 +674,194 @@ def test_fifos_and_device_links_are_refused_not_read_or_skipped(tmp_path: Path):
         (folder / f"{i}.csv").write_text("\n".join(f"{1 - k / 9:.3f},{k / 9:.3f}" for k in range(10)))
     (folder / "2.csv").symlink_to("/dev/zero")
     _refused(folder, r"^demos/2\.csv is not a regular file$", dt=0.1)
+
+
+# ------------------------------------------- declared counts, zero-byte arrays included
+
+
+@pytest.mark.parametrize(
+    "shape, match",
+    [
+        (
+            (0, 10**15, 2),
+            r"^z\.npy: an empty array of shape \(0, 1000000000000000, 2\) declares 2000000000000000 elements",
+        ),
+        ((10**12, 0, 3), r"^z\.npy: an empty array of shape \(1000000000000, 0, 3\) declares 3000000000000 elements"),
+        ((10**9, 0), r"^z\.npy: an empty array of shape \(1000000000, 0\) declares 1000000000 elements"),
+        # Within what an array may hold, but more demonstrations than a data set may.
+        ((20_000, 0, 3), r"^z\.npy: its array of shape \(20000, 0, 3\) declares 20000 demonstrations, more than "),
+        ((5, 0, 3), r"^z\.npy: demo 0: has 0 point\(s\)"),
+        ((3, 4, 0), r"^z\.npy: demo 0: has no position columns \(shape \(4, 0\)\)$"),
+        ((1,) * 9, r"^z\.npy is not a valid \.npy file \(its header declares 9 dimensions, more than 8\)$"),
+    ],
+)
+def test_counts_of_zero_byte_npy_arrays_are_capped_before_any_loop(tmp_path: Path, shape, match):
+    body = b"\0" * (8 * math.prod(shape))
+    (tmp_path / "z.npy").write_bytes(_npy(_header(shape), body=body))
+    _refused_lean(tmp_path / "z.npy", match, dt=0.1)
+
+
+def test_counts_of_zero_byte_npz_members_are_capped(tmp_path: Path):
+    empty = {"positions.npy": _npy(_header((10**12, 0, 3)))}
+    _refused_lean(_zip(tmp_path / "p.npz", empty), r"^p\.npz: 'positions': an empty array of shape", dt=0.1)
+    many = {"positions.npy": _npy(_header((20_000, 0, 3)))}
+    _refused_lean(
+        _zip(tmp_path / "q.npz", many),
+        r"^q\.npz: 'positions' of shape \(20000, 0, 3\) declares 20000 demonstrations, more than the limit of "
+        r"10000 \(MAX_DEMOS\)$",
+        dt=0.1,
+    )
+    timed = {"positions.npy": _npy_of(_curves(2, 10)), "time.npy": _npy(_header((10**9, 0)))}
+    _refused_lean(_zip(tmp_path / "t.npz", timed), r"^t\.npz: 'time': an empty array of shape \(1000000000, 0\)")
+    rows = {"positions.npy": _npy_of(_curves(2, 10)), "time.npy": _npy(_header((5000, 0)))}
+    _refused_lean(_zip(tmp_path / "r.npz", rows), r"^r\.npz: 'time' has 5000 rows for 2 demonstrations$")
+
+
+def test_ragged_keys_with_huge_indices_and_many_empty_members(tmp_path: Path, monkeypatch):
+    demo = _npy_of(_curves(1, 10)[0])
+    far = {"positions_0.npy": demo, "positions_1000000000.npy": demo}
+    _refused_lean(_zip(tmp_path / "f.npz", far), r"^f\.npz has no 'positions_1' \(its 2 positions_<i>", dt=0.1)
+    monkeypatch.setattr(assemble, "MAX_DEMOS", 5)
+    members = {f"positions_{i}.npy": _npy(_header((0, 2))) for i in range(6)}
+    _refused_lean(
+        _zip(tmp_path / "m.npz", members),
+        r"^m\.npz: its positions_<i> arrays make 6 demonstrations, more than the limit of 5 \(MAX_DEMOS\)$",
+        dt=0.1,
+    )
+    monkeypatch.setattr(safe_npy, "MAX_NPZ_MEMBERS", 4)
+    _refused_lean(tmp_path / "m.npz", r"^m\.npz holds 6 members, more than the limit of 4$", dt=0.1)
+
+
+def test_demo_counts_of_csv_files_and_folders_are_capped(tmp_path: Path, monkeypatch):
+    monkeypatch.setattr(assemble, "MAX_DEMOS", 3)
+    monkeypatch.setattr(csv_files, "MAX_DEMOS", 3)
+    rows = ["demo,x,y"] + [f"{d},{1 - k / 2},{k / 2}" for d in range(5) for k in range(3)]
+    (tmp_path / "ids.csv").write_text("\n".join(rows) + "\n")
+    _refused(
+        tmp_path / "ids.csv",
+        r"^ids\.csv: line 11: a new demo id makes 4 demonstrations, more than the limit of 3 \(MAX_DEMOS\)$",
+        dt=0.1,
+    )
+    folder = tmp_path / "many"
+    folder.mkdir()
+    for i in range(5):
+        (folder / f"{i}.csv").write_text("1,0\n0.5,0.5\n0,1\n")
+    _refused(folder, r"^many: its \.csv files make at least 4 demonstrations, more than the limit of 3", dt=0.1)
+
+
+# ------------------------------------------------------------ only regular files, at the open
+
+
+@contextlib.contextmanager
+def _deadline(seconds: float):
+    """Fails (instead of hanging the run) a block still running after ``seconds``."""
+
+    def expire(*_):
+        raise TimeoutError(f"still running after {seconds} s: blocked on a FIFO?")
+
+    previous = signal.signal(signal.SIGALRM, expire)
+    signal.setitimer(signal.ITIMER_REAL, seconds)
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
+
+
+@pytest.mark.parametrize("ext", [".npy", ".npz", ".csv"])
+@pytest.mark.parametrize("kind", ["fifo", "fifo-link", "device-link"])
+def test_a_special_file_swapped_in_after_the_check_is_refused_at_the_open(tmp_path: Path, monkeypatch, ext, kind):
+    # The loaders' first look (existing_file) is a stat; what is read is what open_regular opened and fstat-ed.
+    from sdsef.data import numpy_files
+
+    for module in (numpy_files, csv_files):
+        monkeypatch.setattr(module, "existing_file", lambda path, _kind: Path(path))
+    target = tmp_path / f"x{ext}"
+    if kind == "fifo":
+        os.mkfifo(target)
+    elif kind == "fifo-link":
+        os.mkfifo(tmp_path / "pipe")
+        target.symlink_to(tmp_path / "pipe")
+    else:
+        target.symlink_to("/dev/zero")
+    noun = "a FIFO" if kind.startswith("fifo") else "a character device"
+    with _deadline(5):
+        _refused(target, rf"^{re.escape(str(target))}: {re.escape(ext)} file is {noun}, not a regular file$", dt=0.1)
+
+
+def test_every_file_of_a_csv_folder_is_opened_as_a_regular_file(tmp_path: Path, monkeypatch):
+    folder = tmp_path / "demos"
+    folder.mkdir()
+    (folder / "0.csv").write_text("1,0\n0.5,0.5\n0,1\n")
+    os.mkfifo(folder / "1.csv")
+    monkeypatch.setattr(Path, "is_file", lambda self: True)  # as if the FIFO came after the listing's check
+    with _deadline(5), pytest.raises(DataError, match=r"1\.csv: \.csv file is a FIFO, not a regular file$"):
+        load_csv(folder, dt=0.1)
+
+
+# --------------------------------------------------------------- float32 range, at load
+
+
+@pytest.mark.parametrize("value", [1e300, -1e39, 3.5e38])
+def test_positions_beyond_float32_are_refused_naming_file_demo_and_value(tmp_path: Path, value: float):
+    arr = _curves(3, 10)
+    arr[2, 4, 1] = value
+    np.save(tmp_path / "b.npy", arr)
+    _refused(
+        tmp_path / "b.npy",
+        rf"^b\.npy: demo 2: value {re.escape(f'{value:g}')} at sample 4, column 1 is beyond the float32 range",
+        dt=0.1,
+    )
+    arr[2, 4, 1] = 3.4e38  # within it: read as it is
+    np.save(tmp_path / "ok.npy", arr)
+    assert load_demos(tmp_path / "ok.npy", dt=0.1).trajectories[2][4, 1] == 3.4e38
+
+
+def test_values_beyond_float32_in_csv_are_refused(tmp_path: Path):
+    (tmp_path / "p.csv").write_text("demo,t,x,y\n0,0,1,1\n0,1,1e39,0.5\n0,2,0,0\n")
+    _refused(tmp_path / "p.csv", r"^p\.csv: demo 0: value 1e\+39 at sample 1, column 0 is beyond the float32 range")
+    (tmp_path / "t.csv").write_text("demo,t,x,y\n0,-1e39,1,1\n0,1,0.5,0.5\n0,2,0,0\n")
+    _refused(tmp_path / "t.csv", r"^t\.csv: demo 0: time stamp -1e\+39 at sample 0 is beyond the float32 range")
+
+
+# ----------------------------------------------------------------- resampling gaps, CSV
+
+
+def test_a_gap_in_csv_time_stamps_is_refused_by_name(tmp_path: Path):
+    rows = ["demo,t,x,y", "a,0,3,3", "a,1,2,2", "a,2,0,0", "b,0,3,3", "b,0.01,2,2", "b,0.02,1,1", "b,1e9,0,0"]
+    (tmp_path / "g.csv").write_text("\n".join(rows) + "\n")
+    message = _refused_lean(
+        tmp_path / "g.csv", r"^g\.csv: demo 1: resampling at step 0\.01 s over 1e\+09 s would make", dt=0.01
+    )
+    assert message.endswith("; its time stamps jump by 1e+09 s from sample 2 to 3")
+
+
+# ---------------------------------------------------------------------- .npy header parsing
+
+
+@pytest.mark.parametrize(
+    "header, detail",
+    [
+        ("{'descr': '<f8', 'fortran_order': False, 'shape': " + "(" * 20 + "1" + ",)" * 20 + "}", "nests deeper"),
+        ("{'descr': '<f8', 'fortran_order': False, 'shape': (1, 3, 2), 'shape': (1, 3, 2)}", "given twice"),
+        ("{'descr': '<f8', 'fortran_order': False, 'shape': (1, 3, 2), 'x\\': 1}", "unterminated string at offset"),
+        ("{'descr': '<f8', 'fortran_order': 0, 'shape': (1, 3, 2)}", "fortran_order is not True or False"),
+        ("{'descr': '<f8', 'fortran_order': False, 'shape': (True, 3, 2)}", "shape is not a tuple of integers"),
+        ("{'descr': '<f8', 'fortran_order': False, 'shape': (1" + "0" * 50 + ", 3, 2)}", "integer of 51 digits"),
+        ("{'descr': 'xq', 'fortran_order': False, 'shape': (1, 3, 2)}", "descr is not a valid dtype descriptor"),
+        ("{'descr': '<f8', 'fortran_order': False, 'shape': (1, 3, 2)} extra", "expected the end of the header"),
+    ],
+    ids=["deep", "repeated", "unterminated", "order", "bool-dim", "long-int", "descr", "trailing"],
+)
+def test_npy_headers_are_parsed_strictly(tmp_path: Path, header: str, detail: str):
+    (tmp_path / "h.npy").write_bytes(_npy(header, body=b"\0" * 48))
+    message = _refused_lean(tmp_path / "h.npy", r"^h\.npy is not a valid \.npy file \(", dt=0.1)
+    assert detail in message
+
+
+def test_npy_header_parser_agrees_with_numpy_on_what_numpy_writes(tmp_path: Path):
+    for arr in (np.zeros((2, 3, 4), ">i2"), np.zeros(()), np.zeros((0,), "<u8"), np.asfortranarray(np.zeros((3, 5)))):
+        data = _npy_of(arr)
+        header_len = int.from_bytes(data[8:10], "little")
+        shape, fortran, dtype = safe_npy.npy_header(data[10 : 10 + header_len].decode("latin1"))
+        assert (shape, fortran, dtype) == (arr.shape, arr.flags.f_contiguous and arr.ndim > 1, arr.dtype)

@@ -342,3 +342,33 @@ def test_axis_groups_are_validated():
     assert grouped.axis_groups == ((1, 2),)
     scale = np.asarray(initial_policy(grouped, FitConfig(progress=False)).normalizer.scale)
     assert scale[1] == scale[2] != scale[0]
+
+
+# -- hostile counts and values (issue 24) ----------------------------------------------------
+
+
+def test_a_zero_byte_pose_array_of_many_demos_is_refused_before_the_loop():
+    with pytest.raises(DataError, match=r"^pose arrays: the arrays given make 1000000000000 demonstrations, more than"):
+        pose_demos_from_arrays(np.empty((10**12, 0, 7)), "wxyz", dt=0.1)
+
+
+def test_a_gap_in_pose_time_stamps_is_refused_by_name(tmp_path: Path):
+    demos = pose_arrays(length=20)
+    t = np.arange(20) * 0.01
+    t[12:] += 1e9  # a jump of 1e9 s between samples 11 and 12
+    np.savez(
+        tmp_path / "gap.npz", **{f"positions_{i}": d for i, d in enumerate(demos)}, **{f"time_{i}": t for i in range(3)}
+    )
+    with pytest.raises(DataError, match=r"^gap\.npz: demo 0: resampling at step 0\.01 s over .* would make") as error:
+        load_pose_demos(tmp_path / "gap.npz", quat="wxyz")
+    assert str(error.value).endswith("; its time stamps jump by 1e+09 s from sample 11 to 12")
+
+
+def test_pose_positions_beyond_float32_are_refused_at_load(tmp_path: Path):
+    demos = np.stack(pose_arrays(length=20))
+    demos[1, 7, 2] = -1e39
+    np.save(tmp_path / "big.npy", demos)
+    with pytest.raises(
+        DataError, match=r"^big\.npy: demo 1: value -1e\+39 at sample 7, column 2 is beyond the float32"
+    ):
+        load_pose_demos(tmp_path / "big.npy", quat="wxyz", dt=0.1)

@@ -23,7 +23,6 @@ import hashlib
 import json
 import math
 import os
-import re
 import stat
 import struct
 import tempfile
@@ -36,7 +35,7 @@ from sdsef.inputs import open_regular
 from sdsef.modelspec import MAX_LAYERS
 from sdsef.outputs import refuse_special_output
 
-__all__ = ["FORMAT_VERSION", "atomic_write_bytes", "read_model_file", "write_model_file"]
+__all__ = ["FORMAT_VERSION", "atomic_write_bytes", "json_nesting", "read_model_file", "write_model_file"]
 
 FORMAT_VERSION = 1
 _MAGIC = b"SDSEF\n"
@@ -47,6 +46,9 @@ _DIGEST = 32
 MAX_FILE_BYTES = 1 << 30
 MAX_HEADER_BYTES = 1 << 20
 MAX_JSON_DEPTH = 32
+# Arrays and objects in a header: a model's is about a hundred. Capped before
+# json.loads builds them, since each is a Python object the collector tracks.
+MAX_JSON_CONTAINERS = 1 << 16
 MAX_ARRAYS = 4 * MAX_LAYERS + 8  # four per layer, four for the speed, three for the normalisation
 MAX_ARRAY_NDIM = 4
 MAX_ARRAY_ELEMENTS = MAX_FILE_BYTES // 8
@@ -126,21 +128,80 @@ def _finite_float(text: str) -> float:
     return value
 
 
-# Strings are blanked before brackets are counted, so that "[" inside a name does not count.
-_JSON_STRING = re.compile(rb'"(?:[^"\\]|\\.)*"')
+# json_nesting scans in chunks of this many bytes, so that its temporaries stay small.
+_SCAN_CHUNK = 1 << 16
 
 
-def _json_depth(text: bytes) -> int:
-    codes = np.frombuffer(_JSON_STRING.sub(b'""', text), dtype=np.uint8)
-    opens = (codes == ord("[")) | (codes == ord("{"))
-    closes = (codes == ord("]")) | (codes == ord("}"))
-    return int(np.cumsum(opens.astype(np.int64) - closes).max(initial=0))
+def _delimiters(chunk: np.ndarray, carried: int) -> tuple[np.ndarray, int]:
+    """Indices of the quotes in ``chunk`` that delimit strings, and the length of the backslash run ending it.
+
+    A quote is a delimiter unless an odd run of backslashes precedes it;
+    ``carried`` is the run that ended the bytes before ``chunk``.
+    """
+    edges = np.diff((chunk == ord("\\")).view(np.int8), prepend=np.int8(0), append=np.int8(0))
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    lengths = ends - starts
+    if starts.size and starts[0] == 0:
+        lengths[0] += carried
+    run_before = np.zeros(chunk.size + 1, dtype=np.int64)  # the backslash run that ends just before each byte
+    run_before[0] = carried
+    run_before[ends] = lengths
+    quotes = np.flatnonzero(chunk == ord('"'))
+    trailing = int(lengths[-1]) if ends.size and ends[-1] == chunk.size else 0
+    return quotes[run_before[quotes] % 2 == 0], trailing
+
+
+def json_nesting(text: bytes) -> tuple[int, int]:
+    """``(depth, containers)`` of the JSON ``text``: the deepest nesting of ``[`` / ``{``, and how many
+    arrays and objects it opens, brackets inside strings not counted.
+
+    Linear by construction: one pass over fixed-size chunks, each scanned by a
+    few vectorised operations (never a regex that could rescan from every
+    quote), carrying from chunk to chunk whether a string is open, the depth,
+    and the backslash run at the end. Quotes not escaped by an odd run of
+    backslashes delimit strings, and brackets between an opening and a closing
+    one are masked before the running count. Exact for valid JSON (where
+    backslashes occur only inside strings), and never below the depth
+    :func:`json.loads` reaches before it finds an error in invalid JSON.
+    Raises ValueError (one line, naming the byte) for an unterminated string.
+    """
+    codes = np.frombuffer(text, dtype=np.uint8)
+    depth = deepest = inside = carried = containers = 0
+    opened = -1  # where the last delimiter stands: an unterminated string's start
+    for start in range(0, codes.size, _SCAN_CHUNK):
+        chunk = codes[start : start + _SCAN_CHUNK]
+        delimiters, carried = _delimiters(chunk, carried)
+        flips = np.zeros(chunk.size, dtype=np.uint8)
+        flips[delimiters] = 1
+        in_string = (np.bitwise_xor.accumulate(flips) ^ inside).astype(bool)
+        steps = (chunk == ord("[")).view(np.int8) + (chunk == ord("{")).view(np.int8)
+        steps[in_string] = 0
+        containers += int(np.count_nonzero(steps))
+        steps -= (chunk == ord("]")).view(np.int8) + (chunk == ord("}")).view(np.int8)
+        steps[in_string] = 0
+        levels = np.cumsum(steps, dtype=np.int64) + depth
+        deepest, depth = max(deepest, int(levels.max())), int(levels[-1])
+        inside = int(in_string[-1])
+        if delimiters.size:
+            opened = start + int(delimiters[-1])
+    if inside:
+        raise ValueError(f"unterminated string starting at byte {opened}")
+    return deepest, containers
 
 
 def _parse_header(text: bytes, where: Path) -> dict:
-    """The JSON header; every number finite, nesting at most MAX_JSON_DEPTH deep."""
-    if _json_depth(text) > MAX_JSON_DEPTH:
+    """The JSON header; every number finite, nesting at most MAX_JSON_DEPTH deep, at most MAX_JSON_CONTAINERS
+    arrays and objects."""
+    try:
+        depth, containers = json_nesting(text)
+    except ValueError as e:
+        raise ModelFileError(f"{where}: malformed model header ({e})") from None
+    if depth > MAX_JSON_DEPTH:
         raise ModelFileError(f"{where}: model header nests deeper than {MAX_JSON_DEPTH} levels")
+    if containers > MAX_JSON_CONTAINERS:
+        raise ModelFileError(
+            f"{where}: model header holds {containers} JSON arrays and objects, more than {MAX_JSON_CONTAINERS}"
+        )
     try:
         header = json.loads(text.decode("utf-8"), parse_constant=_reject_constant, parse_float=_finite_float)
     except (ValueError, UnicodeDecodeError, RecursionError) as e:
@@ -180,6 +241,14 @@ def _manifest(header: dict, where: Path) -> list[tuple[str, tuple[int, ...]]]:
         for d in shape:
             if isinstance(d, bool) or not isinstance(d, int) or not 0 <= d <= MAX_ARRAY_ELEMENTS:
                 raise ModelFileError(f"{where}: array {name[:60]!r} has an invalid shape {str(shape)[:60]}")
+        # An empty side counted as 1: an array of no bytes may not declare counts
+        # (rows, features) that whoever iterates over its other sides would loop through.
+        extent = math.prod(max(d, 1) for d in shape)
+        if extent > MAX_ARRAY_ELEMENTS:
+            raise ModelFileError(
+                f"{where}: array {name[:60]!r} declares the shape {str(shape)[:60]}, {extent} elements with its "
+                f"empty sides counted as 1, more than a model file may hold ({MAX_ARRAY_ELEMENTS})"
+            )
         manifest.append((name, tuple(shape)))
     return manifest
 

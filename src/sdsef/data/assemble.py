@@ -23,13 +23,17 @@ import numpy as np
 from sdsef.data.demos import Demonstrations, check_common_goal
 from sdsef.data.safe_npy import MAX_ARRAY_BYTES
 from sdsef.errors import DataError
+from sdsef.modelspec import MAX_DIM
 
 __all__ = [
+    "MAX_DEMOS",
+    "MAX_DIM",
     "MAX_SAMPLES",
     "Columns",
     "RawDemo",
     "ReadHook",
     "assemble",
+    "check_demo_count",
     "check_dt",
     "check_max_samples",
     "existing_file",
@@ -41,6 +45,15 @@ Columns = slice | Sequence[int] | str | None
 #: Default ``max_samples``: the most samples one demonstration may have, as
 #: read or after resampling.
 MAX_SAMPLES = 1_000_000
+
+#: The most demonstrations one data set may hold: checked on the count a file
+#: declares (an array's first side, its positions_<i> keys, a CSV's demo ids),
+#: before any loop over them, since an array of no bytes may declare any count.
+MAX_DEMOS = 10_000
+
+# The model fits and evaluates in float32: a value beyond its range (about
+# 3.4e38) would become inf there, far from the file that held it.
+_FLOAT32_MAX = float(np.finfo(np.float32).max)
 
 _MORE_SAMPLES = "pass max_samples=... / --max-samples to allow more"
 # Time stamps whose steps agree to this relative tolerance count as uniform.
@@ -89,6 +102,15 @@ def existing_file(path: str | os.PathLike, kind: str) -> Path:
     return path
 
 
+def check_demo_count(count: int, where: str) -> None:
+    """DataError ``"<where> <count> demonstrations, more than ..."`` unless ``count <= MAX_DEMOS``.
+
+    ``where`` names the file and what counts, ending in a verb: ``"x.npy: its array of shape (...) declares"``.
+    """
+    if count > MAX_DEMOS:
+        raise DataError(f"{where} {count} demonstrations, more than the limit of {MAX_DEMOS} (MAX_DEMOS)")
+
+
 def check_max_samples(max_samples: object) -> int:
     if isinstance(max_samples, bool) or not isinstance(max_samples, (int, np.integer)) or max_samples <= 0:
         raise DataError(f"max_samples must be a positive integer, got {max_samples!r}")
@@ -104,31 +126,42 @@ def _parse_columns(spec: str) -> slice | list[int]:
     try:
         if ":" in text:
             parts = [int(p) if p.strip() else None for p in text.split(":")]
-            if len(parts) > 3:
+            if len(parts) > 3 or (len(parts) == 3 and parts[2] == 0):
                 raise ValueError
             return slice(*parts)
         return [int(p) for p in text.split(",")]
     except ValueError:
-        raise DataError(f"columns must look like 0:3 or 0,1,2; got {spec!r}") from None
+        raise DataError(
+            f"columns must look like 0:3, 0:6:2 (a step other than 0) or 0,1,2; got {spec!r}"[:200]
+        ) from None
 
 
-def _column_indices(columns: Columns, n_cols: int, where: str) -> np.ndarray:
+def _column_indices(columns: slice | Sequence[int] | str, n_cols: int, where: str) -> np.ndarray:
     """The position-column indices that ``columns`` selects out of ``n_cols``."""
     if isinstance(columns, str):
         columns = _parse_columns(columns)
     if isinstance(columns, slice):
-        picked = np.arange(n_cols)[columns]
+        try:
+            picked = np.arange(n_cols)[columns]
+        except (TypeError, ValueError, IndexError):  # a zero step, or bounds that are not integers
+            raise DataError(
+                f"{where}: columns {columns!r} is not a slice of integers with a step other than 0"
+            ) from None
     else:
         try:
             items = [columns] if isinstance(columns, (int, np.integer)) else list(columns)
         except TypeError:
             raise DataError(f"columns must be a slice, a list of ints or a string; got {columns!r}") from None
+        if len(items) > MAX_DIM:
+            raise DataError(f"{where}: columns list {len(items)} columns, more than the {MAX_DIM} sdsef fits (MAX_DIM)")
+        indices: list[int] = []
         for c in items:
             if isinstance(c, bool) or not isinstance(c, (int, np.integer)):
                 raise DataError(f"{where}: column index {c!r} is not an integer")
-            if not -n_cols <= c < n_cols:
+            if not -n_cols <= int(c) < n_cols:
                 raise DataError(f"{where}: column {c} out of range for {n_cols} position columns")
-        picked = np.asarray(items, dtype=int) % max(n_cols, 1)
+            indices.append(int(c))
+        picked = np.asarray(indices, dtype=int) % max(n_cols, 1)
     if picked.size == 0:
         raise DataError(f"{where}: columns {columns!r} select none of {n_cols} position columns")
     return picked
@@ -157,36 +190,50 @@ def _check_positions(demo: RawDemo, n_dim: int | None, max_samples: int) -> None
         raise DataError(f"{demo.label}: has {pos.shape[0]} point(s); at least 3 are needed")
     if pos.shape[0] > max_samples:
         raise DataError(f"{demo.label}: has {pos.shape[0]} samples (limit {max_samples}; {_MORE_SAMPLES})")
+    if pos.shape[1] == 0:
+        raise DataError(f"{demo.label}: has no position columns (shape {pos.shape})")
+    if pos.shape[1] > MAX_DIM:
+        raise DataError(
+            f"{demo.label}: has {pos.shape[1]} position columns, more than the {MAX_DIM} sdsef fits (MAX_DIM); "
+            "pick some with columns=... (--columns)"
+        )
     if n_dim is not None and pos.shape[1] != n_dim:
         raise DataError(f"{demo.label}: has dimension {pos.shape[1]} but demo 0 has {n_dim}")
     bad = ~np.isfinite(pos)
     if bad.any():
         row, col = (int(k) for k in np.argwhere(bad)[0])
         raise DataError(f"{demo.label}: non-finite value (NaN or inf) at sample {row}, column {col}")
+    big = np.abs(pos) > _FLOAT32_MAX
+    if big.any():
+        row, col = (int(k) for k in np.argwhere(big)[0])
+        raise DataError(
+            f"{demo.label}: value {pos[row, col]:g} at sample {row}, column {col} is beyond the float32 range "
+            f"(±{_FLOAT32_MAX:.4g}) the model computes in"
+        )
     if np.all(pos == pos[0]):
         raise DataError(f"{demo.label} does not move (all {pos.shape[0]} samples equal)")
 
 
-def _check_time(demo: RawDemo) -> None:
-    t = demo.time
+def _check_time(demo: RawDemo, t: np.ndarray) -> None:
+    """``t``, the time stamps of ``demo``: one per sample, finite, within float32, strictly increasing."""
     if t.ndim != 1 or t.shape[0] != demo.positions.shape[0]:
         raise DataError(f"{demo.label}: time stamps have shape {t.shape} for {demo.positions.shape[0]} samples")
     bad = np.flatnonzero(~np.isfinite(t))
     if bad.size:
         raise DataError(f"{demo.label}: non-finite time stamp at sample {bad[0]}")
-    with np.errstate(over="ignore"):
-        steps = np.diff(t)
-        span = t[-1] - t[0]
-    bad = np.flatnonzero(steps <= 0)
+    bad = np.flatnonzero(np.abs(t) > _FLOAT32_MAX)
+    if bad.size:
+        k = int(bad[0])
+        raise DataError(
+            f"{demo.label}: time stamp {t[k]:g} at sample {k} is beyond the float32 range (±{_FLOAT32_MAX:.4g})"
+        )
+    # Within that range no difference overflows float64.
+    bad = np.flatnonzero(np.diff(t) <= 0)
     if bad.size:
         k = int(bad[0]) + 1
         raise DataError(
             f"{demo.label}: time stamps not strictly increasing at sample {k} (t={t[k]:g} after t={t[k - 1]:g})"
         )
-    bad = np.flatnonzero(~np.isfinite(steps))
-    if bad.size or not np.isfinite(span):
-        k = int(bad[0]) + 1 if bad.size else len(t) - 1
-        raise DataError(f"{demo.label}: time stamps too far apart at sample {k} (t={t[k]:g}, first t={t[0]:g})")
 
 
 def _resample_count(span: float, step: float) -> int | None:
@@ -211,43 +258,47 @@ def _uniform_step(
     demos: list[RawDemo], name: str, dt: float | None, max_samples: int
 ) -> tuple[list[np.ndarray], float]:
     """The demonstrations' positions at one uniform time step, and that step."""
-    timed = [d.time is not None for d in demos]
-    if not any(timed):
+    times = [d.time for d in demos if d.time is not None]
+    if not times:
         if dt is None:
             raise DataError(f"{name} has no time stamps; pass dt (--dt)")
         return [d.positions for d in demos], dt
-    if not all(timed):
-        first = demos[timed.index(False)]
+    if len(times) < len(demos):
+        first = next(d for d in demos if d.time is None)
         raise DataError(f"{first.label}: has no time stamps but other demonstrations do")
 
-    for d in demos:
-        _check_time(d)
+    for d, t in zip(demos, times):
+        _check_time(d, t)
     if dt is not None:
         step = dt
     else:
-        step = float(np.median(np.concatenate([np.diff(d.time) for d in demos])))
+        step = float(np.median(np.concatenate([np.diff(t) for t in times])))
     out = []
     resampled_bytes = 0
-    for d in demos:
-        steps = np.diff(d.time)
+    for d, t in zip(demos, times):
+        steps = np.diff(t)
         if np.allclose(steps, step, rtol=_UNIFORM_RTOL, atol=0.0):
             out.append(d.positions)
             continue
         # Counted before anything is allocated: a gap in the time stamps of a
         # tiny file could otherwise ask for any number of samples.
-        span = float(d.time[-1] - d.time[0])
+        span = float(t[-1] - t[0])
         count = _resample_count(span, step)
         over = f"resampling at step {step:g} s over {span:g} s would make"
         if count is None or count > max_samples:
             shown = "over 1e308" if count is None else str(count)
-            raise DataError(f"{d.label}: {over} {shown} samples (limit {max_samples}; {_MORE_SAMPLES})")
+            k = int(np.argmax(steps))  # the gap a user looks for in the file
+            raise DataError(
+                f"{d.label}: {over} {shown} samples (limit {max_samples}; {_MORE_SAMPLES}); "
+                f"its time stamps jump by {steps[k]:g} s from sample {k} to {k + 1}"
+            )
         resampled_bytes += count * d.positions.shape[1] * 8
         if resampled_bytes > MAX_ARRAY_BYTES:
             raise DataError(
                 f"{d.label}: {over} {count} samples, bringing the resampled demos to "
                 f"{resampled_bytes} bytes, more than the limit of {MAX_ARRAY_BYTES} bytes (MAX_ARRAY_BYTES)"
             )
-        out.append(_resample(d.positions, d.time, step, count))
+        out.append(_resample(d.positions, t, step, count))
     return out, step
 
 
@@ -272,6 +323,7 @@ def assemble(
     checked: list[RawDemo] = []
     n_dim = None
     for d in demos:
+        check_demo_count(len(checked) + 1, f"{name} holds at least")
         if d.positions.ndim == 2 and columns is not None:
             d.positions = d.positions[:, _column_indices(columns, d.positions.shape[1], d.label)]
         _check_positions(d, n_dim, max_samples)
@@ -288,7 +340,9 @@ def assemble(
 
 
 def select_columns(demos: Demonstrations, columns: Columns) -> Demonstrations:
-    """``demos`` restricted to the position ``columns``."""
+    """``demos`` restricted to the position ``columns`` (None: all of them)."""
+    if columns is None:
+        return demos
     idx = _column_indices(columns, demos.n_dim, demos.name)
     return Demonstrations(
         tuple(t[:, idx] for t in demos.trajectories),

@@ -47,7 +47,7 @@ def disagreement(demos: Demonstrations, radius: float = 0.03) -> Disagreement:
     ``radius`` is in normalised units (the data box spans 1 on every axis).
     With one demonstration, or none passing close to another, both numbers are 0.
     """
-    from scipy.spatial import cKDTree
+    from scipy.spatial import KDTree
 
     if not radius > 0:
         raise ConfigError(f"radius must be > 0, got {radius}")
@@ -59,7 +59,7 @@ def disagreement(demos: Demonstrations, radius: float = 0.03) -> Disagreement:
     if mean_square_speed == 0.0:
         return Disagreement(0.0, 0.0)
 
-    pairs = cKDTree(x).query_pairs(radius, output_type="ndarray")
+    pairs = KDTree(x).query_pairs(radius, output_type="ndarray")
     pairs = pairs[owner[pairs[:, 0]] != owner[pairs[:, 1]]]
     # Each pair makes each of its samples a neighbour of the other.
     i, j = np.concatenate([pairs[:, 0], pairs[:, 1]]), np.concatenate([pairs[:, 1], pairs[:, 0]])

@@ -10,7 +10,9 @@ demonstrations.
 from __future__ import annotations
 
 import csv
+import io
 import itertools
+import math
 import os
 from array import array
 from collections.abc import Iterator
@@ -19,10 +21,21 @@ from pathlib import Path
 
 import numpy as np
 
-from sdsef.data.assemble import MAX_SAMPLES, Columns, RawDemo, ReadHook, assemble, check_max_samples, existing_file
+from sdsef.data.assemble import (
+    MAX_DEMOS,
+    MAX_SAMPLES,
+    Columns,
+    RawDemo,
+    ReadHook,
+    assemble,
+    check_demo_count,
+    check_max_samples,
+    existing_file,
+)
 from sdsef.data.demos import Demonstrations
 from sdsef.data.safe_npy import one_line
 from sdsef.errors import DataError
+from sdsef.inputs import open_regular
 
 __all__ = ["MAX_CSV_BYTES", "load_csv"]
 
@@ -44,16 +57,37 @@ def _is_number(cell: str) -> bool:
 
 def _csv_lines(f, label: str) -> Iterator[str]:
     """The lines of ``f``, refusing any longer than :data:`_MAX_CSV_LINE` characters
-    before it is split into cells."""
-    number = 0
+    before it is split into cells, and more than :data:`MAX_CSV_BYTES` characters in all
+    (the size was checked before the file was read; this bounds one that grows meanwhile)."""
+    number = total = 0
     while True:
         line = f.readline(_MAX_CSV_LINE + 1)
         if not line:
             return
         number += 1
+        total += len(line)
         if len(line) > _MAX_CSV_LINE:
             raise DataError(f"{label}: line {number} is longer than {_MAX_CSV_LINE} characters")
+        if total > MAX_CSV_BYTES:
+            raise DataError(f"{label}: more than {MAX_CSV_BYTES} characters (MAX_CSV_BYTES; it grew while read)")
         yield line
+
+
+def _demo_key(cell: str, label: str, line: int) -> object:
+    """The demo id of a cell: a finite number (so that "1" and "1.0" agree) or a non-empty string.
+
+    NaN is refused rather than made one id: every NaN differs from every other,
+    so ``nan`` rows could be one demonstration or one per row, and neither is
+    what a file that wrote them meant.
+    """
+    if _is_number(cell):
+        value = float(cell)
+        if math.isfinite(value):
+            return value
+    elif cell:
+        return cell
+    shown = repr(cell) if cell else "empty"
+    raise DataError(f"{label}: line {line}: demo id {shown}; an id must be a finite number or a non-empty string")
 
 
 def _column_roles(header: list[str] | None, where: str) -> tuple[int | None, int | None]:
@@ -101,12 +135,11 @@ class _Table:
             except ValueError:
                 raise DataError(f"{label}: line {line}, column {j + 1}: {cells[j]!r} is not a number") from None
         if self.demo_col is not None:
-            # Ids compare as numbers where they are numbers, so "1" and "1.0" agree.
-            cell = cells[self.demo_col]
-            key: object = float(cell) if _is_number(cell) else cell
-            if key != key:  # NaN: one id, not one per row
-                key = "nan"
-            self.ids.append(self.id_index.setdefault(key, len(self.id_index)))
+            key = _demo_key(cells[self.demo_col], label, line)
+            if key not in self.id_index:
+                check_demo_count(len(self.id_index) + 1, f"{label}: line {line}: a new demo id makes")
+                self.id_index[key] = len(self.id_index)
+            self.ids.append(self.id_index[key])
         self.n_rows += 1
 
 
@@ -114,7 +147,7 @@ def _read_table(path: Path, label: str) -> _Table:
     """Every row of the CSV file ``path``: the header (a first row with a non-numeric cell) apart."""
     table = _Table(label)
     try:
-        with path.open(newline="", encoding="utf-8-sig") as f:
+        with io.TextIOWrapper(open_regular(path, error=DataError, what=".csv file"), "utf-8-sig", newline="") as f:
             reader = csv.reader(_csv_lines(f, label))
             for row in reader:
                 cells = [c.strip() for c in row]
@@ -168,7 +201,10 @@ def _parse_csv(path: Path, label: str) -> Iterator[tuple[np.ndarray, np.ndarray 
 def _csv_files(path: Path) -> tuple[list[Path], str]:
     """The CSV files that ``path`` names, and the label prefix of their demos."""
     if path.is_dir():
-        files = sorted(p for p in path.iterdir() if p.suffix.lower() == ".csv")
+        # Each file is at least one demonstration: at most MAX_DEMOS are listed.
+        found = (p for p in path.iterdir() if p.suffix.lower() == ".csv")
+        files = sorted(itertools.islice(found, MAX_DEMOS + 1))
+        check_demo_count(len(files), f"{path.name}: its .csv files make at least")
         if not files:
             raise DataError(f"{path.name} has no .csv files")
         for p in files:  # refused, not skipped: a skipped file would renumber the demos silently

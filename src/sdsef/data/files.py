@@ -69,10 +69,18 @@ accepted, and the arrays read from one file may take at most
 :data:`MAX_ARRAY_BYTES` as float64; only stored and deflated ``.npz`` members are
 read, and a member's size must agree with its header. A ``.csv`` file (or a
 folder's ``.csv`` files together) may hold at most :data:`MAX_CSV_BYTES`, with
-lines of at most 1 MiB. A demonstration may have at most ``max_samples``
+lines of at most 1 MiB. Only regular files are read (a FIFO, device or socket,
+directly or through a symlink, is refused before a byte is read). Every count a
+file declares is capped before anything loops over it, arrays of no bytes
+included: at most :data:`MAX_DEMOS` demonstrations, at most ``MAX_DIM`` (64)
+position columns. A demonstration may have at most ``max_samples``
 samples (:data:`MAX_SAMPLES` unless passed), as read or after resampling; the
-count is checked before any resampled array is made, and the resampled
-demonstrations together may take at most :data:`MAX_ARRAY_BYTES`.
+count is checked before any resampled array is made (a gap in the time stamps is
+named: its size and the samples it lies between), and the resampled
+demonstrations together may take at most :data:`MAX_ARRAY_BYTES`. Positions and
+time stamps must lie within the float32 range (about ±3.4e38): the model
+computes in float32. A CSV demo id is a finite number or a non-empty string
+(``nan`` is refused: it would merge rows silently).
 
 Time step
 ---------
@@ -106,7 +114,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from sdsef.data.assemble import MAX_SAMPLES, Columns, ReadHook, check_max_samples, select_columns
+from sdsef.data.assemble import MAX_DEMOS, MAX_SAMPLES, Columns, ReadHook, check_max_samples, select_columns
 from sdsef.data.csv_files import MAX_CSV_BYTES, load_csv
 from sdsef.data.demos import Demonstrations
 from sdsef.data.lasa import load_lasa
@@ -117,6 +125,7 @@ from sdsef.errors import DataError
 __all__ = [
     "MAX_ARRAY_BYTES",
     "MAX_CSV_BYTES",
+    "MAX_DEMOS",
     "MAX_SAMPLES",
     "Columns",
     "load_csv",

@@ -76,7 +76,7 @@ def _unknown_shape(name: str) -> DataError:
 
 
 def _smooth(pos: np.ndarray, window: int) -> np.ndarray:
-    return savgol_filter(pos, window, _POLYORDER, axis=1)
+    return np.asarray(savgol_filter(pos, window, _POLYORDER, axis=1))
 
 
 def _preprocess(pos: np.ndarray, dt: float, file_name: str, index: int) -> np.ndarray:

@@ -18,6 +18,7 @@ from sdsef.data.assemble import (
     RawDemo,
     ReadHook,
     assemble,
+    check_demo_count,
     check_dt,
     check_max_samples,
     existing_file,
@@ -56,6 +57,7 @@ def load_npy(
         raise DataError(
             f"{path.name}: expected an array [demos, T, n], got shape {arr.shape} (save one demonstration as [1, T, n])"
         )
+    check_demo_count(arr.shape[0], f"{path.name}: its array of shape {arr.shape} declares")
     demos = [RawDemo(f"{path.name}: demo {i}", _as_float(d)) for i, d in enumerate(arr)]
     return assemble(path.name, demos, dt, columns, max_samples=max_samples, hook=hook)
 
@@ -96,6 +98,7 @@ def _npz_regular(npz: NpzArchive, time_keys: dict[int, str]) -> list[RawDemo]:
             f"for demos of different lengths), got shape {positions.shape}"
         )
     n_demos = positions.shape[0]
+    check_demo_count(n_demos, f"{name}: 'positions' of shape {positions.shape} declares")
     times: list[np.ndarray | None] = [None] * n_demos
     if "time" in npz.members:
         raw = npz.read("time")
@@ -118,6 +121,7 @@ def _npz_ragged(npz: NpzArchive, pos_keys: dict[int, str], time_keys: dict[int, 
             f"{name} holds 'time' with '{_first(pos_keys)}': give ragged demos their time stamps as time_0, time_1, ..."
         )
     n_demos = len(pos_keys)
+    check_demo_count(n_demos, f"{name}: its positions_<i> arrays make")
     missing = next((i for i in range(n_demos) if i not in pos_keys), None)
     if missing is not None:
         raise DataError(

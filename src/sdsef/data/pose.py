@@ -41,7 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sdsef import posechart, rotations
-from sdsef.data.assemble import MAX_SAMPLES, Columns, RawDemo, ReadHook, assemble, check_max_samples
+from sdsef.data.assemble import MAX_SAMPLES, Columns, RawDemo, ReadHook, assemble, check_demo_count, check_max_samples
 from sdsef.data.demos import Demonstrations, blend_onto_goal
 from sdsef.data.files import load_demos
 from sdsef.errors import ConfigError, DataError
@@ -243,6 +243,8 @@ def pose_demos_from_arrays(
     prefix = f"{name}: " if name else ""
     if isinstance(arrays, np.ndarray) and arrays.ndim != 3:
         raise DataError(f"{prefix}expected arrays [T_i, 7] or one array [D, T, 7], got one of shape {arrays.shape}")
+    if hasattr(arrays, "__len__"):  # before the loop: an array [D, 0, 7] holds no bytes, whatever D
+        check_demo_count(len(arrays), f"{name or 'pose arrays'}: the arrays given make")
     raw = [RawDemo(f"{prefix}demo {i}", a) for i, a in enumerate(_as_tuple(arrays, "arrays", prefix))]
     demos = assemble(name or "pose arrays", raw, dt, None, hook=_pose_hook(order))
     return _from_assembled(demos, name, units, orientation_tolerance_deg)

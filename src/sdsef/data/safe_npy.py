@@ -2,30 +2,37 @@
 
 ``numpy.load`` hands object arrays to the unpickler once pickles are allowed
 (code from the file then runs) and allocates whatever shape a header declares.
-Here every array's header is read first, by itself and capped in length; an
-object dtype is refused before a byte of its data is read, the declared size is
-checked against the bytes present and against a budget per file
-(:data:`MAX_ARRAY_BYTES` as float64), and only then is the data read, as raw
-bytes into a numeric array. An archive's members are opened one by one, only
-those asked for, and only stored or deflated ones whose declared size agrees
-with their content (zipfile bounds no other method's output).
+Here every array's header is read first, by itself and capped in length, and
+parsed by :func:`npy_header` (linear time, nesting capped; never
+``ast.literal_eval``); an object dtype is refused before a byte of its data is
+read, the declared size is checked against the bytes present and against a
+budget per file (:data:`MAX_ARRAY_BYTES` as float64), and so is the shape of an
+array of no bytes, its empty sides counted as 1 (``(10**12, 0, 3)`` declares
+counts a loop would run through); at most eight dimensions. Only then is the
+data read, as raw bytes into a numeric array. Files are opened through
+:func:`sdsef.inputs.open_regular` (regular files only, checked again on the open
+descriptor). An archive holds at most :data:`MAX_NPZ_MEMBERS` members; they are
+opened one by one, only those asked for, and only stored or deflated ones whose
+declared size agrees with their content (zipfile bounds no other method's output).
 
 Every problem raises a one-line :class:`~sdsef.errors.DataError`.
 """
 
 from __future__ import annotations
 
-import io
 import math
 import os
+import re
+import warnings
 import zipfile
 from pathlib import Path
 
 import numpy as np
 
 from sdsef.errors import DataError
+from sdsef.inputs import open_regular
 
-__all__ = ["MAX_ARRAY_BYTES", "ArrayBudget", "NpzArchive", "one_line", "read_npy"]
+__all__ = ["MAX_ARRAY_BYTES", "MAX_NPZ_MEMBERS", "ArrayBudget", "NpzArchive", "npy_header", "one_line", "read_npy"]
 
 #: Most bytes the arrays read from one ``.npy`` / ``.npz`` file may take as
 #: float64 (checked on each array's header, before its data is read); also the
@@ -39,6 +46,21 @@ _MAX_HEADER_BYTES = 10_000
 _MEMBER_SLACK = 4096
 # Array data is read in chunks of this many bytes.
 _READ_CHUNK = 1 << 20
+#: Most members a ``.npz`` may hold, checked on zipfile's listing before anything loops over it.
+MAX_NPZ_MEMBERS = 1 << 16
+# Most dimensions a .npy array may declare (demonstrations need 3), and most
+# levels its header's literal may nest (a structured descr in the dict: 5).
+_MAX_NDIM = 8
+_MAX_LITERAL_DEPTH = 8
+# One token of a .npy header, a Python literal. Possessive quantifiers: a match
+# never backtracks, so each token costs its own length and parsing is linear.
+_TOKEN = re.compile(
+    r"[ \t\r\n]*+(?:"
+    r"(?P<string>'(?:[^'\\\n]|\\[^\n])*+'|\"(?:[^\"\\\n]|\\[^\n])*+\")"
+    r"|(?P<int>-?[0-9]++)|(?P<name>[A-Za-z_][A-Za-z0-9_]*+)|(?P<punct>[()\[\]{},:])|(?P<end>\Z))"
+)
+_SPACE = re.compile(r"[ \t\r\n]*+")
+_EXPECTED_KEYS = {"descr", "fortran_order", "shape"}
 
 
 def one_line(exc: BaseException) -> str:
@@ -71,9 +93,9 @@ def _read_npy_header(f) -> tuple[tuple[int, ...], bool, np.dtype, int]:
         raise ValueError("no .npy header")
     version = (prefix[-2], prefix[-1])
     if version == (1, 0):
-        read_header, size_len = np.lib.format.read_array_header_1_0, 2
+        size_len = 2
     elif version == (2, 0):
-        read_header, size_len = np.lib.format.read_array_header_2_0, 4
+        size_len = 4
     else:
         raise ValueError(f".npy format version {version[0]}.{version[1]} is not supported")
     size = _read_exact(f, size_len)
@@ -85,10 +107,121 @@ def _read_npy_header(f) -> tuple[tuple[int, ...], bool, np.dtype, int]:
     text = _read_exact(f, header_len)
     if len(text) < header_len:
         raise ValueError("truncated .npy header")
-    buf = io.BytesIO(prefix + size + text)
-    np.lib.format.read_magic(buf)
-    shape, fortran_order, dtype = read_header(buf)
-    return shape, bool(fortran_order), dtype, buf.tell()
+    shape, fortran_order, dtype = npy_header(text.decode("latin1"))
+    return shape, fortran_order, dtype, len(prefix) + len(size) + header_len
+
+
+class _Literal:
+    """A recursive-descent reader of the Python literals a .npy header is written in.
+
+    Strings, integers, True / False / None, tuples, lists and dicts with string
+    keys, nested at most :data:`_MAX_LITERAL_DEPTH` levels; each token is read
+    once (linear in the text), and ValueError (one line, naming the offset)
+    stops at the first thing that is not such a literal.
+    """
+
+    def __init__(self, text: str) -> None:
+        self.text, self.pos = text, 0
+        self.kind, self.token = "", ""
+        self.advance()
+
+    def advance(self) -> None:
+        m = _TOKEN.match(self.text, self.pos)
+        if m is None:
+            at = _SPACE.match(self.text, self.pos).end()  # type: ignore[union-attr]  # matches everywhere
+            what = "an unterminated string" if self.text[at] in "'\"" else f"{self.text[at]!r}"
+            raise ValueError(f"{what} at offset {at} of the header")
+        self.pos = m.end()
+        self.kind = m.lastgroup or ""
+        self.token = m.group(self.kind)
+
+    def fail(self, expected: str) -> ValueError:
+        shown = "the end" if self.kind == "end" else repr(self.token[:20])
+        return ValueError(f"expected {expected}, found {shown} before offset {self.pos} of the header")
+
+    def value(self, depth: int) -> object:
+        kind, token = self.kind, self.token
+        if kind == "string":
+            self.advance()
+            return _unquote(token)
+        if kind == "int":
+            self.advance()
+            if len(token) > 40:
+                raise ValueError(f"an integer of {len(token)} digits in the header")
+            return int(token)
+        if kind == "name" and token in ("True", "False", "None"):
+            self.advance()
+            return {"True": True, "False": False, "None": None}[token]
+        if kind == "punct" and token in "([{":
+            if depth >= _MAX_LITERAL_DEPTH:
+                raise ValueError(f"the header nests deeper than {_MAX_LITERAL_DEPTH} levels")
+            self.advance()
+            return self.container(token, depth + 1)
+        raise self.fail("a value")
+
+    def container(self, opening: str, depth: int) -> object:
+        closing = {"(": ")", "[": "]", "{": "}"}[opening]
+        items: list = []
+        keys: set[str] = set()
+        comma = False
+        while not (self.kind == "punct" and self.token == closing):
+            item = self.value(depth)
+            if opening == "{":
+                if not isinstance(item, str) or item in keys:
+                    raise ValueError(f"dict key {str(item)[:20]!r} is not a string or is given twice")
+                keys.add(item)
+                if not (self.kind == "punct" and self.token == ":"):
+                    raise self.fail("':'")
+                self.advance()
+                item = (item, self.value(depth))
+            items.append(item)
+            if self.kind == "punct" and self.token == ",":
+                comma = True
+                self.advance()
+            elif not (self.kind == "punct" and self.token == closing):
+                raise self.fail(f"',' or {closing!r}")
+        self.advance()
+        if opening == "{":
+            return dict(items)
+        if opening == "[":
+            return items
+        return items[0] if len(items) == 1 and not comma else tuple(items)
+
+
+def _unquote(token: str) -> str:
+    body = token[1:-1]
+    if "\\" not in body:
+        return body
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # an unknown escape is kept as written, as Python does
+        return body.encode("latin1", "backslashreplace").decode("unicode_escape")
+
+
+def npy_header(text: str) -> tuple[tuple[int, ...], bool, np.dtype]:
+    """``(shape, fortran_order, dtype)`` of a .npy header's dict literal; ValueError (one line) if malformed.
+
+    Parsed by :class:`_Literal` (linear time, nesting capped), never by
+    ``ast.literal_eval``; then checked as numpy checks it: exactly the keys
+    ``descr``, ``fortran_order``, ``shape``, a tuple of ints, a bool, and a
+    descr that :func:`numpy.lib.format.descr_to_dtype` accepts.
+    """
+    reader = _Literal(text)
+    header = reader.value(0)
+    if reader.kind != "end":
+        raise reader.fail("the end of the header")
+    if not isinstance(header, dict) or header.keys() != _EXPECTED_KEYS:
+        shown = sorted(header) if isinstance(header, dict) else type(header).__name__
+        raise ValueError(f"the header is not a dict of descr, fortran_order and shape ({str(shown)[:60]})")
+    shape, fortran_order = header["shape"], header["fortran_order"]
+    if not isinstance(shape, tuple) or not all(type(d) is int for d in shape):
+        raise ValueError(f"shape is not a tuple of integers: {str(shape)[:60]}")
+    if not isinstance(fortran_order, bool):
+        raise ValueError(f"fortran_order is not True or False: {str(fortran_order)[:20]}")
+    try:
+        dtype = np.lib.format.descr_to_dtype(header["descr"])
+    except Exception as exc:  # whatever numpy makes of a bad descr
+        raise ValueError(f"descr is not a valid dtype descriptor ({one_line(exc)[:80]})") from None
+    return shape, fortran_order, dtype
 
 
 class ArrayBudget:
@@ -115,7 +248,7 @@ class ArrayBudget:
 def read_npy(path: Path, pickle_hint: str) -> np.ndarray:
     """The numeric array of the ``.npy`` file ``path`` (``pickle_hint`` ends the message for an object array)."""
     invalid = f"{path.name} is not a valid .npy file"
-    with path.open("rb") as f:
+    with open_regular(path, error=DataError, what=".npy file") as f:
         if f.read(len(_NPY_MAGIC)) != _NPY_MAGIC:
             raise DataError(invalid)
         f.seek(0)
@@ -158,9 +291,20 @@ def _read_array(
         raise DataError(f"{where} holds {dtype} values, not real numbers")
     if any(d < 0 for d in shape):
         raise DataError(invalid(f"its header declares the shape {shape}"))
+    if len(shape) > _MAX_NDIM:
+        raise DataError(invalid(f"its header declares {len(shape)} dimensions, more than {_MAX_NDIM}"))
     count = math.prod(shape)  # Python ints: no overflow
     nbytes = count * dtype.itemsize
     budget.take(count * max(dtype.itemsize, 8), shape, where)
+    # An array of no bytes may still declare a count (10**12 demos of 0 samples)
+    # that a loop over its other sides would run through: its sides, an empty one
+    # counted as 1, are held to what an array of data may hold.
+    extent = math.prod(max(d, 1) for d in shape)
+    if extent * 8 > MAX_ARRAY_BYTES:
+        raise DataError(
+            f"{where}: an empty array of shape {shape} declares {extent} elements with its empty sides "
+            f"counted as 1, more than the {MAX_ARRAY_BYTES // 8} an array may hold (MAX_ARRAY_BYTES as float64)"
+        )
     available = total - header_len
     if nbytes > available:
         raise DataError(
@@ -198,15 +342,12 @@ class NpzArchive:
     def __init__(self, path: Path, pickle_hint: str) -> None:
         self.name = path.name
         self._pickle_hint = pickle_hint
-        invalid = f"{path.name} is not a valid .npz file"
-        # Checked first so that a stray file is never handed to zipfile.
-        if not zipfile.is_zipfile(path):
-            raise DataError(invalid)
+        self._file = open_regular(path, error=DataError, what=".npz file")
         try:
-            self._zip = zipfile.ZipFile(path)
-            infos = self._zip.infolist()
-        except Exception as exc:  # any malformed zip
-            raise DataError(f"{invalid} ({one_line(exc)})") from None
+            infos = self._open_zip(path.name)
+        except BaseException:
+            self._file.close()
+            raise
         self.members: dict[str, zipfile.ZipInfo] = {}
         self._repeated: set[str] = set()
         for info in infos:
@@ -220,11 +361,27 @@ class NpzArchive:
             self.members[key] = info
         self._budget = ArrayBudget()
 
+    def _open_zip(self, name: str) -> list[zipfile.ZipInfo]:
+        invalid = f"{name} is not a valid .npz file"
+        # Checked first so that a stray file is never handed to zipfile.
+        if not zipfile.is_zipfile(self._file):
+            raise DataError(invalid)
+        try:
+            self._zip = zipfile.ZipFile(self._file)
+            infos = self._zip.infolist()
+        except Exception as exc:  # any malformed zip
+            raise DataError(f"{invalid} ({one_line(exc)})") from None
+        if len(infos) > MAX_NPZ_MEMBERS:
+            self._zip.close()
+            raise DataError(f"{name} holds {len(infos)} members, more than the limit of {MAX_NPZ_MEMBERS}")
+        return infos
+
     def __enter__(self) -> NpzArchive:
         return self
 
     def __exit__(self, *exc) -> None:
         self._zip.close()
+        self._file.close()
 
     def listing(self) -> str:
         keys = sorted(self.members)
