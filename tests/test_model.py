@@ -122,3 +122,13 @@ def test_with_goal_translates_the_field():
     shift = goal - policy.goal
     np.testing.assert_allclose(_velocity(moved, x + shift), _velocity(policy, x), rtol=1e-4, atol=1e-5)
     np.testing.assert_array_equal(_velocity(moved, goal), np.zeros(2))
+
+
+@pytest.mark.parametrize("field", ["length_scale", "epsilon"])
+@pytest.mark.parametrize("value", [0.0, -1.0, float("inf"), float("nan")])
+def test_model_config_refuses_scales_that_are_not_finite_and_positive(field, value):
+    from sdsef import ModelConfig
+    from sdsef.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=f"{field} must be a finite number > 0"):
+        ModelConfig(**{field: value})

@@ -61,12 +61,10 @@ class ModelConfig:
             raise ConfigError(f"n_layers must be in 1..{MAX_LAYERS}, got {self.n_layers}")
         if not 1 <= self.n_features <= MAX_FEATURES:
             raise ConfigError(f"n_features must be in 1..{MAX_FEATURES}, got {self.n_features}")
-        if not self.length_scale > 0:
-            raise ConfigError(f"length_scale must be > 0, got {self.length_scale}")
+        positive_finite(self.length_scale, "length_scale")
         if self.potential not in POTENTIALS:
             raise ConfigError(f"unknown potential {self.potential!r}; choose one of {', '.join(POTENTIALS)}")
-        if not self.epsilon > 0:
-            raise ConfigError(f"epsilon must be > 0, got {self.epsilon}")
+        positive_finite(self.epsilon, "epsilon")
         if self.normalization not in NORMALIZATIONS:
             raise ConfigError(
                 f"unknown normalization {self.normalization!r}; choose one of {', '.join(NORMALIZATIONS)}"
