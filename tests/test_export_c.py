@@ -651,14 +651,68 @@ def test_c_refuses_non_finite_states(tmp_path, case):
         assert rc_e == 1 and rc_r == 1
         np.testing.assert_array_equal(xe, x)  # unchanged (NaN compares equal here)
         np.testing.assert_array_equal(xr, x)
-    rc_v, f, V, rc_e, xe, rc_r, xr = results[-2]  # dt = NaN
+    rc_v, f, V, rc_e, xe, rc_r, xr = results[-2]  # dt = NaN: the steps' own code (was ERR_NONFINITE)
     assert rc_v == 0 and np.all(np.isfinite(f)) and math.isfinite(V)
-    assert rc_e == 1 and rc_r == 1
+    assert rc_e == rc_r == header_codes(header)["DT"]
     np.testing.assert_array_equal(xe, good)
     np.testing.assert_array_equal(xr, good)
     rc_v, f, V, rc_e, xe, rc_r, xr = results[-1]
     assert (rc_v, rc_e, rc_r) == (0, 0, 0)
     assert rel_err(f, policy.velocity(good[None])[0]) <= 1e-9
+
+
+def header_codes(header: str) -> dict[str, int]:
+    """``{NAME: value}`` of every ``#define <P>_ERR_<NAME> <value>`` of a generated header."""
+    found = re.findall(r"^#define \w+?_ERR_(\w+) (\S+)", header, flags=re.M)
+    assert len({name for name, _ in found}) == len(found), found  # each defined once
+    return {name: int(value) for name, value in found}
+
+
+def test_error_codes_are_distinct_nonzero_and_the_table(tmp_path):
+    from sdsef.export_c.header import ERROR_CODES
+
+    path, _ = saved_model(tmp_path, 2, seed=6)
+    h, _ = export_c(rt.load(path), tmp_path / "gen")
+    codes = header_codes(h.read_text())
+    assert set(codes) == {"NONFINITE", "OVERFLOW", "DT", "OBSTACLE", "INSIDE"}  # the pose ones: test_export_c_pose
+    assert len(set(codes.values())) == len(codes) and 0 not in codes.values()
+    assert codes == {name: ERROR_CODES[name][0] for name in codes}
+    assert len({code for code, _ in ERROR_CODES.values()}) == len(ERROR_CODES)
+
+
+BAD_DTS = [0.0, -0.0, -1.0, -1e-300, math.nan, math.inf, -math.inf]
+
+
+@pytest.mark.parametrize("case", CASES, ids=lambda c: f"{c['n_dim']}d-{c['potential']}")
+def test_c_steps_refuse_the_dt_the_runtime_refuses(tmp_path, case):
+    n = case["n_dim"]
+    path, demos = saved_model(tmp_path, n, potential=case["potential"], speed=case["speed"], seed=n)
+    policy = rt.load(path)
+    exe = build_nonfinite_driver(policy, tmp_path)
+    codes = header_codes((tmp_path / "gen" / "sdsef_model.h").read_text())
+    good = random_points(demos, 1)[0]
+    dts = BAD_DTS + [5e-324, 1e-300, 0.01]
+    results = run_nonfinite(exe, [[*good, dt] for dt in dts], n)
+    for dt, (_rc_v, _f, _V, rc_e, xe, rc_r, xr) in zip(dts, results):
+        try:
+            policy.step(good, dt)
+            refused = False
+        except ConfigError as e:
+            refused = "dt" in str(e)
+        assert refused == (not (dt > 0 and math.isfinite(dt))), dt  # the rule both follow
+        for rc, x_after in ((rc_e, xe), (rc_r, xr)):
+            if refused:
+                assert rc == codes["DT"], (dt, rc)
+                np.testing.assert_array_equal(x_after, good)  # unchanged, as documented
+            else:
+                assert rc == 0 and np.all(np.isfinite(x_after)), (dt, rc)
+    # x is checked before dt, as the runtime checks it: a NaN state with dt = 0 is ERR_NONFINITE.
+    bad_x = good.copy()
+    bad_x[0] = math.nan
+    _, _, _, rc_e, _, rc_r, _ = run_nonfinite(exe, [[*bad_x, 0.0]], n)[0]
+    assert rc_e == rc_r == codes["NONFINITE"]
+    with pytest.raises(ValueError, match="not finite"):
+        policy.step(bad_x, 0.0)
 
 
 def test_c_reports_overflow_at_finite_states(tmp_path):

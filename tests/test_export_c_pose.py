@@ -11,9 +11,12 @@ import pytest
 from helpers import CC, NO_CC, rel_err, saved
 from sdsef import posechart, rotations
 from sdsef import runtime as rt
+from sdsef.errors import ConfigError
 from sdsef.export_c import export_c
+from sdsef.export_c.header import ERROR_CODES
 from sdsef.export_c.pose import pose_functions, pose_prototypes
 from sdsef.runtime import load
+from test_export_c import BAD_DTS, header_codes
 
 pytestmark = pytest.mark.skipif(CC is None, reason=NO_CC)
 
@@ -108,10 +111,10 @@ def test_c_pose_functions_refuse_a_quaternion_the_runtime_refuses(compiled, scal
     c, policy, demos = compiled
     p, q = _poses(demos, 1, max_angle_deg=90.0, seed=3)
     rc, v, w = _c_velocity(c, p[0], scale * q[0])
-    assert rc == 3 and not v.any() and not w.any()  # PM_ERR_QUATERNION
+    assert rc == ERROR_CODES["QUATERNION"][0] and not v.any() and not w.any()  # 3 before issue 24, as ERR_OBSTACLE
     pi, qi = p[0].copy(), scale * q[0]
     before = (pi.copy(), qi.copy())
-    assert c.pm_pose_step(pi.ctypes.data_as(DOUBLES), qi.ctypes.data_as(DOUBLES), 0.01) == 3
+    assert c.pm_pose_step(pi.ctypes.data_as(DOUBLES), qi.ctypes.data_as(DOUBLES), 0.01) == ERROR_CODES["QUATERNION"][0]
     assert np.array_equal(pi, before[0]) and np.array_equal(qi, before[1])
     runtime = rt.RuntimePosePolicy(policy, GOAL_Q)
     with pytest.raises(ValueError, match="unit"):
@@ -124,3 +127,49 @@ def test_c_pose_functions_accept_a_quaternion_within_the_tolerance(compiled):
     rc, v, w = _c_velocity(c, p[0], (1.0 + 9e-4) * q[0])
     v_ref, w_ref = _numpy_velocity(policy, p[0], q[0])
     assert rc == 0 and rel_err(v, v_ref).max() < 1e-9 and rel_err(w, w_ref).max() < 1e-9
+
+
+def test_a_pose_export_has_every_error_code_once_and_distinct(compiled, tmp_path):
+    _, policy, _ = compiled
+    h, _ = export_c(rt.RuntimePosePolicy(policy, GOAL_Q), tmp_path, name="pz")
+    codes = header_codes(h.read_text())
+    assert set(codes) == set(ERROR_CODES)  # the plain, obstacle and pose codes in one header
+    assert len(set(codes.values())) == len(codes) and 0 not in codes.values()
+
+
+def _c_step(c, p, q, dt):
+    p, q = np.array(p, np.float64), np.array(q, np.float64)
+    rc = c.pm_pose_step(p.ctypes.data_as(DOUBLES), q.ctypes.data_as(DOUBLES), dt)
+    return rc, p, q
+
+
+def test_c_pose_step_refuses_the_dt_the_runtime_refuses(compiled):
+    c, policy, demos = compiled
+    runtime = rt.RuntimePosePolicy(policy, GOAL_Q)
+    p, q = _poses(demos, 1, max_angle_deg=90.0, seed=5)
+    for dt in BAD_DTS:
+        rc, p1, q1 = _c_step(c, p[0], q[0], dt)
+        assert rc == ERROR_CODES["DT"][0], dt
+        assert np.array_equal(p1, p[0]) and np.array_equal(q1, q[0])  # unchanged
+        with pytest.raises(ConfigError, match="dt must be a finite number > 0"):
+            runtime.step(p[0], q[0], dt)
+    rc, p1, q1 = _c_step(c, p[0], q[0], 5e-324)  # the smallest dt > 0: accepted by both
+    assert rc == 0 and np.all(np.isfinite(p1))
+    runtime.step(p[0], q[0], 5e-324)
+    # p and q are checked before dt, in the runtime's order.
+    assert _c_step(c, [np.nan, 0.0, 0.0], q[0], 0.0)[0] == ERROR_CODES["NONFINITE"][0]
+    assert _c_step(c, p[0], 2.0 * q[0], 0.0)[0] == ERROR_CODES["QUATERNION"][0]
+
+
+def test_a_pose_step_that_overflows_is_refused_by_both(compiled):
+    c, policy, demos = compiled
+    runtime = rt.RuntimePosePolicy(policy, GOAL_Q)
+    p, q = _poses(demos, 1, max_angle_deg=90.0, seed=6)
+    v, _ = runtime.pose_velocity(p[0], q[0])
+    dt = 1.7e308
+    assert np.abs(v).max() > 1.1  # so p + dt v leaves the doubles (> 1.87e308)
+    rc, p1, q1 = _c_step(c, p[0], q[0], dt)
+    assert rc == ERROR_CODES["OVERFLOW"][0] and np.array_equal(p1, p[0]) and np.array_equal(q1, q[0])
+    for P, Q in ((p[0], q[0]), (p, q)):  # one pose, and a batch
+        with pytest.raises(ValueError, match="the new state overflows"):
+            runtime.step(P, Q, dt)

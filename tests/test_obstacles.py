@@ -396,3 +396,53 @@ def test_c_refuses_what_the_runtime_refuses(c_model):
     # No obstacles: the plain field.
     rc, out = _call(lib, name, "velocity_obstacles", x, ok, None, n_obs=0)
     assert rc == 0 and np.allclose(out, policy.velocity(x), rtol=1e-11)
+
+
+def test_the_velocity_inside_an_obstacle_is_given_and_leads_out(model):
+    """Not refused (a control loop whose sensed state lands inside needs a command out, docs of
+    sdsef.runtime.avoidance): finite, and its normal component n·ẋ ≥ 0 for an obstacle at rest."""
+    policy, demos = model
+    rng = np.random.default_rng(11)
+    (ob,) = obstacles_near(policy, demos, rng, 1)
+    avoiding = policy.with_obstacles([ob])
+    # Inside: the centre plus a boundary point's offset scaled into (0, 1).
+    X = ob.center + rng.uniform(0.05, 0.95, (200, 1)) * (boundary_points(ob, rng, 200) - ob.center)
+    assert np.all(ob.gamma(X) < 1.0)
+    V = avoiding.velocity(X)
+    assert np.all(np.isfinite(V))
+    _, normal, _ = ob.gauge(X)
+    normal_speed = np.einsum("bi,bi->b", normal, V)
+    assert normal_speed.min() >= -1e-9 * np.linalg.norm(V, axis=1).max()
+    np.testing.assert_allclose(avoiding.velocity(X[0]), V[0], rtol=1e-9)  # the single-state path too
+    with pytest.raises(ConfigError, match="is inside"):  # the steps still refuse to start there
+        avoiding.step(X[0], 0.01)
+
+
+def test_c_obstacle_steps_refuse_the_dt_the_runtime_refuses(c_model):
+    from test_export_c import BAD_DTS, header_codes
+
+    lib, name, policy, _ = c_model
+    goal = policy.goal
+    codes = header_codes((lib["folder"] / f"{name}_model.h").read_text())
+    ok = c_obstacles([Sphere(goal + 5.0, 1.0)], policy.n_dim)
+    avoiding = policy.with_obstacles([Sphere(goal + 5.0, 1.0)])
+    x = goal + 10.0
+    for fn, method in (("step_obstacles", "euler"), ("step_rk4_obstacles", "rk4")):
+        for dt in BAD_DTS:
+            for n_obs in (0, 1):
+                rc, y = _call(lib, name, fn, x, ok, dt, n_obs=n_obs)
+                assert rc == codes["DT"] and np.array_equal(y, x), (fn, dt, n_obs)
+            with pytest.raises(ConfigError, match="dt must be a finite number > 0"):
+                avoiding.step(x, dt, method)
+            # dt is checked before "inside", by both.
+            assert _call(lib, name, fn, goal + 5.2, ok, dt)[0] == codes["DT"]
+            with pytest.raises(ConfigError, match="dt must be"):
+                avoiding.step(goal + 5.2, dt, method)
+        nan_x = x.copy()
+        nan_x[0] = np.nan
+        assert _call(lib, name, fn, nan_x, ok, 0.0)[0] == codes["NONFINITE"]
+        rc, y = _call(lib, name, fn, x, ok, 5e-324)
+        assert rc == 0
+    # Inside, the C velocity is given too (not refused), and is the runtime's.
+    rc, out = _call(lib, name, "velocity_obstacles", goal + 5.2, ok, None)
+    assert rc == 0 and np.allclose(out, avoiding.velocity(goal + 5.2), rtol=1e-9)

@@ -365,3 +365,179 @@ def test_sincos_matches_numpy():
         s, c = sincos(odd)
         np.testing.assert_array_equal(s, np.sin(odd))
         np.testing.assert_array_equal(c, np.cos(odd))
+
+
+# -- argument checks (issue 24) -------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def model3(tmp_path_factory):
+    return saved(tmp_path_factory.mktemp("m3"), 3, seed=8)
+
+
+NOT_REAL = {
+    "complex": lambda x: x + 2j,
+    "complex list": lambda x: (x + 1j).tolist(),
+    "bool": lambda x: np.ones(x.shape, bool),
+    "text": lambda x: x.astype(str).tolist(),  # numpy would parse these
+    "object": lambda x: np.array([None] * x.size, dtype=object).reshape(x.shape),
+}
+
+
+@pytest.mark.parametrize("make", NOT_REAL.values(), ids=NOT_REAL.keys())
+def test_states_that_are_not_real_numbers_are_refused(model2, make):
+    path, demos = model2
+    policy = rt.load(path)
+    X = random_points(demos, 4)
+    calls = [
+        lambda a: policy.velocity(a),
+        lambda a: policy.potential(a),
+        lambda a: policy.step(a, 0.01),
+        lambda a: policy.rollout(a, 0.01, steps=2),
+        lambda a: policy.with_goal(a),
+    ]
+    for bad, n_calls in ((make(X[0]), 5), (make(X), 4)):  # a goal is one point
+        for call in calls[:n_calls]:
+            with pytest.raises(ValueError, match=r"must be real numbers") as info:
+                call(bad)
+            assert "\n" not in str(info.value)
+
+
+BAD_NUMBERS = [0, 0.0, -1.0, math.nan, math.inf, -math.inf, True, False, np.bool_(True), "0.1", 1 + 0j, None, [0.1]]
+
+
+@pytest.mark.parametrize("value", BAD_NUMBERS, ids=repr)
+def test_bad_dt_speed_and_limits_are_refused_in_one_line(model2, value):
+    path, demos = model2
+    policy = rt.load(path)
+    x = random_points(demos, 1)[0]
+    calls = [
+        lambda v: policy.step(x, v),
+        lambda v: policy.step(x, v, "rk4"),
+        lambda v: policy.step(x[None], v, monotone=True),
+        lambda v: policy.rollout(x, v, steps=3),
+        lambda v: policy.with_speed(v),
+        lambda v: policy.rollout(x, 0.01, until_goal=v),
+    ]
+    if value is not None:
+        calls.append(lambda v: policy.with_max_speed(v))
+    for call in calls:
+        with pytest.raises(ConfigError) as info:
+            call(value)
+        assert "\n" not in str(info.value) and len(str(info.value)) < 200
+
+
+@pytest.mark.parametrize("steps", [1.5, 2.0, True, "3", -1, 10**7 + 1, 10**400, np.float64(3.0), None])
+def test_step_counts_must_be_ints_within_the_cap(model2, steps):
+    path, demos = model2
+    policy = rt.load(path)
+    x = random_points(demos, 1)[0]
+    with pytest.raises(ConfigError, match="steps must be an integer") as info:
+        if steps is None:  # max_steps follows the same rule
+            policy.rollout(x, 0.01, until_goal=0.1, max_steps=2.5)
+        else:
+            policy.rollout(x, 0.01, steps=steps)
+    assert len(str(info.value)) < 200
+    assert policy.rollout(x, 0.01, steps=np.int64(3)).shape == (4, 2)  # numpy integers are integers
+
+
+def test_a_path_beyond_the_cap_is_refused_before_allocating(model2):
+    import tracemalloc
+
+    from sdsef.runtime.checks import MAX_PATH_VALUES, MAX_STEPS
+
+    path, demos = model2
+    policy = rt.load(path)
+    X = random_points(demos, 1000)
+    steps = MAX_PATH_VALUES // X.size  # (steps + 1) rows of 2000 numbers: just over the cap
+    assert steps <= MAX_STEPS
+    tracemalloc.start()
+    try:
+        with pytest.raises(ConfigError, match="would make a path of"):
+            policy.rollout(X, 0.01, steps=steps)
+        with pytest.raises(ConfigError, match="max_steps="):
+            policy.rollout(X, 0.01, until_goal=0.1, max_steps=steps)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 10 * 2**20  # nothing of the 800 MB was allocated
+    assert policy.rollout(X[:2], 0.01, steps=3).shape == (4, 2, 2)
+
+
+def test_an_early_stop_returns_only_the_steps_taken(model2):
+    path, _ = model2
+    policy = rt.load(path)
+    goal = policy.goal
+    for x in (goal, np.stack([goal, goal])):
+        out = policy.rollout(x, 0.01, until_goal=0.5, max_steps=10**6)
+        assert out.shape[0] == 1 and out.base is None  # not a view of a 10**6-step buffer
+
+
+@pytest.mark.parametrize("method", ["euler", "rk4"])
+def test_a_step_that_overflows_is_refused_not_returned(model2, method):
+    path, demos = model2
+    policy = rt.load(path)
+    X = random_points(demos, 50)
+    X = X[np.abs(policy.velocity(X)).max(axis=1) > 1.1][:3]  # so that x + 1.7e308 f(x) overflows
+    assert len(X) > 0
+    dt = 1.7e308
+    for x in (X[0], X):
+        with pytest.raises(ValueError, match="the new state overflows"):
+            policy.step(x, dt, method)
+        with pytest.raises(ValueError, match="the new state overflows"):
+            policy.rollout(x, dt, steps=2, method=method)
+    # A monotone step halves what overflows: finite, and V does not rise.
+    y = policy.step(X, dt, method, monotone=True)
+    assert np.all(np.isfinite(y)) and np.all(policy.potential(y) <= policy.potential(X))
+
+
+@pytest.mark.parametrize("tables", [True, False], ids=["tables", "exact"])
+def test_no_numpy_warning_beside_the_errors(model2, model3, tables):
+    """Where the model overflows: a one-line error or an inf V, never a RuntimeWarning on stderr."""
+    import warnings
+
+    for path, _ in (model2, model3):
+        policy = rt.load(path, tables=tables)
+        n = policy.n_dim
+        huge = np.array([1e308 * (-1) ** i for i in range(n)])
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # a warning would fail the test as an exception
+            for X in (huge, np.stack([huge, huge / 3])):
+                with pytest.raises(ValueError, match="overflows"):
+                    policy.velocity(X)
+                V = np.atleast_1d(policy.potential(X))
+                assert np.all(V == np.inf)  # beyond any float, never NaN
+                with pytest.raises(ValueError, match="overflows"):
+                    policy.step(X, 0.01, "rk4")
+                with pytest.raises(ValueError, match="overflows"):
+                    policy.rollout(X, 0.01, steps=3)
+            x = np.full(n, 1e150)
+            try:
+                policy.velocity(x)
+            except ValueError as e:
+                assert "overflows" in str(e)
+
+
+def test_pose_policies_check_their_arguments_alike(tmp_path):
+    path, _ = saved(tmp_path, 6, seed=4)
+    chart = rt.load(path)
+    chart = chart.with_goal(np.concatenate([chart.goal[:3], np.zeros(3)]))
+    pose = rt.RuntimePosePolicy(chart, [1.0, 0.0, 0.0, 0.0])
+    p, q = pose.goal_position + 0.1, np.array([0.9, 0.1, 0.3, 0.2]) / np.linalg.norm([0.9, 0.1, 0.3, 0.2])
+    for bad_p, bad_q in ((p + 1j, q), (p, q + 0j), (p, np.ones(4, bool)), (p.astype(str), q)):
+        with pytest.raises(ValueError, match="must be real numbers"):
+            pose.pose_velocity(bad_p, bad_q)
+    with pytest.raises(ConfigError, match="must be real numbers"):
+        rt.RuntimePosePolicy(chart, [1.0 + 0j, 0.0, 0.0, 0.0])
+    for call in (
+        lambda: pose.with_speed(True),
+        lambda: pose.with_max_speed(linear=True),
+        lambda: pose.step(p, q, 0.0),
+        lambda: pose.step(p, q, -1.0),
+        lambda: pose.rollout(p, q, 0.01, steps=1.5),
+        lambda: pose.rollout(p, q, 0.01, steps=True),
+        lambda: pose.rollout(np.tile(p, (2000, 1)), np.tile(q, (2000, 1)), 0.01, steps=10_000),  # > 10**8 numbers
+    ):
+        with pytest.raises(ConfigError):
+            call()
+    assert pose.rollout(p, q, 0.01, steps=np.int32(2))[0].shape == (3, 3)

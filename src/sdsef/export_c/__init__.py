@@ -32,11 +32,17 @@ Every export also has the field modulated around obstacles passed at run time
     int <name>_step_obstacles(double *x, const <name>_obstacle *obs, int n_obs, double dt);  /* + _step_rk4_obstacles */
 
 The ``int`` functions return 0 on success, ``<NAME>_ERR_NONFINITE`` (1) when a
-component of ``x`` (or ``dt``) is NaN or infinite, and ``<NAME>_ERR_OVERFLOW``
-(2) when ``x`` is finite but the field overflows there (a state far outside
-the model's range). On an error ``<name>_velocity`` sets ``xdot`` to zeros, so
-that a control loop that ignores the code commands no motion, and the steps
-leave ``x`` unchanged. ``<name>_potential`` returns NaN for a non-finite ``x``.
+component of ``x`` is NaN or infinite, ``<NAME>_ERR_OVERFLOW`` (2) when ``x`` is
+finite but the field overflows there (a state far outside the model's range) or
+a step's stage or new state does, and, from the steps, ``<NAME>_ERR_DT`` (6) for a
+``dt`` that is not a finite number > 0 (checked after ``x``): what
+:class:`sdsef.runtime.RuntimePolicy` refuses, in its order. The obstacle
+functions add ``<NAME>_ERR_OBSTACLE`` (3) and ``<NAME>_ERR_INSIDE`` (4), the pose
+functions ``<NAME>_ERR_QUATERNION`` (5); every code has a value of its own
+(:data:`sdsef.export_c.header.ERROR_CODES`). On an error ``<name>_velocity`` sets
+``xdot`` to zeros, so that a control loop that ignores the code commands no
+motion, and the steps leave ``x`` unchanged. ``<name>_potential`` returns NaN
+for a non-finite ``x`` and inf where the flow overflows at a finite one.
 
 Nothing in the input can inject code into the generated files: the files are
 pure ASCII; free text (the ``source`` and the sdsef version in the header
@@ -176,8 +182,10 @@ def export_c(
     header's comment): ``int <name>_velocity(const double *x, double *xdot)``
     returns 0, ``<NAME>_ERR_NONFINITE`` (x not finite) or
     ``<NAME>_ERR_OVERFLOW`` (f(x) not finite), with ``xdot`` zero on an error;
-    ``<name>_step`` / ``<name>_step_rk4`` return the same codes and leave x
-    unchanged on an error; ``<name>_potential`` is NaN for a non-finite x.
+    ``<name>_step`` / ``<name>_step_rk4`` return the same codes (OVERFLOW also for
+    a step that overflows) and ``<NAME>_ERR_DT`` for a dt that is not finite and
+    > 0, and leave x unchanged on an error; ``<name>_potential`` is NaN for a
+    non-finite x.
 
     Args:
         model: a ``.sdsef`` file, a :class:`~sdsef.runtime.RuntimePolicy`

@@ -204,19 +204,34 @@ double {p}_potential(const double *x)
         r = y[i] - {p}_latent_goal_[i];
         sq += r * r;
     }}
-    return {value};
+    r = {value};
+    return r == r ? r : INFINITY; /* NaN from an overflowed flow: V is beyond any double */
 }}
 """
+
+
+def _dt_check(p: str) -> str:
+    """The steps' argument check: x first, then dt, in the order (and by the rule) of sdsef.runtime."""
+    P = p.upper()
+    return f"""\
+static int {p}_step_args_(const double *x, double dt)
+{{
+    if (!{p}_finite_(x)) return {P}_ERR_NONFINITE;
+    if (!(dt > 0.0) || !isfinite(dt)) return {P}_ERR_DT; /* 0, negative, NaN, inf */
+    return 0;
+}}"""
 
 
 def _steps(p: str) -> str:
     P = p.upper()
     return f"""\
+{_dt_check(p)}
+
 int {p}_step(double *x, double dt)
 {{
     double f[{P}_DIM], t[{P}_DIM];
     int i, rc;
-    if (!isfinite(dt)) return {P}_ERR_NONFINITE;
+    if ((rc = {p}_step_args_(x, dt)) != 0) return rc;
     if ((rc = {p}_velocity(x, f)) != 0) return rc;
     for (i = 0; i < {P}_DIM; ++i) t[i] = x[i] + dt * f[i];
     if (!{p}_finite_(t)) return {P}_ERR_OVERFLOW;
@@ -228,7 +243,7 @@ int {p}_step_rk4(double *x, double dt)
 {{
     double k1[{P}_DIM], k2[{P}_DIM], k3[{P}_DIM], k4[{P}_DIM], t[{P}_DIM];
     int i, rc;
-    if (!isfinite(dt)) return {P}_ERR_NONFINITE;
+    if ((rc = {p}_step_args_(x, dt)) != 0) return rc;
     if ((rc = {p}_velocity(x, k1)) != 0) return rc;
     for (i = 0; i < {P}_DIM; ++i) t[i] = x[i] + 0.5 * dt * k1[i];
     if ((rc = {p}_velocity(t, k2)) != 0) return rc == {P}_ERR_NONFINITE ? {P}_ERR_OVERFLOW : rc;

@@ -4,9 +4,23 @@ from __future__ import annotations
 
 from sdsef import __version__
 from sdsef.export_c.literals import comment_text
+from sdsef.rotations import QUATERNION_NORM_TOLERANCE
 from sdsef.runtime import CompiledModel
 
-__all__ = ["header_text", "stack_bytes"]
+__all__ = ["ERROR_CODES", "error_defines", "header_text", "stack_bytes"]
+
+#: Every return code of the exported functions (``<NAME>_ERR_<key>``: value, meaning), in one table
+#: so that no two share a value (QUATERNION was 3 like OBSTACLE until issue 24). The plain functions
+#: return the first two and DT, the obstacle functions (docs/obstacles.md) also OBSTACLE and INSIDE,
+#: the pose functions QUATERNION. 0 is success.
+ERROR_CODES = {
+    "NONFINITE": (1, "x (or p, q) holds a NaN or an infinity"),
+    "OVERFLOW": (2, "x is finite, f(x), a stage of a step or the new state is not"),
+    "OBSTACLE": (3, "an obstacle is invalid or contains the goal, or n_obs is out of range"),
+    "INSIDE": (4, "the state to step from is inside (or on) an obstacle"),
+    "QUATERNION": (5, f"q is not a unit quaternion (norm off 1 by more than {QUATERNION_NORM_TOLERANCE:g})"),
+    "DT": (6, "dt is not a finite number > 0 (0, negative, NaN or inf)"),
+}
 
 
 def stack_bytes(model: CompiledModel) -> int:
@@ -65,18 +79,28 @@ def _comment(model: CompiledModel, p: str, source: str, k: float, vmax: float | 
  *   or integrate open loop:  if ({p}_step(x, 0.001) != 0) ...;  // x <- x + 0.001 * f(x)
  *
  * Errors: {p}_velocity, {p}_step and {p}_step_rk4 return 0 on success, else
- *   {P}_ERR_NONFINITE  x (or dt) holds a NaN or an infinity,
- *   {P}_ERR_OVERFLOW   x is finite but f(x) (or the new state) is not: x is far
- *                      outside the region the model was trained on.
+ *   {P}_ERR_NONFINITE  x holds a NaN or an infinity,
+ *   {P}_ERR_OVERFLOW   x is finite but f(x) (or a stage, or the new state) is
+ *                      not: x is far outside the region the model was trained
+ *                      on, or dt is so large that the step overflows,
+ *   {P}_ERR_DT         (the steps) dt is not a finite number > 0: 0, negative,
+ *                      NaN or inf (checked after x, as sdsef.runtime does).
  *   On an error xdot is all zeros (a loop that ignores the code commands no
  *   motion) and the steps leave x unchanged. {p}_potential returns NaN for a
- *   non-finite x.
+ *   non-finite x and inf where the flow overflows at a finite one. The
+ *   obstacle and pose functions below add {P}_ERR_OBSTACLE, {P}_ERR_INSIDE and
+ *   {P}_ERR_QUATERNION; every code has a value of its own.
  *
  * Thread safety: no global or static variable is written; every function is
  * reentrant and may run concurrently in several threads. No heap allocation;
  * one call uses about {stack} bytes of stack ({P}_STACK_BYTES).
  */
 """
+
+
+def error_defines(P: str, *names: str) -> str:
+    """The ``#define <P>_ERR_<name> <code> /* meaning */`` lines of ``names``."""
+    return "".join(f"#define {P}_ERR_{name} {ERROR_CODES[name][0]} /* {ERROR_CODES[name][1]} */\n" for name in names)
 
 
 def _declarations(model: CompiledModel, p: str) -> str:
@@ -93,9 +117,7 @@ def _declarations(model: CompiledModel, p: str) -> str:
 #define {P}_STACK_BYTES {stack}
 
 /* Return codes of {p}_velocity, {p}_step and {p}_step_rk4 (0: success). */
-#define {P}_ERR_NONFINITE 1 /* x (or dt) holds a NaN or an infinity */
-#define {P}_ERR_OVERFLOW 2  /* x is finite, f(x) or the new state is not */
-
+{error_defines(P, "NONFINITE", "OVERFLOW", "DT")}
 #ifdef __cplusplus
 extern "C" {{
 #endif
@@ -111,12 +133,12 @@ int {p}_velocity(const double *x, double *xdot);
    NaN if x holds a NaN or an infinity. */
 double {p}_potential(const double *x);
 
-/* One explicit Euler step, in place: x <- x + dt * f(x).
-   Returns 0, or an error code of {p}_velocity with x unchanged. */
+/* One explicit Euler step, in place: x <- x + dt * f(x), dt > 0.
+   Returns 0, or {P}_ERR_NONFINITE, {P}_ERR_DT or {P}_ERR_OVERFLOW with x unchanged. */
 int {p}_step(double *x, double dt);
 
-/* One classic Runge-Kutta (RK4) step, in place.
-   Returns 0, or an error code of {p}_velocity with x unchanged. */
+/* One classic Runge-Kutta (RK4) step, in place, dt > 0.
+   Returns 0, or {P}_ERR_NONFINITE, {P}_ERR_DT or {P}_ERR_OVERFLOW with x unchanged. */
 int {p}_step_rk4(double *x, double dt);
 
 #ifdef __cplusplus

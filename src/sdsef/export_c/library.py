@@ -3,7 +3,12 @@
     >>> from sdsef.export_c.library import CompiledPolicy
     >>> c = CompiledPolicy.build(sdsef.runtime.load("reach.sdsef"), "build/")
     >>> xdot = c.velocity(x)                          # the C code's f(x), one state [n]
+    >>> x = c.step(x, 0.001, "rk4")                   # <name>_step_rk4 (dt > 0, finite)
     >>> avoiding = c.with_obstacles([Sphere(center, 0.05)])  # <name>_velocity_obstacles, same library
+
+Every refusal is the runtime's own one-line error (the same checks before the call, and the
+runtime's error for what the C code refuses: a field that overflows, a state inside an obstacle),
+so that code written against :class:`~sdsef.runtime.RuntimePolicy` handles both alike.
 
 The same code a controller links (:func:`~sdsef.export_c.export_c`, compiled with
 ``cc -O2 -std=c99 -shared -fPIC``; never ``-ffast-math``, the sin/cos code relies on IEEE
@@ -25,17 +30,15 @@ from pathlib import Path
 import numpy as np
 
 from sdsef.errors import SdsefError
+from sdsef.export_c.header import ERROR_CODES
 from sdsef.export_c.obstacles import c_obstacles, obstacle_struct
+from sdsef.runtime.checks import as_states, check_method, positive_number, real_array
 from sdsef.runtime.obstacles import Obstacle
 from sdsef.runtime.policy import RuntimePolicy
 
 __all__ = ["CompiledPolicy", "c_compiler"]
 
-_ERRORS = {
-    1: "a state that is not finite",
-    2: "a state where the field overflows",
-    3: "an obstacle the C code refuses (invalid, or containing the goal)",
-}
+_MEANING = {code: meaning for code, meaning in ERROR_CODES.values()}
 # dlopen hands back the library already loaded from a path, however the file changed since.
 _LOADED: set[str] = set()
 
@@ -74,6 +77,12 @@ class CompiledPolicy:
         pointer = ctypes.POINTER(obstacle_struct(runtime.n_dim))
         self._velocity_obstacles.argtypes = [vec, pointer, ctypes.c_int, vec]
         self._velocity_obstacles.restype = ctypes.c_int
+        self._steps = {}
+        for method, suffix in (("euler", ""), ("rk4", "_rk4")):
+            plain, avoiding = lib[f"{name}_step{suffix}"], lib[f"{name}_step{suffix}_obstacles"]
+            plain.argtypes, plain.restype = [vec, ctypes.c_double], ctypes.c_int
+            avoiding.argtypes, avoiding.restype = [vec, pointer, ctypes.c_int, ctypes.c_double], ctypes.c_int
+            self._steps[method] = (plain, avoiding)
         self._obstacles = c_obstacles(runtime.obstacles, runtime.n_dim)
         self._lib = lib  # keeps the library loaded as long as the policy lives
 
@@ -110,24 +119,62 @@ class CompiledPolicy:
     def velocity(self, x) -> np.ndarray:
         """ẋ = f(x) from the C code for one state ``[n]``, modulated around :attr:`obstacles` if any.
 
-        ValueError where the C code reports an error.
+        ValueError where the C code reports an error: the error :meth:`RuntimePolicy.velocity
+        <sdsef.runtime.RuntimePolicy.velocity>` raises there.
         """
-        x = np.ascontiguousarray(x, np.float64)
-        if x.shape != (self.n_dim,):
-            raise ValueError(f"the C policy takes one state of {self.n_dim} numbers, got shape {x.shape}")
+        x = self._state(x)
         out = np.zeros(self.n_dim)
         if self._obstacles:
             code = self._velocity_obstacles(x, self._obstacles, len(self._obstacles), out)
         else:
             code = self._velocity(x, out)
-        if code:  # the function's name is spelled out only for the message: this runs at every control tick
-            function = f"{self.name}_velocity{'_obstacles' if self._obstacles else ''}"
-            raise ValueError(f"{function} returned {code}: {_ERRORS.get(code, 'an error')} ({x.tolist()})")
+        if code:
+            raise self._refusal(code, "velocity", lambda: self.runtime.velocity(x))
         return out
 
+    def step(self, x, dt: float, method: str = "euler") -> np.ndarray:
+        """One Euler or RK4 step from one state ``[n]`` by the C code (``<name>_step``, ``_step_rk4``, or
+        their ``_obstacles`` variants with :attr:`obstacles`), a new array.
+
+        Refuses what :meth:`RuntimePolicy.step <sdsef.runtime.RuntimePolicy.step>` refuses (a dt
+        that is not a finite number > 0, a bad state or method, a state inside an obstacle, a step
+        that overflows), with its error.
+        """
+        x = self._state(x)
+        dt = positive_number(dt, "dt")
+        check_method(method)
+        new = x.copy()
+        plain, avoiding = self._steps[method]
+        code = avoiding(new, self._obstacles, len(self._obstacles), dt) if self._obstacles else plain(new, dt)
+        if code:
+            raise self._refusal(
+                code, f"step{'_rk4' if method == 'rk4' else ''}", lambda: self.runtime.step(x, dt, method)
+            )
+        return new
+
+    def _state(self, x) -> np.ndarray:
+        """One state as the runtime checks it (real, finite), contiguous float64; ValueError otherwise."""
+        a = real_array(x, "a state")
+        if a.shape != (self.n_dim,):
+            raise ValueError(f"the C policy takes one state of {self.n_dim} numbers, got shape {a.shape}")
+        return np.ascontiguousarray(as_states(a, self.n_dim))
+
+    def _refusal(self, code: int, function: str, runtime_call) -> Exception:
+        """The runtime's error for the call the C code refused with ``code`` (run only on this error path).
+
+        Where the runtime computes a result instead (the two disagree at the edge of overflow,
+        say), a ValueError naming the C function and the code's meaning.
+        """
+        try:
+            runtime_call()
+        except (ValueError, SdsefError) as e:
+            return e
+        name = f"{self.name}_{function}{'_obstacles' if self._obstacles else ''}"
+        return ValueError(f"{name} returned {code}: {_MEANING.get(code, 'an unknown error')}")
+
     def potential(self, x) -> float:
-        """V(x) from the C code for one state ``[n]``."""
-        return float(self._potential(np.ascontiguousarray(x, np.float64)))
+        """V(x) from the C code for one state ``[n]`` (checked as :meth:`velocity` checks it: C reads n doubles)."""
+        return float(self._potential(self._state(x)))
 
     def with_obstacles(self, obstacles: list[Obstacle] | tuple[Obstacle, ...]) -> CompiledPolicy:
         """This policy avoiding ``obstacles`` (they replace any set before; ``[]`` for none): the same library.

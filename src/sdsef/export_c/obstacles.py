@@ -37,6 +37,7 @@ from functools import cache
 
 import numpy as np
 
+from sdsef.export_c.header import error_defines
 from sdsef.export_c.literals import number
 from sdsef.runtime.avoidance import GAMMA_FLOOR
 from sdsef.runtime.obstacles import ROTATION_TOLERANCE, Ellipsoid, Obstacle, RoundedBox, Sphere
@@ -92,9 +93,7 @@ def obstacle_prototypes(p: str) -> str:
 #define {P}_ELLIPSOID 2
 #define {P}_ROUNDED_BOX 3
 #define {P}_MAX_OBSTACLES {MAX_OBSTACLES}
-#define {P}_ERR_OBSTACLE 3 /* an obstacle is invalid or contains the goal, or n_obs is out of range */
-#define {P}_ERR_INSIDE 4   /* the state to step from is inside (or on) an obstacle */
-
+{error_defines(P, "OBSTACLE", "INSIDE")}
 typedef struct {{
     int kind;                             /* {P}_SPHERE, {P}_ELLIPSOID or {P}_ROUNDED_BOX */
     double center[{P}_DIM];               /* data units */
@@ -112,8 +111,9 @@ void {p}_obstacle_init({p}_obstacle *o, int kind);
 int {p}_velocity_obstacles(const double *x, const {p}_obstacle *obs, int n_obs, double *xdot);
 
 /* One Euler / RK4 step of the modulated field, in place, halved until x ends outside every
-   obstacle (each moved by its velocity over the step). Returns 0, an error code of
-   {p}_velocity_obstacles, or {P}_ERR_INSIDE (x inside or on an obstacle); x unchanged on an error. */
+   obstacle (each moved by its velocity over the step), dt > 0. Returns 0, an error code of
+   {p}_velocity_obstacles, {P}_ERR_DT (checked after x) or {P}_ERR_INSIDE (x inside or on an
+   obstacle); x unchanged on an error. */
 int {p}_step_obstacles(double *x, const {p}_obstacle *obs, int n_obs, double dt);
 int {p}_step_rk4_obstacles(double *x, const {p}_obstacle *obs, int n_obs, double dt);
 """
@@ -351,17 +351,17 @@ def _steps(p: str) -> str:
 {{
     double k1[{P}_DIM], k2[{P}_DIM], k3[{P}_DIM], k4[{P}_DIM], t[{P}_DIM], h = dt;
     int i, j, rc;
-    if (!isfinite(dt) || !(dt > 0.0)) return {P}_ERR_NONFINITE;
+    if ((rc = {p}_step_args_(x, dt)) != 0) return rc;
     if ((rc = {p}_velocity_obstacles(x, obs, n_obs, k1)) != 0) return rc;
     if (!{p}_outside_(x, 0.0, obs, n_obs)) return {P}_ERR_INSIDE;
     for (j = 0; j <= {MAX_HALVINGS}; ++j, h *= 0.5) {{
         if (rk4) {{ /* the obstacles where they are at each stage's time */
             for (i = 0; i < {P}_DIM; ++i) t[i] = x[i] + 0.5 * h * k1[i];
-            if ((rc = {p}_velocity_at_(t, 0.5 * h, obs, n_obs, k2)) != 0) return rc;
+            if ((rc = {p}_velocity_at_(t, 0.5 * h, obs, n_obs, k2)) != 0) return {P}_ERR_OVERFLOW;
             for (i = 0; i < {P}_DIM; ++i) t[i] = x[i] + 0.5 * h * k2[i];
-            if ((rc = {p}_velocity_at_(t, 0.5 * h, obs, n_obs, k3)) != 0) return rc;
+            if ((rc = {p}_velocity_at_(t, 0.5 * h, obs, n_obs, k3)) != 0) return {P}_ERR_OVERFLOW;
             for (i = 0; i < {P}_DIM; ++i) t[i] = x[i] + h * k3[i];
-            if ((rc = {p}_velocity_at_(t, h, obs, n_obs, k4)) != 0) return rc;
+            if ((rc = {p}_velocity_at_(t, h, obs, n_obs, k4)) != 0) return {P}_ERR_OVERFLOW;
             for (i = 0; i < {P}_DIM; ++i) t[i] = x[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
         }} else {{
             for (i = 0; i < {P}_DIM; ++i) t[i] = x[i] + h * k1[i];

@@ -15,13 +15,16 @@ z = (p, r), ż = f(z) with ``<name>_velocity``, then v = ṗ and ω = R(q*) ω' 
 ``<name>_pose_step`` takes p ← p + v dt and q ← exp(½ ω dt) ⊗ q, renormalised. Both follow
 :mod:`sdsef.rotations` operation for operation (the hemisphere, |w| clipped at 10⁻¹², the
 Taylor branches below 10⁻⁸ for (½ ‖ω‖ dt)², ‖g‖² and ρ²) and return the codes of
-``<name>_velocity``; on an error v and ω are zero and the step leaves p and q unchanged.
+``<name>_velocity`` (the step also ``<NAME>_ERR_DT`` for a dt that is not finite and > 0, after
+checking p and q, as :meth:`sdsef.runtime.RuntimePosePolicy.step` does); on an error v and ω are
+zero and the step leaves p and q unchanged.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 
+from sdsef.export_c.header import error_defines
 from sdsef.export_c.literals import number
 from sdsef.rotations import GIBBS_W_MIN, QUATERNION_NORM_TOLERANCE, SMALL_ANGLE2
 
@@ -32,13 +35,14 @@ def pose_prototypes(p: str) -> str:
     """The declarations ``<name>_model.h`` gets for a pose model."""
     P = p.upper()
     return f"""
-#define {P}_ERR_QUATERNION 3 /* q is not a unit quaternion (norm off by more than {QUATERNION_NORM_TOLERANCE:g}) */
-
+{error_defines(P, "QUATERNION")}
 /* Pose skill: p (3), q = (w, x, y, z) of unit norm; v (3) and the world-frame angular velocity
-   w (3), q' = w q / 2. Returns 0, or {P}_ERR_QUATERNION or the codes of {p}_velocity, with v and
-   w all zeros. */
+   w (3), q' = w q / 2. Returns 0, or {P}_ERR_NONFINITE (p or q), {P}_ERR_QUATERNION or
+   {P}_ERR_OVERFLOW, with v and w all zeros. */
 int {p}_pose_velocity(const double *p, const double *q, double *v, double *w);
-/* p += v dt, q = exp(w dt / 2) q renormalised, in place; unchanged on an error. */
+/* p += v dt, q = exp(w dt / 2) q renormalised, in place, dt > 0. Returns 0, or the codes of
+   {p}_pose_velocity, {P}_ERR_DT (checked after p and q) or {P}_ERR_OVERFLOW (the new pose is not
+   finite); p and q unchanged on an error. */
 int {p}_pose_step(double *p, double *q, double dt);
 """
 
@@ -66,6 +70,7 @@ static void {p}_cross(const double *a, const double *b, double *out)
     out[2] = a[0] * b[1] - a[1] * b[0];
 }}
 
+{_check(p, P)}
 {_velocity(p, P)}
 {_step(p, P)}"""
 
@@ -77,10 +82,7 @@ def _velocity(p: str, P: str) -> str:
     double rel[4], gu[3], z[6], zd[6], num[3], ug[3], t[3], ut[3], rw, n2, c, a, b, sech, radial;
     int i, rc;
     for (i = 0; i < 3; ++i) v[i] = w[i] = 0.0;
-    for (i = 0; i < 4; ++i)
-        if (!isfinite(q[i])) return {P}_ERR_NONFINITE;
-    n2 = sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
-    if (!(fabs(n2 - 1.0) <= {number(QUATERNION_NORM_TOLERANCE)})) return {P}_ERR_QUATERNION;
+    if ((rc = {p}_pose_check_(p, q)) != 0) return rc;
     /* q*^-1 (x) q as sdsef.rotations.relative: exactly the identity at q = +-q* */
     {p}_cross(goal + 1, q + 1, gu);
     rel[0] = goal[0] * q[0] + (goal[1] * q[1] + goal[2] * q[2] + goal[3] * q[3]);
@@ -122,12 +124,30 @@ def _velocity(p: str, P: str) -> str:
 """
 
 
+def _check(p: str, P: str) -> str:
+    """The pose functions' argument check, in the order of :func:`sdsef.runtime.posemath.as_poses`."""
+    return f"""static int {p}_pose_check_(const double *p, const double *q)
+{{
+    double n;
+    int i;
+    for (i = 0; i < 3; ++i)
+        if (!isfinite(p[i])) return {P}_ERR_NONFINITE;
+    for (i = 0; i < 4; ++i)
+        if (!isfinite(q[i])) return {P}_ERR_NONFINITE;
+    n = sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
+    if (!(fabs(n - 1.0) <= {number(QUATERNION_NORM_TOLERANCE)})) return {P}_ERR_QUATERNION;
+    return 0;
+}}
+"""
+
+
 def _step(p: str, P: str) -> str:
     return f"""int {p}_pose_step(double *p, double *q, double dt)
 {{
-    double v[3], w[3], h[3], dq[4], out[4], s, a, c, sc, n;
+    double v[3], w[3], h[3], dq[4], out[4], pn[3], s, a, c, sc, n;
     int i, rc;
-    if (!isfinite(dt)) return {P}_ERR_NONFINITE;
+    if ((rc = {p}_pose_check_(p, q)) != 0) return rc;
+    if (!(dt > 0.0) || !isfinite(dt)) return {P}_ERR_DT; /* 0, negative, NaN, inf */
     if ((rc = {p}_pose_velocity(p, q, v, w)) != 0) return rc;
     for (i = 0; i < 3; ++i) h[i] = 0.5 * dt * w[i];
     s = h[0] * h[0] + h[1] * h[1] + h[2] * h[2];
@@ -143,8 +163,10 @@ def _step(p: str, P: str) -> str:
     for (i = 0; i < 3; ++i) dq[1 + i] = sc * h[i];
     {p}_quat_mul(dq, q, out);
     n = sqrt(out[0] * out[0] + out[1] * out[1] + out[2] * out[2] + out[3] * out[3]);
-    if (!isfinite(n) || !(n > 0.0)) return {P}_ERR_OVERFLOW;
-    for (i = 0; i < 3; ++i) p[i] += dt * v[i];
+    for (i = 0; i < 3; ++i) pn[i] = p[i] + dt * v[i];
+    if (!isfinite(n) || !(n > 0.0) || !isfinite(pn[0]) || !isfinite(pn[1]) || !isfinite(pn[2]))
+        return {P}_ERR_OVERFLOW;
+    for (i = 0; i < 3; ++i) p[i] = pn[i];
     for (i = 0; i < 4; ++i) q[i] = out[i] / n;
     return 0;
 }}

@@ -31,7 +31,9 @@ which keeps every normal component's zero).
 
 Inside an obstacle (not part of any guarantee: steps refuse to start there) the same formula
 runs with Γ clamped at ``GAMMA_FLOOR`` for the eigenvalues: the radial approach is reversed, so
-the state is pushed out, and the gains stay bounded.
+the state is pushed out, and the gains stay bounded. The velocity there is given, not refused
+(``RuntimePolicy.velocity`` and C ``<name>_velocity_obstacles`` alike): a control loop whose sensed
+state lands inside (noise, an obstacle that moved onto the robot) needs a command that leads out.
 
 A step (:func:`avoiding_step`) is an Euler or RK4 step of the state and the time together, (x, t)
 with ṫ = 1 (the obstacles move with t), whose length is halved — a positive rescaling of the step,
@@ -50,6 +52,7 @@ import numpy as np
 
 from sdsef.errors import ConfigError
 from sdsef.integrators import integrator_step
+from sdsef.runtime.checks import step_overflow
 from sdsef.runtime.obstacles import Ellipsoid, Obstacle, RoundedBox, Sphere
 from sdsef.runtime.stepping import monotone_steps
 
@@ -153,13 +156,18 @@ def avoiding_steps(
         return np.concatenate([velocity_at(rows[:, :n], rows[:, n]), np.ones((rows.shape[0], 1))], axis=1)
 
     def step(rows: np.ndarray, hs: np.ndarray) -> np.ndarray:
-        return integrator_step(field, rows, hs[:, None], method)
+        new = integrator_step(field, rows, hs[:, None], method)
+        bad = ~np.isfinite(new).all(axis=1)
+        if bad.any():  # refused, not halved: the C steps' ERR_OVERFLOW
+            raise step_overflow(rows[int(np.argmax(bad)), :n].tolist(), float(hs[int(np.argmax(bad))]))
+        return new
 
     def below_one(rows: np.ndarray) -> np.ndarray:  # −min Γ < −1: outside every obstacle
         return -obstacles.min_gamma(rows[:, :n], rows[:, n])
 
     XT = np.concatenate([X, T[:, None]], axis=1)
-    new, _, _ = monotone_steps(step, below_one, XT, h, np.full(X.shape[0], -1.0))
+    with np.errstate(over="ignore", invalid="ignore"):  # a step that overflows is refused above
+        new, _, _ = monotone_steps(step, below_one, XT, h, np.full(X.shape[0], -1.0))
     return new[:, :n], new[:, n]
 
 
@@ -191,14 +199,16 @@ def avoiding_rollout(
     obstacles.check_outside(X, "the start")
     T = np.zeros(X.shape[0])
     active = np.ones(X.shape[0], bool)
-    path = [X.copy()]
-    for _ in range(n_steps):
-        if radius is not None:
-            active &= np.linalg.norm(X - goal, axis=1) > radius
-            if not active.any():
-                break
-        X = X.copy()
-        X[active], T[active] = avoiding_steps(velocity_at, obstacles, X[active], T[active], dt, method)
-        path.append(X)
-    out = np.array(path)
+    path = np.empty((n_steps + 1, *X.shape))  # n_steps capped by the caller (checks.path_steps)
+    path[0], k = X, 0
+    with np.errstate(over="ignore", invalid="ignore"):
+        for k in range(1, n_steps + 1):
+            if radius is not None:
+                active &= np.linalg.norm(X - goal, axis=1) > radius
+                if not active.any():
+                    k -= 1
+                    break
+            X[active], T[active] = avoiding_steps(velocity_at, obstacles, X[active], T[active], dt, method)
+            path[k] = X
+    out = path if k == n_steps else path[: k + 1].copy()
     return out[:, 0] if x.ndim == 1 else out

@@ -1,15 +1,41 @@
-"""What callers hand the runtime, checked: states, points, positive factors; one-line errors."""
+"""What callers hand the runtime, checked: states, points, positive factors, step counts; one-line errors.
+
+A state or point must be real numbers: an array (or nested lists) of floats or integers. Complex
+numbers (numpy would drop the imaginary part with a warning), bools, strings (numpy would parse
+them) and objects are refused, as NaN and inf are. A number argument (dt, a speed factor, a
+limit, a radius) must be a real number, not a bool or a string, and finite and > 0; a step count
+an integer (not a bool) in [0, MAX_STEPS], and a path (steps + 1) × starts × numbers per state at
+most MAX_PATH_VALUES float64s (800 MB), refused before anything is allocated.
+"""
 
 from __future__ import annotations
 
 import math
+import numbers
+import operator
 
 import numpy as np
 
-from sdsef.errors import ConfigError
+from sdsef.errors import ConfigError, positive_finite
 from sdsef.integrators import METHODS
 
-__all__ = ["as_point", "as_states", "check_method", "overflow"]
+__all__ = [
+    "MAX_PATH_VALUES",
+    "MAX_STEPS",
+    "as_point",
+    "as_states",
+    "check_method",
+    "overflow",
+    "path_steps",
+    "positive_number",
+    "real_array",
+    "step_count",
+    "step_overflow",
+]
+
+MAX_STEPS = 10**7  # steps of one rollout: ~10 s of a 1 MHz loop, hours at 1 kHz
+MAX_PATH_VALUES = 10**8  # float64s of one rollout's path, (steps + 1) × starts × n: 800 MB
+_REAL_KINDS = frozenset("fiu")  # float, signed and unsigned integer dtypes
 
 
 def check_method(method: str) -> None:
@@ -18,25 +44,36 @@ def check_method(method: str) -> None:
         raise ConfigError(f"unknown integration method {method!r}; choose {' or '.join(METHODS)}")
 
 
+def real_array(value, what: str, error: type[Exception] = ValueError) -> np.ndarray:
+    """``value`` as a float64 array; ``error`` naming ``what`` unless it holds real numbers only.
+
+    Complex, bool, string and object values are refused rather than converted: numpy would drop
+    an imaginary part (with a warning), read True as 1 and parse "1e3".
+    """
+    if type(value) is np.ndarray and value.dtype == np.float64:  # the control loop's case: nothing to convert
+        return value
+    try:
+        a = np.asarray(value)
+    except (TypeError, ValueError):  # ragged lists, say
+        raise error(f"{what} must be real numbers, got a {type(value).__name__} numpy cannot read") from None
+    if a.dtype.kind not in _REAL_KINDS:
+        raise error(f"{what} must be real numbers (floats or integers), got {a.dtype.name} values")
+    return a.astype(np.float64, copy=False)
+
+
 def as_point(value, what: str, n: int) -> np.ndarray:
     """``value`` as a finite float64 vector ``[n]``; ValueError naming ``what`` otherwise."""
-    try:
-        a = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ValueError(f"{what} must be a vector of {n} numbers, got {value!r}") from None
+    a = real_array(value, what)
     if a.shape != (n,):
         raise ValueError(f"{what} must have shape ({n},), got shape {a.shape}")
     if not np.all(np.isfinite(a)):
         raise ValueError(f"{what} must be finite, got {a.tolist()}")
-    return a
+    return a.copy() if a is value else a
 
 
 def as_states(x, n: int) -> np.ndarray:
-    """``x`` as a float64 state ``[n]`` or batch ``[B, n]``; ValueError unless finite."""
-    try:
-        x = np.asarray(x, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ValueError(f"expected a state of {n} numbers, got {type(x).__name__}") from None
+    """``x`` as a float64 state ``[n]`` or batch ``[B, n]``; ValueError unless real and finite."""
+    x = real_array(x, "a state")
     if x.ndim == 1 and x.shape[0] == n:
         # A NaN from a sensor must stop the loop, not become a NaN command.
         if not all(map(math.isfinite, x.tolist())):
@@ -53,6 +90,61 @@ def as_states(x, n: int) -> np.ndarray:
     )
 
 
+def positive_number(value, what: str) -> float:
+    """``value`` as a float; ConfigError naming ``what`` unless a real number (not a bool or text), finite, > 0."""
+    if type(value) is not float:
+        if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+            raise ConfigError(f"{what} must be a real number, got {_shown(value)}")
+        try:
+            float(value)
+        except OverflowError:  # an int beyond any float
+            raise ConfigError(f"{what} must be a finite number > 0, got {_shown(value)}") from None
+    return positive_finite(value, what)
+
+
+def step_count(value, what: str) -> int:
+    """``value`` as an int; ConfigError naming ``what`` unless an integer (not a bool) in [0, MAX_STEPS]."""
+    if isinstance(value, (bool, np.bool_)):
+        raise ConfigError(f"{what} must be an integer, got {value!r}")
+    try:
+        n = operator.index(value)  # ints and numpy integers; refuses 1.5, "3" and 1e3
+    except TypeError:
+        raise ConfigError(f"{what} must be an integer, got {_shown(value)}") from None
+    if not 0 <= n <= MAX_STEPS:
+        raise ConfigError(f"{what} must be an integer in [0, {MAX_STEPS:,}], got {_shown(n)}")
+    return n
+
+
+def _shown(value) -> str:
+    """``value`` for a one-line message: a number's repr (an int's only up to 64 bits), else its type."""
+    if isinstance(value, int) and not isinstance(value, bool):
+        return f"{value:,}" if value.bit_length() <= 64 else f"an integer of {value.bit_length():,} bits"
+    if isinstance(value, (bool, float, complex, np.number, np.bool_)):
+        return repr(value)
+    return f"an object of type {type(value).__name__}"
+
+
+def path_steps(steps, max_steps, row: int) -> int:
+    """The number of steps of a rollout: ``steps`` if given, else ``max_steps`` (both checked by :func:`step_count`).
+
+    ``row`` is the number of float64s one entry of the path holds (starts × numbers per state);
+    ConfigError where (steps + 1) × row exceeds :data:`MAX_PATH_VALUES`, before anything is allocated.
+    """
+    what = "steps" if steps is not None else "max_steps"
+    n = step_count(steps if steps is not None else max_steps, what)
+    if (n + 1) * row > MAX_PATH_VALUES:
+        raise ConfigError(
+            f"{what}={n:,} with {row:,} numbers per step would make a path of {(n + 1) * row:,} numbers "
+            f"(at most {MAX_PATH_VALUES:,}, {MAX_PATH_VALUES * 8 // 10**6:,} MB); roll out fewer steps or starts"
+        )
+    return n
+
+
 def overflow(x: list) -> ValueError:
     """The error for a finite state at which the field is not finite."""
     return ValueError(f"the policy's velocity at {x} is not finite: the model overflows there")
+
+
+def step_overflow(x: list, dt: float) -> ValueError:
+    """The error for a step (or a stage of one) from the finite state ``x`` (a pose: p then q) that overflows."""
+    return ValueError(f"the step of dt = {dt!r} from {x} is not finite: the new state overflows")

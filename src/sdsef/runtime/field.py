@@ -94,7 +94,7 @@ class Field:
         return np.array(v)
 
     def potential_one(self, x: np.ndarray) -> float:
-        """V(x) at one finite state ``[n]`` (inf where the flow overflows)."""
+        """V(x) at one finite state ``[n]`` (inf where the flow overflows, never NaN)."""
         m = self.model
         if x.tolist() == self.target:
             return self.potential_at_goal()
@@ -103,7 +103,8 @@ class Field:
         except OverflowError:  # the flow's scale term overflows: V is beyond any float
             return math.inf
         sq = sum((yi - gi) ** 2 for yi, gi in zip(y, self.latent_goal))
-        return m.potential.value(sq, m.eps2, math)
+        V = m.potential.value(sq, m.eps2, math)
+        return V if V == V else math.inf  # NaN from an overflowed flow: V is beyond any float
 
     def potential_at_goal(self) -> float:
         """V at the target, Φ(0)."""
@@ -116,8 +117,9 @@ class Field:
             return _batched(self._velocity_chunk, X, X.shape)
 
     def potential_batch(self, X: np.ndarray) -> np.ndarray:
-        """V at the finite states ``X`` ``[B, n]``."""
-        return _batched(self._potential_chunk, X, X.shape[:1])
+        """V at the finite states ``X`` ``[B, n]`` (inf where the flow overflows, with no numpy warning)."""
+        with np.errstate(over="ignore", invalid="ignore"):
+            return _batched(self._potential_chunk, X, X.shape[:1])
 
     def _velocity_chunk(self, X: np.ndarray) -> np.ndarray:
         m = self.model
@@ -151,6 +153,7 @@ class Field:
         Y, _ = forward_batch(m.layers, dX * m.scale + m.goal_normalized)
         R = Y - m.latent_goal
         V = m.potential.value(np.einsum("bi,bi->b", R, R), m.eps2, np)
+        V[np.isnan(V)] = np.inf  # an overflowed flow, as potential_one
         V[~np.any(X != m.target, axis=1)] = self.potential_at_goal()
         return V
 

@@ -28,6 +28,7 @@ from sdsef.runtime.numerics import sincos
 __all__ = [
     "TABLE_BOX",
     "TABLE_MARGIN",
+    "TAME",
     "CompiledLayer",
     "CompiledSpeed",
     "alpha_batch",
@@ -47,6 +48,11 @@ TABLE_BOX = 1.5
 TABLE_MARGIN = 0.25
 _TABLE_SAMPLES = 2048
 _TABLE_CHUNK = 256
+# Σ|z| of a numpy call's inputs below this keeps A·z, the feature sums and M·v finite (the
+# model's values are at most MAX_MAGNITUDE = 1e12), so numpy cannot warn; above it (or for
+# inf and NaN, which an overflowing flow hands on) the single-state path silences numpy, whose
+# result the caller checks. The test costs a few hundred ns, an np.errstate a few µs.
+TAME = 1e250
 
 
 class CompiledLayer(NamedTuple):
@@ -233,6 +239,13 @@ def conditioner_tape_one(L: CompiledLayer, za: list) -> tuple[list, list | np.nd
 
 def _exact_one(L: CompiledLayer, za: list) -> tuple[np.ndarray, np.ndarray]:
     """``([s, t], [−∂s/∂z_a; −∂t/∂z_a])`` at one state from the m features, as flat arrays."""
+    if not sum(map(abs, za)) < TAME:
+        with np.errstate(all="ignore"):
+            return _features_one(L, za)
+    return _features_one(L, za)
+
+
+def _features_one(L: CompiledLayer, za: list) -> tuple[np.ndarray, np.ndarray]:
     if L.angle_bias is not None:
         th = L.angle_matrix * za[0]
         th += L.angle_bias
@@ -249,9 +262,16 @@ def alpha_one(sp: CompiledSpeed | None, xn: list) -> float:
         r = evaluate_one(sp.table, xn)
         if r is not None:
             return math.exp(r[0] + sp.bias)
+    if not sum(map(abs, xn)) < TAME:
+        with np.errstate(all="ignore"):
+            return math.exp(_speed_sum(sp, xn) + sp.bias)
+    return math.exp(_speed_sum(sp, xn) + sp.bias)
+
+
+def _speed_sum(sp: CompiledSpeed, xn: list) -> float:
     th = np.dot(sp.angle_matrix, np.array(xn + [1.0]))
     np.cos(th, out=th)
-    return math.exp(float(np.dot(sp.weights, th)) + sp.bias)
+    return float(np.dot(sp.weights, th))
 
 
 # -- tables ---------------------------------------------------------------------

@@ -36,7 +36,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sdsef.errors import ConfigError, positive_finite
+from sdsef.errors import ConfigError
+from sdsef.runtime.checks import positive_number, real_array
 from sdsef.runtime.layers import frozen
 
 __all__ = ["ROTATION_TOLERANCE", "Ellipsoid", "Obstacle", "RoundedBox", "Sphere"]
@@ -46,10 +47,7 @@ ROTATION_TOLERANCE = 1e-9  # on max |RᵀR − I|: a rotation must be orthogonal
 
 def _vector(value, what: str, n: int | None = None) -> np.ndarray:
     """``value`` as a finite read-only float64 vector (of ``n`` numbers if given); ConfigError otherwise."""
-    try:
-        a = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ConfigError(f"{what} must be a vector of numbers, got {value!r}") from None
+    a = real_array(value, what, ConfigError)
     if a.ndim != 1 or a.size == 0 or (n is not None and a.shape != (n,)):
         want = f"({n},)" if n is not None else "(n,)"
         raise ConfigError(f"{what} must have shape {want}, got shape {a.shape}")
@@ -69,10 +67,7 @@ def _rotation(value, what: str, n: int) -> np.ndarray:
     """``value`` as an orthogonal ``[n, n]`` matrix (identity for None); ConfigError otherwise."""
     if value is None:
         return frozen(np.eye(n))
-    try:
-        R = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ConfigError(f"{what} must be an {n}x{n} matrix, got {value!r}") from None
+    R = real_array(value, what, ConfigError)
     if R.shape != (n, n):
         raise ConfigError(f"{what} must have shape ({n}, {n}), got shape {R.shape}")
     if not np.all(np.isfinite(R)):
@@ -85,7 +80,7 @@ def _rotation(value, what: str, n: int) -> np.ndarray:
 
 def _states(x, n: int) -> tuple[np.ndarray, bool]:
     """``x`` as a batch ``[B, n]`` and whether it was one state ``[n]``."""
-    X = np.asarray(x, dtype=np.float64)
+    X = real_array(x, "a state")
     if X.shape == (n,):
         return X[None], True
     if X.ndim != 2 or X.shape[1] != n:
@@ -167,7 +162,7 @@ class Sphere(Obstacle):
     def __post_init__(self):
         center = _vector(self.center, "Sphere center")
         object.__setattr__(self, "center", center)
-        object.__setattr__(self, "radius", positive_finite(self.radius, "Sphere radius"))
+        object.__setattr__(self, "radius", positive_number(self.radius, "Sphere radius"))
         object.__setattr__(self, "velocity", _moving(self.velocity, center.shape[0], "Sphere"))
 
     @property
@@ -246,7 +241,7 @@ class RoundedBox(Obstacle):
         center = _vector(self.center, "RoundedBox center")
         n = center.shape[0]
         h = _positive_vector(self.half_extents, "RoundedBox half_extents", n)
-        rho = positive_finite(self.rounding, "RoundedBox rounding")
+        rho = positive_number(self.rounding, "RoundedBox rounding")
         if rho > float(h.min()):
             raise ConfigError(f"RoundedBox rounding must be <= the smallest half-extent {h.min():g}, got {rho:g}")
         object.__setattr__(self, "center", center)

@@ -8,12 +8,11 @@ import os
 import numpy as np
 
 from sdsef.errors import ConfigError, positive_finite
-from sdsef.integrators import integrator_step
 from sdsef.modelfile import read_model_file
 from sdsef.modelspec import model_spec
 from sdsef.runtime import stepping
 from sdsef.runtime.avoidance import ObstacleSet, avoiding_rollout, avoiding_step
-from sdsef.runtime.checks import as_point, as_states, check_method, overflow
+from sdsef.runtime.checks import as_point, as_states, check_method, overflow, path_steps, positive_number
 from sdsef.runtime.compiled import CompiledModel, compile_model
 from sdsef.runtime.field import Field
 from sdsef.runtime.layers import frozen
@@ -126,7 +125,7 @@ class RuntimePolicy:
         The paths are the same, traversed ``factor`` times faster.
         """
         m = self._field.model
-        k = positive_finite(m.speed_factor * positive_finite(factor, "speed factor"), "the combined speed factor")
+        k = positive_finite(m.speed_factor * positive_number(factor, "speed factor"), "the combined speed factor")
         return self._with(speed_factor=k)
 
     def with_max_speed(self, max_speed: float | None) -> RuntimePolicy:
@@ -135,7 +134,7 @@ class RuntimePolicy:
         Velocities above the limit are scaled down by a positive factor, which
         keeps V decreasing along every path: the policy stays globally stable.
         """
-        limit = None if max_speed is None else positive_finite(max_speed, "max_speed")
+        limit = None if max_speed is None else positive_number(max_speed, "max_speed")
         return self._with(max_speed=limit)
 
     def with_obstacles(self, obstacles: list[Obstacle] | tuple[Obstacle, ...]) -> RuntimePolicy:
@@ -217,7 +216,12 @@ class RuntimePolicy:
     def velocity(self, x) -> np.ndarray:
         """ẋ = f(x) for a state ``[n]`` or a batch ``[B, n]`` (data units; result data units / s).
 
-        With obstacles (:meth:`with_obstacles`), the modulated field around them where they are now.
+        ValueError for a state that is not real (complex, bool, text) or not finite, and where
+        the field overflows. With obstacles (:meth:`with_obstacles`), the modulated field around
+        them where they are now, also at a state inside (or on) one: there the field pushes the
+        state out (:mod:`sdsef.runtime.avoidance`), the command a control loop needs when its
+        sensed state lands inside, where refusing would leave it with none. Only :meth:`step`
+        and :meth:`rollout` refuse to start inside an obstacle (their guarantee is a path outside).
         """
         field = self._field
         x = as_states(x, field.model.n_dim)
@@ -272,13 +276,13 @@ class RuntimePolicy:
         is refused, and ``monotone`` is not available).
         """
         x = as_states(x, self.n_dim)
-        dt = positive_finite(dt, "dt")
+        dt = positive_number(dt, "dt")
         check_method(method)
         if self._obstacles is not None:
             _no_monotone(monotone)
             return avoiding_step(self._avoiding, self._obstacles, x, dt, method)
         if not monotone:
-            return integrator_step(self.velocity, x, dt, method)
+            return stepping.explicit_step(self.velocity, x, dt, method)
         return stepping.monotone_step(self.velocity, self.potential, x, dt, method, self.potential(x))[0]
 
     def rollout(
@@ -299,8 +303,11 @@ class RuntimePolicy:
                 (the paths are ``[T + 1, B, n]``; a start that reached the goal
                 radius stays where it entered it).
             dt: the time step, seconds.
-            steps: the number of steps; None: as many as needed to reach the
-                goal radius, at most ``max_steps``.
+            steps: the number of steps, an int in [0, 10**7]; None: as many as
+                needed to reach the goal radius, at most ``max_steps``. The path,
+                (steps + 1) × the starts' numbers, may hold at most 10**8 float64s
+                (800 MB, :data:`~sdsef.runtime.checks.MAX_PATH_VALUES`): refused
+                before anything is allocated.
             until_goal: stop (each start) once it is within this distance of the
                 goal (data units); None: never stop early.
             method: ``"euler"`` or ``"rk4"``.
@@ -314,17 +321,12 @@ class RuntimePolicy:
         inside one is refused; moving obstacles move with each start's time.
         """
         x = as_states(x0, self.n_dim).copy()
-        dt = positive_finite(dt, "dt")
+        dt = positive_number(dt, "dt")
         check_method(method)
-        if steps is None:
-            if until_goal is None:
-                raise ConfigError("rollout needs steps, until_goal, or both")
-            n_steps = int(max_steps)
-        else:
-            n_steps = int(steps)
-        if n_steps < 0:
-            raise ConfigError(f"steps must be >= 0, got {n_steps}")
-        radius = None if until_goal is None else positive_finite(until_goal, "until_goal")
+        if steps is None and until_goal is None:
+            raise ConfigError("rollout needs steps, until_goal, or both")
+        n_steps = path_steps(steps, max_steps, x.size)
+        radius = None if until_goal is None else positive_number(until_goal, "until_goal")
         goal = self._field.model.target
         if self._obstacles is not None:
             _no_monotone(monotone)

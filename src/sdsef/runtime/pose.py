@@ -27,14 +27,15 @@ never takes a pose model's chart field for a position field unawares.
 
 from __future__ import annotations
 
+import math
 import os
 
 import numpy as np
 
 from sdsef import posechart, rotations
-from sdsef.errors import ConfigError, ModelFileError, positive_finite
+from sdsef.errors import ConfigError, ModelFileError
 from sdsef.modelspec import GOAL_ORIENTATION_TOLERANCE, pose_record
-from sdsef.runtime.checks import as_point
+from sdsef.runtime.checks import as_point, path_steps, positive_number, step_overflow
 from sdsef.runtime.policy import RuntimePolicy
 from sdsef.runtime.posemath import (
     Limits,
@@ -203,8 +204,8 @@ class RuntimePosePolicy:
         decreases along every path and the field stays globally stable; the paths are the
         same, traversed more slowly where the field is fast (near θ = π, say).
         """
-        v_max = None if linear is None else positive_finite(linear, "the linear speed limit")
-        w_max = None if angular is None else positive_finite(angular, "the angular speed limit")
+        v_max = None if linear is None else positive_number(linear, "the linear speed limit")
+        w_max = None if angular is None else positive_number(angular, "the angular speed limit")
         return self._with(limits=(v_max, w_max))
 
     # -- evaluation -----------------------------------------------------------
@@ -249,19 +250,36 @@ class RuntimePosePolicy:
         :meth:`RuntimePolicy.step <sdsef.runtime.RuntimePolicy.step>` does.
         """
         p, q, single = as_poses(p, q)
-        dt = positive_finite(dt, "dt")
+        dt = positive_number(dt, "dt")
         if monotone:
             p1, q1, _ = self._monotone(np.atleast_2d(p), np.atleast_2d(q), np.full(1 if single else len(p), dt))
             return (p1[0], q1[0]) if single else (p1, q1)
         if single:
             p_new, q_new = self._step_one(p.tolist(), q.tolist(), dt)
             return np.array(p_new), np.array(q_new)
-        v, omega = self._velocity_batch(p, q)
-        return p + dt * v, rotations.exp_step(q, omega, dt, xp=np)
+        return self._step_batch(p, q, dt)
 
+    # A step whose new pose is not finite raises ValueError (the C pose step's ERR_OVERFLOW).
     def _step_one(self, p: list[float], q: list[float], dt: float) -> tuple[list[float], list[float]]:
         v, omega = self._velocity_one(p, q)
-        return [pi + dt * vi for pi, vi in zip(p, v)], exp_step_one(q, omega, dt)
+        p_new = [pi + dt * vi for pi, vi in zip(p, v)]
+        try:
+            q_new = exp_step_one(q, omega, dt)
+        except (ValueError, ZeroDivisionError):  # math.cos(inf), or a zero norm
+            q_new = [math.nan]
+        if not all(map(math.isfinite, p_new + q_new)):
+            raise step_overflow(p + q, dt)
+        return p_new, q_new
+
+    def _step_batch(self, p: np.ndarray, q: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        v, omega = self._velocity_batch(p, q)
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):  # checked below
+            p_new, q_new = p + dt * v, rotations.exp_step(q, omega, dt, xp=np)
+        bad = ~(np.isfinite(p_new).all(axis=1) & np.isfinite(q_new).all(axis=1))
+        if bad.any():
+            row = int(np.argmax(bad))
+            raise step_overflow(p[row].tolist() + q[row].tolist(), dt)
+        return p_new, q_new
 
     def _monotone(self, p: np.ndarray, q: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Steps of lengths ``h`` ``[B]`` from ``p``, ``q``, each halved until it decreases V; also the lengths used."""
@@ -297,7 +315,10 @@ class RuntimePosePolicy:
                 starts ``[B, 3]``, ``[B, 4]`` (``[T + 1, B, 3]``, ``[T + 1, B, 4]``; a start that
                 arrived stays where it arrived).
             dt: the time step, seconds.
-            steps: the number of steps; None: as many as needed to arrive, at most ``max_steps``.
+            steps: the number of steps, an int in [0, 10**7]; None: as many as needed to arrive,
+                at most ``max_steps``. The path, (steps + 1) × 7 numbers per start, may hold at
+                most :data:`~sdsef.runtime.checks.MAX_PATH_VALUES` float64s (refused before
+                anything is allocated).
             until_goal: arrived once within this distance of the goal position (data units).
             until_angle: arrived once within this geodesic angle of the goal orientation
                 (radians). With both, a start has arrived when both hold; with neither, never.
@@ -306,33 +327,32 @@ class RuntimePosePolicy:
                 needed, doubled back up to ``dt``).
         """
         p, q, single = as_poses(p0, q0)
-        dt = positive_finite(dt, "dt")
+        dt = positive_number(dt, "dt")
         if steps is None and until_goal is None and until_angle is None:
             raise ConfigError("rollout needs steps, until_goal / until_angle, or both")
-        n_steps = int(max_steps if steps is None else steps)
-        if n_steps < 0:
-            raise ConfigError(f"steps must be >= 0, got {n_steps}")
-        radius = None if until_goal is None else positive_finite(until_goal, "until_goal")
-        angle = None if until_angle is None else positive_finite(until_angle, "until_angle")
+        n_steps = path_steps(steps, max_steps, p.size + q.size)
+        radius = None if until_goal is None else positive_number(until_goal, "until_goal")
+        angle = None if until_angle is None else positive_number(until_angle, "until_angle")
         if single and not monotone and radius is None and angle is None:
             return self._rollout_one(p.tolist(), q.tolist(), dt, n_steps)
         ps, qs = self._rollout_batch(np.atleast_2d(p), np.atleast_2d(q), dt, n_steps, (radius, angle), monotone)
         return (ps[:, 0], qs[:, 0]) if single else (ps, qs)
 
     def _rollout_one(self, p: list[float], q: list[float], dt: float, n_steps: int) -> tuple[np.ndarray, np.ndarray]:
-        ps, qs = [p], [q]
-        for _ in range(n_steps):
+        ps, qs = np.empty((n_steps + 1, 3)), np.empty((n_steps + 1, 4))  # capped by path_steps
+        ps[0], qs[0] = p, q
+        for k in range(1, n_steps + 1):
             p, q = self._step_one(p, q, dt)
-            ps.append(p)
-            qs.append(q)
-        return np.array(ps), np.array(qs)
+            ps[k], qs[k] = p, q
+        return ps, qs
 
     def _rollout_batch(self, p, q, dt: float, n_steps: int, until: Limits, monotone: bool) -> tuple:
-        ps, qs = [p.copy()], [q.copy()]
+        ps, qs = np.empty((n_steps + 1, *p.shape)), np.empty((n_steps + 1, *q.shape))  # capped by path_steps
+        ps[0], qs[0] = p, q
         active = np.ones(len(p), bool)
         h = np.full(len(p), dt)
         goal_p = self.goal_position
-        for _ in range(n_steps):
+        for k in range(1, n_steps + 1):
             if until != (None, None):
                 arrived = np.ones(len(p), bool)
                 if until[0] is not None:
@@ -341,16 +361,15 @@ class RuntimePosePolicy:
                     arrived &= rotations.geodesic_angle(q, self._goal_q_array, xp=np) <= until[1]
                 active &= ~arrived
                 if not active.any():
-                    break
+                    return ps[:k].copy(), qs[:k].copy()
             p, q = p.copy(), q.copy()
             if monotone:
                 p[active], q[active], used = self._monotone(p[active], q[active], h[active])
                 h[active] = np.minimum(dt, 2.0 * used)
             else:
                 p[active], q[active] = self.step(p[active], q[active], dt)
-            ps.append(p)
-            qs.append(q)
-        return np.array(ps), np.array(qs)
+            ps[k], qs[k] = p, q
+        return ps, qs
 
 
 def load_pose(path: str | os.PathLike, *, tables: bool = True) -> RuntimePosePolicy:

@@ -15,6 +15,7 @@ import numpy as np
 from sdsef import rotations
 from sdsef.errors import ConfigError
 from sdsef.rotations import QUATERNION_NORM_TOLERANCE, SMALL_ANGLE2
+from sdsef.runtime.checks import real_array
 
 __all__ = [
     "QUATERNION_NORM_TOLERANCE",
@@ -45,10 +46,7 @@ def unit_quaternion(q, what: str) -> Quat:
     It is normalised unless its norm is 1 to rounding already (then it is kept bit for bit,
     so that a goal handed in comes back as it was: with the ``l2`` potential an ulp matters).
     """
-    try:
-        values = np.array(q, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ConfigError(f"{what} must be 4 numbers (w, x, y, z), got {q!r}") from None
+    values = real_array(q, what, ConfigError)
     if values.shape != (4,):
         raise ConfigError(f"{what} has shape {values.shape}; a quaternion (w, x, y, z) has (4,)")
     norm = float(np.linalg.norm(values))
@@ -63,13 +61,11 @@ def unit_quaternion(q, what: str) -> Quat:
 def as_poses(p, q) -> tuple[np.ndarray, np.ndarray, bool]:
     """``(p, q, single)`` as float64: one pose ``[3]``, ``[4]`` or a batch ``[B, 3]``, ``[B, 4]``; ValueError otherwise.
 
-    Every number must be finite and every quaternion of unit norm within 1e-3 (a sensor's
+    Every number must be real (not complex, bool or text: :func:`~sdsef.runtime.checks.real_array`)
+    and finite, and every quaternion of unit norm within 1e-3 (a sensor's
     NaN or a zeroed quaternion must stop a control loop, not become a command).
     """
-    try:
-        p, q = np.asarray(p, dtype=np.float64), np.asarray(q, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ValueError("expected a position of 3 numbers and a quaternion of 4 (w, x, y, z)") from None
+    p, q = real_array(p, "a position"), real_array(q, "a quaternion")
     if p.shape == (3,) and q.shape == (4,):
         values = p.tolist() + q.tolist()
         if not all(map(math.isfinite, values)):

@@ -21,7 +21,7 @@ from operator import mul
 
 import numpy as np
 
-from sdsef.runtime.layers import CompiledLayer, conditioner_one, conditioner_tape_one, layer_forward
+from sdsef.runtime.layers import TAME, CompiledLayer, conditioner_one, conditioner_tape_one, layer_forward
 
 __all__ = ["Planar", "backward_batch", "backward_one", "forward_batch", "forward_one", "planar_rows"]
 
@@ -90,7 +90,12 @@ def backward_one(layers: Sequence[CompiledLayer], planar: Planar | None, v: list
     for L, (zb, e, M) in zip(reversed(layers), reversed(tape)):
         nb, d, b0, b1 = L.n_upd, L.n_cond, L.b0, L.b1
         if type(M) is not list:  # [2 n_b, d] from the exact sums
-            q = np.dot(M, v[L.a0 : L.a1]).tolist()
+            va = v[L.a0 : L.a1]
+            if sum(map(abs, va)) < TAME:
+                q = np.dot(M, va).tolist()
+            else:  # inf or NaN from an overflow: the caller checks the result
+                with np.errstate(all="ignore"):
+                    q = np.dot(M, va).tolist()
         elif d == 1:
             va = v[L.a0]
             q = [mk * va for mk in M]
