@@ -2,6 +2,7 @@
 
     python benchmarks/hostile_inputs.py [--out DIR] [--jobs 2] [--limit N] [--only S]
                                         [--timeout 120] [--mem-limit 4096] [--list] [--build-only]
+    python benchmarks/hostile_inputs.py --resources [--jobs 2] [--timeout 10] [--as-limit 3072] ...
 
 The script generates a corpus of hostile files (nothing is downloaded) and runs
 every command that reads such a file on each of them, as ``python -m sdsef ...``
@@ -43,6 +44,51 @@ Each command imports JAX (1-2 s), so the whole corpus (124 cases, 400 runs)
 takes some minutes with ``--jobs 2`` (``--list`` names the cases,
 ``--build-only`` just writes the corpus). This is a benchmark that reports,
 not a test that asserts: the exit status is 0 unless the script itself fails.
+
+The resource section (issue 24), ``--resources``: its own cases (``--resources
+--list`` names them; ``--only`` and ``--limit`` select among them), run by the
+same runner with two caps on every child, the base fit included:
+
+* address space: ``RLIMIT_AS`` = ``--as-limit`` MiB (default 3072), set in the
+  child by ``preexec_fn`` before ``exec``, so an allocation beyond it fails
+  inside the child (a ``MemoryError``, or XLA aborting) instead of the machine
+  swapping. JAX fits: the CPU backend reserves no pool at import, and a plain
+  ``fit`` / ``check`` / ``evaluate`` of the small base model runs under 3 GiB
+  with no XLA setting (measured on 2 cores: VmPeak <= 1.0 GiB, sampled every
+  0.2 s, the table's ``peak VM`` column; peak RSS 300-570 MB; a bare
+  ``import jax`` also fits). The children get ``MALLOC_ARENA_MAX=2`` (unless set):
+  glibc reserves a 64 MiB arena per thread that mallocs, up to 8 per core,
+  which on a many-core machine would be gigabytes of address space untouched;
+* wall time: ``--timeout`` seconds (default 10); a run past it is killed and
+  reported as ``timeout``. Rows of legitimate work the user asked for have
+  their own limit, shown in the table's ``wall s (limit)`` column: the
+  controls (a fit, a full check of the base model: 60 s, ``CONTROL_WALL``) and
+  the evaluation of a 3 x 30,000-sample recording (300 s, ``LARGE_WALL``).
+  The ``CPU s`` column (user + system, from ``wait4``) is the figure to read on
+  a loaded machine, where the wall time of the same run can triple.
+
+Each resource run has a verdict: **PASS** when it exits 2 with exactly one
+``sdsef: error:`` line on stderr and no traceback within its wall limit, or
+where the row is legitimate (a valid input) exits 0 or 1 within the caps;
+rows marked lenient (a FIFO or a deep record among a sweep's ``cells/``, a
+seed at the edge of the range: refitting and refusing are both right) pass
+with either, and may replace the sweep's own records. Anything else is **FAIL: why**: ``timeout``, ``signal N`` (XLA
+aborting at the cap), ``memory`` (``sdsef: error: out of memory``: a count
+reached an allocation uncapped), ``internal error``, ``traceback``, ``N stderr
+lines``, ``exit 0 on a hostile input``, ``exit 2 on a legitimate input``,
+``code ran``, ``input modified``. The table is ``input | command | verdict |
+exit | wall s (limit) | CPU s | peak RSS | peak VM | first stderr line``; the
+cases are model headers that declare hours of work (``data.max_length``,
+``dt`` 1e-9 / 1e-300 / 1e300, NaN or huge boxes), K = 256 x m = 4096 models,
+1 MiB headers of adversarial JSON, zero-byte ``.npy`` / ``.npz`` arrays of huge
+shapes, ragged ``positions_999999999``, 10^5 empty members, 1e9 s time gaps,
+CSV quote storms and a million one-row demos, a FIFO / ``/dev/zero`` / a socket
+/ a link to a FIFO as every input (model, data, a model's source, ``--reference``,
+sweep spec, ``cells/`` record) and a FIFO / socket / ``/dev/stdout`` /
+``/proc/self/fd/1`` as every output (no device node is ever created, nothing
+is written to a device), sweep specs of 10^6 to 10^12 cells, huge seeds and
+10^4-deep nesting. Data cases are fitted and evaluated, model cases evaluated
+and checked. About 160 runs, 10 minutes with ``--jobs 2`` on 2 cores.
 """
 
 from __future__ import annotations
@@ -56,9 +102,11 @@ import json
 import math
 import os
 import pathlib
+import resource
 import shlex
 import shutil
 import signal
+import socket
 import stat
 import struct
 import subprocess
@@ -94,6 +142,8 @@ class Run:
 
     argv: list[str]
     valid: bool = False  # True: exit 0 or 1 expected (a valid input); False: exit 2
+    lenient: bool = False  # resource section: exit 0/1 or a one-line exit 2 both pass (only the caps are judged)
+    wall: float | None = None  # resource section: this run's own wall limit, seconds (default: --timeout)
 
 
 @dataclass
@@ -147,67 +197,78 @@ class CaseDef:
     id: str
     label: str
     build: Callable[[Ctx], list[Run]]
+    resource: bool = False  # a case of the resource section (``--resources``), not of the default corpus
 
 
 CASES: list[CaseDef] = []
 
 
-def _register(label: str, build: Callable[[Ctx], list[Run]], id: str) -> None:
-    CASES.append(CaseDef(id.replace("_", "-"), label, build))
+def _register(label: str, build: Callable[[Ctx], list[Run]], id: str, resource: bool = False) -> None:
+    CASES.append(CaseDef(id.replace("_", "-"), label, build, resource))
 
 
-def data_case(label: str, *, valid: bool = False, id: str | None = None):
-    """A builder that returns one data file (or folder); it is fitted, evaluated and plotted."""
+def data_case(label: str, *, valid: bool = False, id: str | None = None, resource: bool = False):
+    """A builder that returns one data file (or folder); it is fitted, evaluated and plotted.
+
+    A resource case (``resource=True``) is fitted and evaluated only: ``plot``
+    reads the data through the same reader, and the section must fit in minutes.
+    """
+    commands = ("fit", "evaluate") if resource else ("fit", "evaluate", "plot")
 
     def register(fn: Callable[[Ctx], Path]):
-        _register(label, lambda ctx: data_runs(fn(ctx), ctx.base.model, valid), id or fn.__name__)
+        build = lambda ctx: data_runs(fn(ctx), ctx.base.model, valid, commands)
+        _register(label, build, id or fn.__name__, resource)
         return fn
 
     return register
 
 
-def model_case(label: str, *, valid: tuple[str, ...] = (), id: str | None = None):
+def model_case(label: str, *, valid: tuple[str, ...] = (), id: str | None = None, resource: bool = False):
     """A builder that returns one model file; it is evaluated, checked, plotted and exported.
 
     ``valid`` names the commands for which the file is legitimately usable
-    (``("all",)``: every one), where exit 0 or 1 is the expected outcome.
+    (``("all",)``: every one), where exit 0 or 1 is the expected outcome. A
+    resource case is evaluated and checked only (the commands that read the
+    ``data`` record and run work in proportion to the structure).
     """
+    commands = ("evaluate", "check") if resource else ("evaluate", "check", "plot", "export")
 
     def register(fn: Callable[[Ctx], Path]):
-        _register(label, lambda ctx: model_runs(fn(ctx), valid), id or fn.__name__)
+        _register(label, lambda ctx: model_runs(fn(ctx), valid, commands), id or fn.__name__, resource)
         return fn
 
     return register
 
 
-def case(label: str):
+def case(label: str, *, resource: bool = False):
     """A builder that returns its own list of :class:`Run`."""
 
     def register(fn: Callable[[Ctx], list[Run]]):
-        _register(label, fn, fn.__name__)
+        _register(label, fn, fn.__name__, resource)
         return fn
 
     return register
 
 
-def data_runs(data: Path, model: Path, valid: bool) -> list[Run]:
+def data_runs(data: Path, model: Path, valid: bool, commands=("fit", "evaluate", "plot")) -> list[Run]:
     data = str(data)
-    return [
-        Run(["fit", data, "--dt", DT, "--out", "OUT.sdsef", *SMALL_FIT], valid),
-        Run(["evaluate", str(model), data, "--dt", DT], valid),
-        Run(["plot", str(model), data, "--dt", DT, "--out", "OUT.png"], valid),
-    ]
+    argvs = {
+        "fit": ["fit", data, "--dt", DT, "--out", "OUT.sdsef", *SMALL_FIT],
+        "evaluate": ["evaluate", str(model), data, "--dt", DT],
+        "plot": ["plot", str(model), data, "--dt", DT, "--out", "OUT.png"],
+    }
+    return [Run(argvs[c], valid) for c in commands]
 
 
-def model_runs(model: Path, valid: tuple[str, ...]) -> list[Run]:
+def model_runs(model: Path, valid: tuple[str, ...], commands=("evaluate", "check", "plot", "export")) -> list[Run]:
     m = str(model)
-    commands = [
-        ["evaluate", m],
-        ["check", m, "--starts", "200", "--far", "20"],
-        ["plot", m, "--out", "OUT.png"],
-        ["export", m, "--c", "OUTDIR"],
-    ]
-    return [Run(argv, "all" in valid or argv[0] in valid) for argv in commands]
+    argvs = {
+        "evaluate": ["evaluate", m],
+        "check": ["check", m, "--starts", "200", "--far", "20"],
+        "plot": ["plot", m, "--out", "OUT.png"],
+        "export": ["export", m, "--c", "OUTDIR"],
+    }
+    return [Run(argvs[c], "all" in valid or c in valid) for c in commands]
 
 
 # -- byte-level helpers ----------------------------------------------------------------
@@ -1113,15 +1174,403 @@ for _label, _argv, _id in [
     _collision(_label, _argv, _id)
 
 
+# ----------------------------------------------------------------------------- the resource section
+#
+# Cases of ``--resources`` (issue 24): every count a file declares, every
+# special file in place of an input or an output, and legitimate large work,
+# each run under RLIMIT_AS and a wall limit (see the module docstring).
+
+SPECIAL_INPUTS = ("fifo", "dev-zero", "socket", "link-to-fifo")
+SPECIAL_OUTPUTS = ("fifo", "link-to-fifo", "socket", "dev-stdout", "proc-self-fd-1")
+CONTROL_WALL = 60.0  # legitimate work the user asked for (a fit, a full check): not held to the 10 s
+SWEEP_FIT = "[fit]\nsteps = 1\n\n[model]\nn_layers = 2\nn_features = 4\n"
+CHECK = ["--starts", "200", "--far", "20"]
+JSON_ROOM = (1 << 20) - 8192  # header text that stays under the 1 MiB header cap with the base model's header
+
+
+def special(c: Ctx, name: str, kind: str) -> Path:
+    """A file that is not a regular one at ``c.path(name)``: never a device node (only a link to /dev/zero)."""
+    path = c.path(name)
+    if kind == "fifo":
+        os.mkfifo(path)
+    elif kind == "dev-zero":
+        os.symlink("/dev/zero", path)
+    elif kind == "link-to-fifo":
+        os.mkfifo(c.path(name + ".fifo"))
+        os.symlink(name + ".fifo", path)
+    elif kind == "socket":
+        here = os.getcwd()
+        os.chdir(c.folder)  # a relative name: AF_UNIX paths are limited to 108 bytes
+        try:
+            with socket.socket(socket.AF_UNIX) as sock:
+                sock.bind(name)
+        finally:
+            os.chdir(here)
+    else:
+        raise ValueError(kind)
+    return path
+
+
+def special_output(c: Ctx, name: str, kind: str) -> str:
+    """An output path that is not a regular file: a FIFO, a socket, a link to a FIFO, or the run's own stdout."""
+    if kind == "dev-stdout":
+        return "/dev/stdout"  # the child's stdout is its log file: nothing real is written to
+    if kind == "proc-self-fd-1":
+        return "/proc/self/fd/1"
+    return str(special(c, name, kind))
+
+
+def sweep_spec(c: Ctx, body: str = SWEEP_FIT, data: str | None = None, name: str = "grid.toml") -> Path:
+    """A sweep spec over a copy of the base data (``data``: the data line instead) and ``body``."""
+    if data is None:
+        shutil.copyfile(c.base.npy, c.path("d.npy"))
+        data = 'data = [{spec = "d.npy", dt = 0.02, name = "d"}]'
+    return c.write(name, f"{data}\nseeds = [0]\n\n{body}" if "seeds" not in body else f"{data}\n{body}")
+
+
+def sweep_stems(spec: Path) -> list[str]:
+    """The cell stems of ``spec`` as the sweep names them (so a hostile record can sit where one is read)."""
+    from sdsef.sweep.cells import cells_of
+    from sdsef.sweep.spec import parse_spec
+
+    return [cell.stem for cell in cells_of(parse_spec(spec.read_text(), spec))]
+
+
+def sweep_run(spec: Path | str, out: str = "OUT", **how) -> Run:
+    return Run(["sweep", str(spec), "--out", out, "-q"], **how)
+
+
+@case("resource control: base model evaluated and checked (legitimate)", resource=True)
+def res_control_model(c: Ctx) -> list[Run]:
+    m = str(c.base.model)
+    return [Run(["evaluate", m], True, wall=CONTROL_WALL), Run(["check", m, *CHECK], True, wall=CONTROL_WALL)]
+
+
+@case("resource control: base .npy fitted and evaluated (legitimate)", resource=True)
+def res_control_data(c: Ctx) -> list[Run]:
+    return [Run(argv, True, wall=CONTROL_WALL) for argv in (r.argv for r in data_runs(c.base.npy, c.base.model,
+            True, ("fit", "evaluate")))]  # fmt: skip
+
+
+# -- model headers declaring huge work ---------------------------------------------------
+
+
+def _data_record(**values) -> Callable[[Ctx], Path]:
+    return lambda c: _edited(c, lambda h, a: h["data"].update(values))
+
+
+for _id, _label, _values in [
+    ("max_length_1e6_dt_1e_9", "max_length 10**6, dt 1e-9 (hours of check)", dict(max_length=10**6, dt=1e-9)),
+    ("max_length_1e6", "max_length 10**6, dt 0.02", dict(max_length=10**6)),
+    ("dt_1e_300", "dt 1e-300", dict(dt=1e-300)),
+    ("dt_1e300", "dt 1e300", dict(dt=1e300)),
+    ("dt_0", "dt 0", dict(dt=0.0)),
+    ("dt_negative", "dt -0.02", dict(dt=-0.02)),
+    ("box_nan", "data box lo NaN", dict(lo=[float("nan")] * 2)),
+    ("box_1e300", "data box +-1e300", dict(lo=[-1e300] * 2, hi=[1e300] * 2)),
+    ("box_1e12", "data box +-1e12 (within the magnitude cap)", dict(lo=[-1e12] * 2, hi=[1e12] * 2)),
+]:
+    model_case(f"model data record: {_label}", id=f"res_data_{_id}", resource=True)(_data_record(**_values))
+
+
+# Valid by every structure cap (K <= 256, m <= 4096): finishing within the caps or a one-line refusal
+# (a cap on the work itself) are both right; running past the wall limit is not.
+def _k256(c: Ctx, n: int) -> list[Run]:
+    return [Run(r.argv, True, lenient=True) for r in model_runs(c.model(*wide_model(c, n, 256, 4096)), ("all",),
+            ("evaluate", "check"))]  # fmt: skip
+
+
+for _n in (2, 4):
+    _register(f"model: K=256 layers x m=4096 features, n={_n} (valid, huge)", lambda c, n=_n: _k256(c, n),
+              f"res_k256_m4096_n{_n}", resource=True)  # fmt: skip
+
+
+def _header_extra(text: str) -> Callable[[Ctx], Path]:
+    """The base model with ``extra`` written as the raw JSON ``text``."""
+
+    def build(c: Ctx) -> Path:
+        h, a = c.base.model_content()
+        h["extra"] = "EXTRA"
+        return c.raw_model(h, a, edits=[('"EXTRA"', text)])
+
+    return build
+
+
+_k = JSON_ROOM // 2
+for _id, _label, _text, _valid in [
+    ("quotes", 'a string of 500 K escaped quotes \\"', '"' + '\\"' * _k + '"', True),
+    ("backslashes", "a string of 500 K escaped backslashes", '"' + "\\\\" * _k + '"', True),
+    ("depth_31", "nesting depth 31 in all", "[" * 30 + "]" * 30, True),
+    ("depth_32", "nesting depth 32 in all (the cap)", "[" * 31 + "]" * 31, True),
+    ("depth_33", "nesting depth 33 in all (beyond the cap)", "[" * 32 + "]" * 32, False),
+    ("depth_500k", "nesting 500 K deep", "[" * _k + "]" * _k, False),
+    ("empty_strings", '300 K empty strings ["",...]', "[" + '"",' * (JSON_ROOM // 3) + '""]', True),
+]:
+    model_case(f"model header 1 MiB: {_label}", valid=("all",) if _valid else (), id=f"res_header_{_id}",
+               resource=True)(_header_extra(_text))  # fmt: skip
+
+
+for _id, _label, _head in [
+    ("unterminated_backslashes", 'unterminated string of backslashes {"a": "\\\\\\...', '{"a": "' + "\\" * JSON_ROOM),
+    ("unterminated_strings", 'many unterminated strings {"a"a"a...', "{" + '"a' * (JSON_ROOM // 2)),
+    ("only_quotes", "1 MiB of double quotes", '"' * JSON_ROOM),
+    ("only_brackets", "1 MiB of [", "[" * JSON_ROOM),
+    ("escaped_quotes_open", 'an unterminated string of \\" ["\\"\\"...', '["' + '\\"' * (JSON_ROOM // 2)),
+]:
+    model_case(f"model header 1 MiB: {_label}", id=f"res_header_{_id}", resource=True)(
+        lambda c, head=_head: c.write("m.sdsef", seal(head.encode()))
+    )
+
+
+# -- data files declaring huge counts -----------------------------------------------------
+
+
+def _zip(c: Ctx, members: dict[str, bytes], name: str = "x.npz") -> Path:
+    path = c.path(name)
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_STORED) as zf:
+        for member, data in members.items():
+            zf.writestr(member, data)
+    return path
+
+
+for _id, _shape in [("0_1e15_2", (0, 10**15, 2)), ("1e9_0_3", (10**9, 0, 3)), ("1e15_0_2", (10**15, 0, 2))]:
+    data_case(f".npy: zero bytes, shape {_shape}", id=f"res_npy_{_id}", resource=True)(
+        lambda c, s=_shape: c.write("x.npy", npy_header(str(s)))
+    )
+    data_case(f".npz: positions of zero bytes, shape {_shape}", id=f"res_npz_{_id}", resource=True)(
+        lambda c, s=_shape: _zip(c, {"positions.npy": npy_header(str(s)), "dt.npy": _npy_bytes(np.float64(0.02))})
+    )
+
+
+@data_case(".npz: valid positions, time of zero bytes shape (0, 10**15)", resource=True)
+def res_npz_time_zero_bytes(c: Ctx) -> Path:
+    return _zip(c, {"positions.npy": _npy_bytes(c.base.positions), "time.npy": npy_header(str((0, 10**15)))})
+
+
+def _ragged(c: Ctx, indices, extra: dict[str, bytes] | None = None) -> Path:
+    demos = [c.base.positions[i % 3] for i in range(len(indices))]
+    members = {f"positions_{i}.npy": _npy_bytes(d) for i, d in zip(indices, demos)}
+    return _zip(c, {**members, "dt.npy": _npy_bytes(np.float64(0.02)), **(extra or {})})
+
+
+@data_case(".npz: ragged, only positions_999999999", resource=True)
+def res_ragged_one_huge_index(c: Ctx) -> Path:
+    return _ragged(c, [999_999_999])
+
+
+@data_case(".npz: ragged positions_0, positions_1, positions_999999999", resource=True)
+def res_ragged_gap_index(c: Ctx) -> Path:
+    return _ragged(c, [0, 1, 999_999_999])
+
+
+@data_case(".npz: 10**5 empty members positions_0 ... positions_99999 (shape (0, 2))", resource=True)
+def res_ragged_1e5_empty(c: Ctx) -> Path:
+    empty = _npy_bytes(np.zeros((0, 2)))
+    return _zip(c, {f"positions_{i}.npy": empty for i in range(10**5)})
+
+
+@data_case(".npz: valid positions beside 10**5 empty unused members", valid=True, resource=True)
+def res_npz_1e5_unused(c: Ctx) -> Path:
+    empty = _npy_bytes(np.zeros(0))
+    return _zip(c, {"positions.npy": _npy_bytes(c.base.positions), **{f"u{i}.npy": empty for i in range(10**5)}})
+
+
+@data_case(".npz: ragged, time_1 with a 1e9 s gap", resource=True)
+def res_ragged_time_gap(c: Ctx) -> Path:
+    t = c.base.times[1].copy()
+    t[-1] = t[-2] + 1e9
+    return _ragged(c, [0, 1], {"time_0.npy": _npy_bytes(c.base.times[0]), "time_1.npy": _npy_bytes(t)})
+
+
+@data_case(".npz: time stamps spanning 1e15 s", resource=True)
+def res_time_span_1e15(c: Ctx) -> Path:
+    return _npz_with_time(c, np.tile(np.linspace(0.0, 1e15, 60), (3, 1)))
+
+
+@data_case(".npz: time 1e9 s gap in every demo", resource=True)
+def res_time_gap_1e9_all(c: Ctx) -> Path:
+    t = c.base.times.copy()
+    t[:, 30:] += 1e9
+    return _npz_with_time(c, t)
+
+
+# -- CSV ----------------------------------------------------------------------------------
+
+
+@data_case("CSV: a 1 MiB line of double quotes", resource=True)
+def res_csv_quote_line(c: Ctx) -> Path:
+    return c.write("x.csv", "demo,t,x,y\n" + '"' * (1 << 20) + "\n" + "".join(_base_csv_lines(c)[1:]))
+
+
+@data_case('CSV: a line just under 1 MiB of "",', resource=True)
+def res_csv_empty_quoted(c: Ctx) -> Path:
+    return c.write("x.csv", "demo,t,x,y\n" + '"",' * ((1 << 20) // 3 - 2) + '""\n')
+
+
+@data_case("CSV: an open quote, then 4 M lines inside it", resource=True)
+def res_csv_open_quote_long(c: Ctx) -> Path:
+    return c.write("x.csv", 'demo,t,x,y\n0,"' + "a\n" * (4 << 20))
+
+
+@data_case("CSV: a million demos of one row each", resource=True)
+def res_csv_million_demos(c: Ctx) -> Path:
+    return c.write("x.csv", "demo,t,x,y\n" + "".join(f"{i},0,1,2\n" for i in range(10**6)))
+
+
+@data_case("CSV: demo ids nan", resource=True)
+def res_csv_demo_nan(c: Ctx) -> Path:
+    lines = _base_csv_lines(c)
+    return c.write("x.csv", lines[0] + "".join("nan," + line.split(",", 1)[1] for line in lines[1:]))
+
+
+@data_case("CSV: demo ids nan, inf, -0, 1e300", resource=True)
+def res_csv_demo_odd_ids(c: Ctx) -> Path:
+    lines, ids = _base_csv_lines(c), ("nan", "inf", "-0", "1e300")
+    body = "".join(f"{ids[k % 4]}," + line.split(",", 1)[1] for k, line in enumerate(lines[1:]))
+    return c.write("x.csv", lines[0] + body)
+
+
+# -- special files as every input and every output ------------------------------------------
+
+
+def _special_input_runs(c: Ctx, role: str, kind: str) -> list[Run]:
+    if role == "model":
+        m = str(special(c, "m.sdsef", kind))
+        return [Run(["evaluate", m]), Run(["check", m, *CHECK])]
+    if role == "data":
+        d = str(special(c, "x.npy", kind))
+        return [Run(argv) for argv in (r.argv for r in data_runs(Path(d), c.base.model, False, ("fit", "evaluate")))]
+    if role == "source":
+        spec = str(special(c, "x.npy", kind))
+        return [Run(["evaluate", str(_edited(c, lambda h, a: h["source"].update(spec=spec)))])]
+    if role == "reference":
+        ref = str(special(c, "ref.md", kind))
+        return [Run(["bench", "lasa", "--shapes", "Angle", "--steps", "1", "--starts", "10", "--out", "OUT",
+                     "--reference", ref, "-q"])]  # fmt: skip
+    if role == "spec":
+        return [sweep_run(special(c, "grid.toml", kind))]
+    spec = sweep_spec(c)  # role "cells": the done-record the sweep reads first
+    (cells := c.path("OUT") / "cells").mkdir(parents=True)
+    special(c, f"OUT/cells/{sweep_stems(spec)[0]}.json", kind)
+    assert cells.is_dir()
+    return [sweep_run(spec, str(c.path("OUT")), lenient=True, wall=CONTROL_WALL)]
+
+
+for _role in ("model", "data", "source", "reference", "spec", "cells"):
+    for _kind in SPECIAL_INPUTS:
+        _register(f"{_kind} as the {_role} input", lambda c, r=_role, k=_kind: _special_input_runs(c, r, k),
+                  f"res_in_{_role}_{_kind}", resource=True)  # fmt: skip
+
+
+def _special_output_run(c: Ctx, role: str, kind: str) -> Run:
+    m, d = str(c.base.model), str(c.base.npy)
+    out = special_output(c, "out", kind)
+    argv = {
+        "fit": ["fit", d, "--dt", DT, "--out", out, *SMALL_FIT],
+        "evaluate": ["evaluate", m, "--json", out],
+        "check": ["check", m, *CHECK, "--json", out],
+        "plot": ["plot", m, "--out", out],
+        "export": ["export", m, "--c", out],
+    }.get(role)
+    return Run(argv) if argv else sweep_run(sweep_spec(c), out)
+
+
+for _role, _kinds in [(r, SPECIAL_OUTPUTS) for r in ("fit", "evaluate", "check", "plot")] + [
+    ("export", ("fifo", "dev-stdout")),
+    ("sweep", ("fifo", "dev-stdout")),
+]:
+    for _kind in _kinds:
+        _register(f"{_kind} as the {_role} output", lambda c, r=_role, k=_kind: [_special_output_run(c, r, k)],
+                  f"res_out_{_role}_{_kind}", resource=True)  # fmt: skip
+
+
+# -- sweep specs declaring huge work -------------------------------------------------------
+
+
+def _grid(*lengths: int) -> str:
+    """seeds, [fit] steps and lr, [model] n_layers lists of the given lengths (one cell each)."""
+    fields = [("seeds", "{}"), ("steps", "{}"), ("lr", "0.00{}"), ("n_layers", "{}")]
+    lists = {f: "[" + ", ".join(fmt.format(i + 1) for i in range(n)) + "]" for (f, fmt), n in zip(fields, lengths)}
+    text = f"seeds = {lists['seeds']}\n[fit]\n"
+    text += "".join(f"{f} = {lists[f]}\n" for f in ("steps", "lr") if f in lists)
+    return text + ("[model]\n" + f"n_layers = {lists['n_layers']}\n" if "n_layers" in lists else "")
+
+
+for _id, _label, _lengths, _missing in [
+    ("cells_1e6", "10**6 cells (1000 seeds x 1000 steps)", (1000, 1000), False),
+    ("cells_1e6_1", "10**6 + 1000 cells", (1001, 1000), False),
+    ("cells_1e12", "10**12 cells (4 lists of 1000)", (1000, 1000, 1000, 1000), False),
+    ("cells_1e6_missing_data", "10**6 cells of a missing data file", (1000, 1000), True),
+]:
+    _register(f"sweep spec: {_label}", lambda c, n=_lengths, miss=_missing: [sweep_run(sweep_spec(
+              c, _grid(*n), 'data = [{spec = "missing.npy", dt = 0.02}]' if miss else None))],
+              f"res_sweep_{_id}", resource=True)  # fmt: skip
+
+for _id, _seed, _lenient in [("2_63_1", 2**63 - 1, True), ("2_64", 2**64, False), ("1e30", 10**30, False),
+                             ("minus_1", -1, False)]:  # fmt: skip
+    _register(f"sweep spec: seeds = [{_seed}]", lambda c, s=_seed, ok=_lenient: [sweep_run(sweep_spec(
+              c, f"seeds = [{s}]\n{SWEEP_FIT}"), lenient=ok, wall=CONTROL_WALL if ok else None)],
+              f"res_sweep_seed_{_id}", resource=True)  # fmt: skip
+
+
+@case("sweep spec: seeds nested 10**4 levels deep [[[...0...]]]", resource=True)
+def res_sweep_nested_arrays(c: Ctx) -> list[Run]:
+    return [sweep_run(sweep_spec(c, "seeds = " + "[" * 10**4 + "0" + "]" * 10**4 + "\n" + SWEEP_FIT))]
+
+
+@case("sweep spec: [fit] steps as inline tables nested 10**4 levels deep", resource=True)
+def res_sweep_nested_tables(c: Ctx) -> list[Run]:
+    return [sweep_run(sweep_spec(c, "[fit]\nsteps = " + "{a = " * 10**4 + "1" + "}" * 10**4 + "\n"))]
+
+
+@case("sweep: cells/ done-record of 10**6 nested JSON arrays", resource=True)
+def res_sweep_nested_record(c: Ctx) -> list[Run]:
+    spec = sweep_spec(c)
+    (c.path("OUT") / "cells").mkdir(parents=True)
+    c.write(f"OUT/cells/{sweep_stems(spec)[0]}.json", "[" * 10**6 + "]" * 10**6)
+    return [sweep_run(spec, str(c.path("OUT")), lenient=True, wall=CONTROL_WALL)]
+
+
+# -- legitimate large work ---------------------------------------------------------------
+
+LARGE_WALL = 300.0
+
+
+@case(f"legitimate: evaluate 3 demos x 30,000 samples, n=3, dt 0.001 (wall limit {LARGE_WALL:g} s)", resource=True)
+def res_large_recording(c: Ctx) -> list[Run]:
+    header, arrays = wide_model(c, 3)
+    model = c.model(header, arrays)
+    s = np.linspace(0.0, 1.0, 30_000)[:, None]
+    starts = np.array([[0.9, -0.5, 0.3], [-0.8, 0.7, -0.2], [0.4, 0.9, -0.9]])
+    path = c.path("large.npz")
+    np.savez(path, positions=np.stack([x0 * (1 - s) ** 2 for x0 in starts]), dt=0.001)
+    return [Run(["evaluate", str(model), str(path)], True, wall=LARGE_WALL)]
+
+
 # ----------------------------------------------------------------------------- running
 
 
-def child_env() -> dict[str, str]:
+def child_env(capped: bool = False) -> dict[str, str]:
     env = dict(os.environ)
     env.pop("SDSEF_NO_CACHE", None)  # keep XLA's compilation cache: much faster
     env.pop("SDSEF_DEBUG", None)  # the real behaviour: internal errors as one line
     env["MPLBACKEND"] = "Agg"
+    if capped:
+        # glibc gives each thread that mallocs its own 64 MiB arena of address
+        # space (up to 8 per core): on a many-core machine XLA's thread pool alone
+        # would reserve gigabytes it never touches. Two arenas cost nothing here.
+        env.setdefault("MALLOC_ARENA_MAX", "2")
     return env
+
+
+def address_space_cap(limit_mb: float) -> Callable[[], None]:
+    """A ``preexec_fn`` setting the child's ``RLIMIT_AS`` (soft and hard) to ``limit_mb`` MiB."""
+    limit = int(limit_mb * 2**20)
+
+    def apply() -> None:
+        resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
+
+    return apply
 
 
 @dataclass
@@ -1131,19 +1580,41 @@ class Outcome:
     seconds: float
     stdout: str
     stderr: str
+    cpu_seconds: float = 0.0  # user + system time of the child (wait4)
+    vm_peak_kib: int = 0  # VmPeak (address space) at the watcher's last look, every 0.2 s
 
 
-def execute(argv: list[str], cwd: Path, log: Path, timeout: float, mem_limit_mb: float) -> Outcome:
-    """Run ``python -m sdsef ARGV``; peak RSS from ``wait4``; killed past ``timeout`` or ``mem_limit_mb``."""
+def vm_peak_kib(pid: int) -> int:
+    """``VmPeak`` of ``pid`` in KiB (0 when it cannot be read: the process is gone or a zombie)."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmPeak:"):
+                return int(line.split()[1])
+    except (OSError, ValueError, IndexError):
+        pass
+    return 0
+
+
+def execute(
+    argv: list[str], cwd: Path, log: Path, timeout: float, mem_limit_mb: float, as_limit_mb: float | None = None
+) -> Outcome:
+    """Run ``python -m sdsef ARGV``; peak RSS from ``wait4``; killed past ``timeout`` or ``mem_limit_mb``.
+
+    ``as_limit_mb``: the child's address space is capped there (``RLIMIT_AS``),
+    so an allocation beyond it fails inside the child instead of being killed.
+    """
     out_path, err_path = Path(f"{log}.out"), Path(f"{log}.err")
+    capped = as_limit_mb is not None
     with open(out_path, "wb") as out, open(err_path, "wb") as err:
         proc = subprocess.Popen(
             [sys.executable, "-m", "sdsef", *argv],
-            cwd=cwd, stdin=subprocess.DEVNULL, stdout=out, stderr=err, env=child_env(), start_new_session=True,
+            cwd=cwd, stdin=subprocess.DEVNULL, stdout=out, stderr=err, env=child_env(capped), start_new_session=True,
+            preexec_fn=address_space_cap(as_limit_mb) if as_limit_mb is not None else None,
         )  # fmt: skip
     start = time.monotonic()
     lock, exited = threading.Lock(), threading.Event()
     killed: list[str] = []
+    vm_peak = [0]
 
     def kill(reason: str) -> None:
         with lock:
@@ -1156,6 +1627,7 @@ def execute(argv: list[str], cwd: Path, log: Path, timeout: float, mem_limit_mb:
         while not exited.wait(0.2):
             if time.monotonic() - start > timeout:
                 kill("timeout")
+            vm_peak[0] = max(vm_peak[0], vm_peak_kib(proc.pid))
             try:
                 rss = int(Path(f"/proc/{proc.pid}/statm").read_text().split()[1]) * page
             except (OSError, IndexError, ValueError):
@@ -1180,7 +1652,8 @@ def execute(argv: list[str], cwd: Path, log: Path, timeout: float, mem_limit_mb:
     else:
         exit = code
     read = lambda p: p.read_bytes().decode("utf-8", "backslashreplace")
-    return Outcome(exit, usage.ru_maxrss, seconds, read(out_path), read(err_path))
+    cpu = usage.ru_utime + usage.ru_stime
+    return Outcome(exit, usage.ru_maxrss, seconds, read(out_path), read(err_path), cpu, vm_peak[0])
 
 
 def snapshot(roots: list[Path]) -> dict[str, tuple]:
@@ -1233,9 +1706,34 @@ class Change:
         return f"INPUT {self.kind.upper()}: {self.path}"
 
 
+def verdict(row: dict, run: Run) -> str:
+    """The resource section's verdict on one run (see the module docstring): ``PASS`` or ``FAIL: why``."""
+    exit = row["exit"]
+    if row["code_ran"]:
+        return "FAIL: code ran"
+    if row["inputs_changed"] and not run.lenient:  # lenient rows: a sweep replacing its own cells/ records
+        return "FAIL: input modified"
+    if isinstance(exit, str):  # "timeout", "killed: RSS > ...", "signal N", "runner error: ..."
+        return f"FAIL: {exit}"
+    if row["traceback"]:
+        return "FAIL: traceback"
+    if exit == 2:
+        if not row["one_line_error"]:
+            return f"FAIL: {row['stderr_lines']} stderr lines"
+        if "out of memory" in row["last_line"]:
+            return "FAIL: memory (MemoryError under the cap)"
+        if "internal error" in row["last_line"]:
+            return "FAIL: internal error"
+        return "FAIL: exit 2 on a legitimate input" if run.valid and not run.lenient else "PASS"
+    if exit in (0, 1):
+        return "PASS" if run.valid or run.lenient else f"FAIL: exit {exit} on a hostile input"
+    return f"FAIL: exit {exit}"
+
+
 class Runner:
-    def __init__(self, out: Path, base: Base, timeout: float, mem_limit_mb: float):
+    def __init__(self, out: Path, base: Base, timeout: float, mem_limit_mb: float, as_limit_mb: float | None = None):
         self.out, self.base, self.timeout, self.mem_limit_mb = out, base, timeout, mem_limit_mb
+        self.as_limit_mb = as_limit_mb  # set: the resource section (an address-space cap and a verdict per run)
         self.lock = threading.Lock()
         self.done = 0
         self.total = 0
@@ -1259,7 +1757,8 @@ class Runner:
         ctx.marker.unlink(missing_ok=True)
         before = snapshot(watched)
         try:
-            outcome = execute(run.argv, cwd, self.out / "logs" / f"{cdef.id}.{name}", self.timeout, self.mem_limit_mb)
+            log = self.out / "logs" / f"{cdef.id}.{name}"
+            outcome = execute(run.argv, cwd, log, run.wall or self.timeout, self.mem_limit_mb, self.as_limit_mb)
         except Exception as e:  # the runner itself failed (cannot start a process, ...): record it, go on
             outcome = Outcome(f"runner error: {e}", 0, 0.0, "", "")
         after = snapshot(watched)
@@ -1299,7 +1798,13 @@ class Runner:
             "peak_rss_mb": round(outcome.rss_kib / 1024, 1),
             "seconds": round(outcome.seconds, 2),
             "stderr_lines": len(err_lines),
+            "first_line": shown(err_lines[0] if err_lines else "")[:160],
+            "cpu_seconds": round(outcome.cpu_seconds, 2),
+            "vm_peak_mb": round(outcome.vm_peak_kib / 1024, 1),
+            "wall_limit": run.wall or self.timeout,
         }
+        if self.as_limit_mb is not None:
+            row["verdict"] = verdict(row, run)
         with self.lock:
             self.done += 1
             flags = " ".join(
@@ -1312,6 +1817,8 @@ class Runner:
                 ]
                 if on
             )
+            if "verdict" in row:
+                flags = row["verdict"]
             print(
                 f"[{self.done}/{self.total}] {cdef.id}: {run.argv[0]} -> {outcome.exit} "
                 f"({outcome.seconds:.1f} s, {row['peak_rss_mb']:.0f} MB) {flags}",
@@ -1333,7 +1840,7 @@ def base_demos() -> tuple[np.ndarray, np.ndarray]:
     return positions, times
 
 
-def build_base(out: Path, timeout: float, mem_limit_mb: float) -> Base:
+def build_base(out: Path, timeout: float, mem_limit_mb: float, as_limit_mb: float | None = None) -> Base:
     folder = out / "corpus" / "base"
     folder.mkdir(parents=True)
     positions, times = base_demos()
@@ -1344,7 +1851,7 @@ def build_base(out: Path, timeout: float, mem_limit_mb: float) -> Base:
     base.csv.write_text(csv_text(positions, times))
     log = out / "logs" / "base-fit"
     outcome = execute(["fit", str(base.npy), "--dt", DT, "--out", str(base.model), *BASE_FIT], folder, log,
-                      timeout, mem_limit_mb)  # fmt: skip
+                      timeout, mem_limit_mb, as_limit_mb)  # fmt: skip
     if outcome.exit != 0:
         raise SystemExit(
             f"hostile_inputs: fitting the base model failed (exit {outcome.exit}): {outcome.stderr[-500:]}"
@@ -1373,6 +1880,34 @@ def table(rows: list[dict]) -> list[str]:
         lines.append(
             "| " + " | ".join(cell(v) for v in (r["input"], f"`{r['command']}`", exit, message, changes, rss)) + " |"
         )
+    return lines
+
+
+def resource_table(rows: list[dict]) -> list[str]:
+    """The resource section's table: one row per run, its verdict, wall and CPU time, peak RSS and VM."""
+    lines = [
+        "| input | command | verdict | exit | wall s (limit) | CPU s | peak RSS | peak VM | first stderr line |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        v = r["verdict"] if r["verdict"] == "PASS" else f"**{r['verdict']}**"
+        values = (r["input"], f"`{r['command']}`", v, r["exit"], f"{r['seconds']:.1f} ({r['wall_limit']:g})",
+                  f"{r['cpu_seconds']:.1f}", f"{r['peak_rss_mb']:.0f} MB", f"{r['vm_peak_mb']:.0f} MB",
+                  r["first_line"][:120])  # fmt: skip
+        lines.append("| " + " | ".join(cell(v) for v in values) + " |")
+    return lines
+
+
+def resource_summary(rows: list[dict]) -> list[str]:
+    """Verdict counts, the failures by symptom, and the largest wall time and RSS."""
+    verdicts = Counter(r["verdict"] for r in rows)
+    longest = max(rows, key=lambda r: r["seconds"], default=None)
+    biggest = max(rows, key=lambda r: r["peak_rss_mb"], default=None)
+    lines = [f"- verdicts: {verdicts.get('PASS', 0)} PASS, {sum(verdicts.values()) - verdicts.get('PASS', 0)} FAIL"]
+    lines += [f"- {v}: {n}" for v, n in sorted(verdicts.items()) if v != "PASS"]
+    if longest and biggest:
+        lines.append(f"- longest wall: {longest['seconds']} s ({longest['input']}: {longest['command']})")
+        lines.append(f"- max peak RSS: {biggest['peak_rss_mb']} MB ({biggest['input']}: {biggest['command']})")
     return lines
 
 
@@ -1421,7 +1956,7 @@ def select(cases: list[CaseDef], only: str | None, limit: int | None) -> list[Ca
     return cases[:limit] if limit is not None else cases
 
 
-def main(argv: list[str] | None = None) -> int:
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--out", type=Path, help="output folder (default: a fresh temporary folder)")
     p.add_argument("--jobs", type=int, default=1, help="cases run side by side (default 1)")
@@ -1429,26 +1964,23 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--only", metavar="S", help="only cases whose name or label contains S (comma-separated: any of them)"
     )
-    p.add_argument("--timeout", type=float, default=120.0, help="seconds per command (default 120)")
+    p.add_argument("--resources", action="store_true", help="the resource section (caps, wall time, verdicts)")
+    p.add_argument("--timeout", type=float, help="seconds per command (default 120; --resources: 10)")
     p.add_argument("--mem-limit", type=float, default=4096.0, help="MB of RSS at which a command is killed")
+    p.add_argument(
+        "--as-limit", type=float, default=3072.0, help="--resources: MiB of address space per command (RLIMIT_AS)"
+    )
     p.add_argument("--list", action="store_true", help="list the cases and exit")
     p.add_argument("--build-only", action="store_true", help="build the corpus, run nothing")
     args = p.parse_args(argv)
+    if args.timeout is None:
+        args.timeout = 10.0 if args.resources else 120.0
+    args.error = p.error
+    return args
 
-    chosen = select(CASES, args.only, args.limit)
-    if args.list:
-        print("\n".join(f"{c.id:34} {c.label}" for c in chosen))
-        return 0
-    out = args.out or Path(tempfile.mkdtemp(prefix="sdsef-hostile-"))
-    if out.exists() and any(out.iterdir()):
-        p.error(f"--out {out} is not empty")
-    out = out.resolve()
-    (out / "logs").mkdir(parents=True)
-    (out / "markers").mkdir()
-    started = time.monotonic()
-    print(f"hostile_inputs: writing to {out}", file=sys.stderr)
-    base = build_base(out, args.timeout, args.mem_limit)
 
+def build_corpus(chosen: list[CaseDef], out: Path, base: Base) -> tuple[list, list[dict]]:
+    """Every chosen case's inputs and runs; a builder that fails is recorded, not fatal."""
     built, failures = [], []
     for cdef in chosen:
         ctx = Ctx(out / "corpus" / cdef.id, out / "markers" / cdef.id, base)
@@ -1464,11 +1996,32 @@ def main(argv: list[str] | None = None) -> int:
         if ctx.marker.exists():  # the payload must only fire when a command reads the file
             ctx.marker.unlink()
         built.append((cdef, ctx, runs))
+    return built, failures
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    chosen = select([c for c in CASES if c.resource == args.resources], args.only, args.limit)
+    if args.list:
+        print("\n".join(f"{c.id:34} {c.label}" for c in chosen))
+        return 0
+    out = args.out or Path(tempfile.mkdtemp(prefix="sdsef-hostile-"))
+    if out.exists() and any(out.iterdir()):
+        args.error(f"--out {out} is not empty")
+    out = out.resolve()
+    (out / "logs").mkdir(parents=True)
+    (out / "markers").mkdir()
+    started = time.monotonic()
+    print(f"hostile_inputs: writing to {out}", file=sys.stderr)
+    as_limit = args.as_limit if args.resources else None
+    # The base fit is legitimate work the user asked for: the caps, but not the 10 s of the resource rows.
+    base = build_base(out, max(args.timeout, 300.0), args.mem_limit, as_limit)
+    built, failures = build_corpus(chosen, out, base)
     print(f"hostile_inputs: corpus of {len(built)} cases built in {time.monotonic() - started:.0f} s", file=sys.stderr)
     if args.build_only:
         return 1 if failures else 0
 
-    runner = Runner(out, base, args.timeout, args.mem_limit)
+    runner = Runner(out, base, args.timeout, args.mem_limit, as_limit)
     runner.total = sum(len(runs) for _, _, runs in built)
     with concurrent.futures.ThreadPoolExecutor(max_workers=max(1, args.jobs)) as pool:
         futures = [pool.submit(runner.run_case, *item) for item in built]
@@ -1478,7 +2031,13 @@ def main(argv: list[str] | None = None) -> int:
     failure_rows = [
         f"| {cell(f['input'])} | (build) | build failed | {cell(f['error'])[:100]} | none | - |" for f in failures
     ]
-    report = ["# sdsef: hostile inputs", "", *table(rows), *failure_rows, "", "## Summary", "", *summary_lines, ""]
+    if args.resources:
+        caps = f"address space {as_limit:g} MiB (RLIMIT_AS), wall {args.timeout:g} s unless a row says otherwise"
+        title, rows_md = "# sdsef: hostile inputs, resource section", [f"Caps: {caps}.", "", *resource_table(rows)]
+        summary_lines = resource_summary(rows) + summary_lines
+    else:
+        title, rows_md = "# sdsef: hostile inputs", table(rows)
+    report = [title, "", *rows_md, *failure_rows, "", "## Summary", "", *summary_lines, ""]
     (out / "results.md").write_text("\n".join(report))
     (out / "results.json").write_text(
         json.dumps({"summary": summary, "build_failures": failures, "rows": rows}, indent=1)
