@@ -132,3 +132,12 @@ def test_model_config_refuses_scales_that_are_not_finite_and_positive(field, val
 
     with pytest.raises(ConfigError, match=f"{field} must be a finite number > 0"):
         ModelConfig(**{field: value})
+
+
+@pytest.mark.parametrize("factor", [True, "1.5", 10**400, float("inf"), 0.0])
+def test_speed_factors_must_be_finite_positive_real_numbers(factor):
+    from sdsef.errors import ConfigError
+
+    policy = random_policy(2, n_layers=1, n_features=4)
+    with pytest.raises(ConfigError, match="speed factor must be a"):
+        policy.with_speed(factor)

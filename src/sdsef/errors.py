@@ -6,6 +6,7 @@ single line naming the problem, so that the CLI can print it as it is.
 """
 
 import math
+import numbers
 
 
 class SdsefError(Exception):
@@ -33,14 +34,26 @@ class ClusterError(SdsefError, RuntimeError):
 
 
 def positive_finite(value: object, what: str) -> float:
-    """``value`` as a float; ConfigError (naming ``what``) unless it is a finite number > 0.
+    """``value`` as a float; ConfigError (naming ``what``) unless it is a real number, finite and > 0.
 
-    The one rule for speed factors and limits, shared by the JAX policy and the runtime.
+    The one rule for speed factors, limits, time steps and scales, shared by the
+    JAX policy, the runtime and the configs. Bools and text are refused although
+    ``float()`` takes them (``with_speed(True)`` is a mistake, not a factor of 1),
+    and so is an int beyond any float.
     """
+    if type(value) is not float:  # the common case skips the checks below
+        if isinstance(value, bool) or type(value).__name__ == "bool_" or not isinstance(value, numbers.Real):
+            raise ConfigError(f"{what} must be a real number, got {_shown(value)}")
     try:
-        v = float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        raise ConfigError(f"{what} must be a number, got {value!r}") from None
+        v = float(value)
+    except OverflowError:
+        raise ConfigError(f"{what} must be a finite number > 0, got an integer of {value.bit_length()} bits") from None  # type: ignore[attr-defined]
     if not (math.isfinite(v) and v > 0):
         raise ConfigError(f"{what} must be a finite number > 0, got {value!r}")
     return v
+
+
+def _shown(value: object) -> str:
+    """``value`` for a one-line message: short reprs as they are, anything else by its type."""
+    text = repr(value)
+    return text if len(text) <= 60 and "\n" not in text else f"a {type(value).__name__}"

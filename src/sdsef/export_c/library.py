@@ -29,10 +29,10 @@ from pathlib import Path
 
 import numpy as np
 
-from sdsef.errors import SdsefError
+from sdsef.errors import SdsefError, positive_finite
 from sdsef.export_c.header import ERROR_CODES
 from sdsef.export_c.obstacles import c_obstacles, obstacle_struct
-from sdsef.runtime.checks import as_states, check_method, positive_number, real_array
+from sdsef.runtime.checks import as_states, check_method, real_array
 from sdsef.runtime.obstacles import Obstacle
 from sdsef.runtime.policy import RuntimePolicy
 
@@ -141,7 +141,7 @@ class CompiledPolicy:
         that overflows), with its error.
         """
         x = self._state(x)
-        dt = positive_number(dt, "dt")
+        dt = positive_finite(dt, "dt")
         check_method(method)
         new = x.copy()
         plain, avoiding = self._steps[method]

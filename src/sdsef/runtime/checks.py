@@ -11,12 +11,11 @@ most MAX_PATH_VALUES float64s (800 MB), refused before anything is allocated.
 from __future__ import annotations
 
 import math
-import numbers
 import operator
 
 import numpy as np
 
-from sdsef.errors import ConfigError, positive_finite
+from sdsef.errors import ConfigError
 from sdsef.integrators import METHODS
 
 __all__ = [
@@ -27,7 +26,6 @@ __all__ = [
     "check_method",
     "overflow",
     "path_steps",
-    "positive_number",
     "real_array",
     "step_count",
     "step_overflow",
@@ -88,18 +86,6 @@ def as_states(x, n: int) -> np.ndarray:
     raise ValueError(
         f"expected a state of shape ({n},) or a batch of shape (B, {n}) for this {n}-D policy, got shape {x.shape}"
     )
-
-
-def positive_number(value, what: str) -> float:
-    """``value`` as a float; ConfigError naming ``what`` unless a real number (not a bool or text), finite, > 0."""
-    if type(value) is not float:
-        if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
-            raise ConfigError(f"{what} must be a real number, got {_shown(value)}")
-        try:
-            float(value)
-        except OverflowError:  # an int beyond any float
-            raise ConfigError(f"{what} must be a finite number > 0, got {_shown(value)}") from None
-    return positive_finite(value, what)
 
 
 def step_count(value, what: str) -> int:

@@ -14,10 +14,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sdsef.errors import ModelFileError
+from sdsef.errors import ModelFileError, positive_finite
 from sdsef.model.potentials import Potential, get_potential
 from sdsef.modelspec import ModelSpec
-from sdsef.runtime.checks import as_point, positive_number
+from sdsef.runtime.checks import as_point
 from sdsef.runtime.layers import CompiledLayer, CompiledSpeed, compile_layer, compile_speed, frozen, with_tables
 from sdsef.runtime.sweeps import forward_one, planar_rows
 
@@ -89,8 +89,8 @@ def compile_model(
     if tables:
         layers, speed = with_tables(layers, speed, n, where)
     goal = spec.goal if goal is None else as_point(goal, "goal", n)
-    k = positive_number(speed_factor, "speed factor")
-    limit = None if max_speed is None else positive_number(max_speed, "max_speed")
+    k = positive_finite(speed_factor, "speed factor")
+    limit = None if max_speed is None else positive_finite(max_speed, "max_speed")
     try:
         latent = forward_one(layers, planar_rows(n, layers), spec.goal_normalized.tolist())[0]
     except OverflowError:  # math.exp of a huge scale term

@@ -36,8 +36,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sdsef.errors import ConfigError
-from sdsef.runtime.checks import positive_number, real_array
+from sdsef.errors import ConfigError, positive_finite
+from sdsef.runtime.checks import real_array
 from sdsef.runtime.layers import frozen
 
 __all__ = ["ROTATION_TOLERANCE", "Ellipsoid", "Obstacle", "RoundedBox", "Sphere"]
@@ -162,7 +162,7 @@ class Sphere(Obstacle):
     def __post_init__(self):
         center = _vector(self.center, "Sphere center")
         object.__setattr__(self, "center", center)
-        object.__setattr__(self, "radius", positive_number(self.radius, "Sphere radius"))
+        object.__setattr__(self, "radius", positive_finite(self.radius, "Sphere radius"))
         object.__setattr__(self, "velocity", _moving(self.velocity, center.shape[0], "Sphere"))
 
     @property
@@ -241,7 +241,7 @@ class RoundedBox(Obstacle):
         center = _vector(self.center, "RoundedBox center")
         n = center.shape[0]
         h = _positive_vector(self.half_extents, "RoundedBox half_extents", n)
-        rho = positive_number(self.rounding, "RoundedBox rounding")
+        rho = positive_finite(self.rounding, "RoundedBox rounding")
         if rho > float(h.min()):
             raise ConfigError(f"RoundedBox rounding must be <= the smallest half-extent {h.min():g}, got {rho:g}")
         object.__setattr__(self, "center", center)

@@ -12,7 +12,7 @@ from sdsef.modelfile import read_model_file
 from sdsef.modelspec import model_spec
 from sdsef.runtime import stepping
 from sdsef.runtime.avoidance import ObstacleSet, avoiding_rollout, avoiding_step
-from sdsef.runtime.checks import as_point, as_states, check_method, overflow, path_steps, positive_number
+from sdsef.runtime.checks import as_point, as_states, check_method, overflow, path_steps
 from sdsef.runtime.compiled import CompiledModel, compile_model
 from sdsef.runtime.field import Field
 from sdsef.runtime.layers import frozen
@@ -125,7 +125,7 @@ class RuntimePolicy:
         The paths are the same, traversed ``factor`` times faster.
         """
         m = self._field.model
-        k = positive_finite(m.speed_factor * positive_number(factor, "speed factor"), "the combined speed factor")
+        k = positive_finite(m.speed_factor * positive_finite(factor, "speed factor"), "the combined speed factor")
         return self._with(speed_factor=k)
 
     def with_max_speed(self, max_speed: float | None) -> RuntimePolicy:
@@ -134,7 +134,7 @@ class RuntimePolicy:
         Velocities above the limit are scaled down by a positive factor, which
         keeps V decreasing along every path: the policy stays globally stable.
         """
-        limit = None if max_speed is None else positive_number(max_speed, "max_speed")
+        limit = None if max_speed is None else positive_finite(max_speed, "max_speed")
         return self._with(max_speed=limit)
 
     def with_obstacles(self, obstacles: list[Obstacle] | tuple[Obstacle, ...]) -> RuntimePolicy:
@@ -276,7 +276,7 @@ class RuntimePolicy:
         is refused, and ``monotone`` is not available).
         """
         x = as_states(x, self.n_dim)
-        dt = positive_number(dt, "dt")
+        dt = positive_finite(dt, "dt")
         check_method(method)
         if self._obstacles is not None:
             _no_monotone(monotone)
@@ -321,12 +321,12 @@ class RuntimePolicy:
         inside one is refused; moving obstacles move with each start's time.
         """
         x = as_states(x0, self.n_dim).copy()
-        dt = positive_number(dt, "dt")
+        dt = positive_finite(dt, "dt")
         check_method(method)
         if steps is None and until_goal is None:
             raise ConfigError("rollout needs steps, until_goal, or both")
         n_steps = path_steps(steps, max_steps, x.size)
-        radius = None if until_goal is None else positive_number(until_goal, "until_goal")
+        radius = None if until_goal is None else positive_finite(until_goal, "until_goal")
         goal = self._field.model.target
         if self._obstacles is not None:
             _no_monotone(monotone)

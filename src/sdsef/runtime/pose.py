@@ -33,9 +33,9 @@ import os
 import numpy as np
 
 from sdsef import posechart, rotations
-from sdsef.errors import ConfigError, ModelFileError
+from sdsef.errors import ConfigError, ModelFileError, positive_finite
 from sdsef.modelspec import GOAL_ORIENTATION_TOLERANCE, pose_record
-from sdsef.runtime.checks import as_point, path_steps, positive_number, step_overflow
+from sdsef.runtime.checks import as_point, path_steps, step_overflow
 from sdsef.runtime.policy import RuntimePolicy
 from sdsef.runtime.posemath import (
     Limits,
@@ -204,8 +204,8 @@ class RuntimePosePolicy:
         decreases along every path and the field stays globally stable; the paths are the
         same, traversed more slowly where the field is fast (near θ = π, say).
         """
-        v_max = None if linear is None else positive_number(linear, "the linear speed limit")
-        w_max = None if angular is None else positive_number(angular, "the angular speed limit")
+        v_max = None if linear is None else positive_finite(linear, "the linear speed limit")
+        w_max = None if angular is None else positive_finite(angular, "the angular speed limit")
         return self._with(limits=(v_max, w_max))
 
     # -- evaluation -----------------------------------------------------------
@@ -250,7 +250,7 @@ class RuntimePosePolicy:
         :meth:`RuntimePolicy.step <sdsef.runtime.RuntimePolicy.step>` does.
         """
         p, q, single = as_poses(p, q)
-        dt = positive_number(dt, "dt")
+        dt = positive_finite(dt, "dt")
         if monotone:
             p1, q1, _ = self._monotone(np.atleast_2d(p), np.atleast_2d(q), np.full(1 if single else len(p), dt))
             return (p1[0], q1[0]) if single else (p1, q1)
@@ -327,12 +327,12 @@ class RuntimePosePolicy:
                 needed, doubled back up to ``dt``).
         """
         p, q, single = as_poses(p0, q0)
-        dt = positive_number(dt, "dt")
+        dt = positive_finite(dt, "dt")
         if steps is None and until_goal is None and until_angle is None:
             raise ConfigError("rollout needs steps, until_goal / until_angle, or both")
         n_steps = path_steps(steps, max_steps, p.size + q.size)
-        radius = None if until_goal is None else positive_number(until_goal, "until_goal")
-        angle = None if until_angle is None else positive_number(until_angle, "until_angle")
+        radius = None if until_goal is None else positive_finite(until_goal, "until_goal")
+        angle = None if until_angle is None else positive_finite(until_angle, "until_angle")
         if single and not monotone and radius is None and angle is None:
             return self._rollout_one(p.tolist(), q.tolist(), dt, n_steps)
         ps, qs = self._rollout_batch(np.atleast_2d(p), np.atleast_2d(q), dt, n_steps, (radius, angle), monotone)
