@@ -92,9 +92,10 @@ def read_regular(
 ) -> bytes:
     """The bytes of the regular file ``path``, refused (``error``) if it holds more than ``limit``.
 
-    The size is checked on the open descriptor before reading, and at most
-    ``limit + 1`` bytes are read, so a file that grows meanwhile cannot make
-    the read unbounded.
+    The size is checked on the open descriptor before reading, and one byte
+    more than it is read, so a file that grows meanwhile is noticed and cannot
+    make the read unbounded. (Not ``read(limit + 1)``: a buffered read
+    allocates its argument up front, a 1 GiB buffer for a 200-byte file.)
     """
     path = Path(path)
     with open_regular(path, error=error, what=what) as f:
@@ -102,9 +103,9 @@ def read_regular(
         if size > limit:
             raise error(f"{path}: {size} bytes, more than the {limit} bytes this {what} may hold")
         try:
-            data = f.read(limit + 1)
+            data = f.read(size + 1)
         except OSError as e:
             raise error(f"{path}: cannot be read ({e.strerror})") from None
-    if len(data) > limit:
+    if len(data) > size:
         raise error(f"{path}: more than the {limit} bytes this {what} may hold (it grew while read)")
     return data

@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from sdsef.errors import ModelFileError
-from sdsef.inputs import open_regular
+from sdsef.inputs import read_regular
 from sdsef.modelspec import MAX_LAYERS
 from sdsef.outputs import refuse_special_output
 
@@ -263,15 +263,7 @@ def read_model_file(path: str | os.PathLike) -> tuple[dict, dict[str, np.ndarray
     path = Path(path)
     if os.path.isdir(path):
         raise ModelFileError(f"{path}: is a folder, not a model file")
-    with open_regular(path, error=ModelFileError, what="model file") as f:
-        size = os.fstat(f.fileno()).st_size
-        if size > MAX_FILE_BYTES:
-            raise ModelFileError(f"{path}: {size} bytes, more than a model file may hold ({MAX_FILE_BYTES})")
-        try:
-            # One byte more than fstat said, so that a file still growing is noticed.
-            raw = f.read(size + 1)
-        except OSError as e:
-            raise ModelFileError(f"{path}: cannot be read ({e.strerror})") from None
+    raw = read_regular(path, MAX_FILE_BYTES, error=ModelFileError, what="model file")
     if not raw.startswith(_MAGIC):
         raise ModelFileError(f"{path}: not an sdsef model file (no SDSEF header)")
     if len(raw) < len(_MAGIC) + 8 + _DIGEST or len(raw) > MAX_FILE_BYTES:
