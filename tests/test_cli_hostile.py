@@ -287,3 +287,17 @@ def test_the_installed_command_refuses_an_infinite_learning_rate_in_one_line(tmp
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("sdsef: error: ") and "--lr" in lines[0], res.stderr
     assert not out.exists()
+
+
+def test_worker_processes_print_each_warning_as_one_line():
+    # A bench or sweep worker shares the command's stderr: Python's two-line format must not reach it.
+    code = (
+        "import warnings\n"
+        "from sdsef.executors import apply_worker_settings\n"
+        "apply_worker_settings(None, {})\n"
+        "warnings.warn('overflow\\nencountered', RuntimeWarning)\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "SDSEF_DEBUG"}
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=60)
+    assert res.returncode == 0
+    assert res.stderr.splitlines() == ["sdsef: warning: overflow encountered (RuntimeWarning, <string>:4)"]

@@ -7,6 +7,7 @@ single line naming the problem, so that the CLI can print it as it is.
 
 import math
 import numbers
+import os
 
 
 class SdsefError(Exception):
@@ -31,6 +32,16 @@ class TrainingError(SdsefError, RuntimeError):
 
 class ClusterError(SdsefError, RuntimeError):
     """The cluster engine is missing, or its address cannot be reached (``--cluster``)."""
+
+
+def warning_line(message: object, category: type[Warning], filename: str, lineno: int) -> str:
+    """A Python warning as the one line sdsef prints after ``sdsef: warning:`` (message, category, file:line).
+
+    Python's own format is two lines (``file:line: Category: message`` and the
+    source line); the CLI and the worker processes print this one instead.
+    """
+    text = " ".join(str(message).split())[:300]
+    return f"{text} ({category.__name__}, {os.path.basename(filename)}:{lineno})"
 
 
 def positive_finite(value: object, what: str) -> float:

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import os
 import sys
+import warnings
 from collections import deque
 from collections.abc import Callable, Generator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Executor, Future, wait
@@ -133,12 +134,21 @@ def parent_jax_options() -> dict[str, Any]:
     return options
 
 
+def _worker_warning(message, category, filename, lineno, line=None) -> str:
+    from sdsef.errors import warning_line
+
+    return f"sdsef: warning: {warning_line(message, category, filename, lineno)}\n"
+
+
 def apply_worker_settings(xla_flags: str | None, jax_options: dict[str, Any]) -> None:
     """Make a worker like its parent: ``xla_flags`` appended to ``XLA_FLAGS``, the JAX options set.
 
     XLA's flags are read when its backend starts, so they count only before the
     worker's first JAX computation. Setting the same options again is harmless.
     """
+    if not os.environ.get("SDSEF_DEBUG"):
+        # A worker's stderr is the command's: its warnings one line each, as the command prints its own.
+        warnings.formatwarning = _worker_warning
     if xla_flags:
         os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {xla_flags}".strip()
     if jax_options:

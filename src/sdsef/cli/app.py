@@ -14,7 +14,7 @@ from pathlib import Path
 
 from sdsef.cli import bench, check, demo, evaluate, export, fit, plot, shapes, sim, sweep
 from sdsef.cli.common import written
-from sdsef.errors import SdsefError
+from sdsef.errors import SdsefError, warning_line
 
 __all__ = ["DESCRIPTION", "MAX_WARNINGS", "Terminated", "UsageError", "build_parser", "main", "use_compilation_cache"]
 
@@ -123,7 +123,7 @@ def _warnings_held(held: list[str]) -> Iterator[None]:
         key = (category.__name__, _one_line(str(message))[:300])
         if key not in seen and len(held) < MAX_WARNINGS:  # the same message from elsewhere: no new line
             seen.add(key)
-            held.append(f"{key[1]} ({key[0]}, {Path(filename).name}:{lineno})")
+            held.append(warning_line(message, category, filename, lineno))
 
     with warnings.catch_warnings():
         warnings.showwarning = hold
