@@ -502,10 +502,13 @@ def test_fit_refuses_data_no_model_could_hold(tmp_path, capsys):
         np.save(f, np.transpose((1 - t) * np.arange(1, 71)[None, None, :], (1, 0, 2)))  # one demo, 70 dimensions
     out = tmp_path / "m.sdsef"
     assert main(["fit", str(wide), "--dt", "0.02", "--out", str(out)]) == 2
-    assert capsys.readouterr().err.strip() == "sdsef: error: wide.npy has 70 dimension(s); sdsef fits 2 to 64"
+    # The data reader now refuses the columns itself (issue 24), before fit's own check; either way one line.
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("sdsef: error: wide.npy") and "\n" not in err and "70" in err and "64" in err, err
     assert not out.exists()
     assert main(["fit", "lasa:Angle", "--out", str(out), "--features", "5000"]) == 2
-    assert "n_features must be in 1..4096, got 5000" in capsys.readouterr().err
+    err = capsys.readouterr().err.strip()  # refused by the option parser now (issue 24), in one line
+    assert "features" in err and "5000" in err and err.count("\n") == 0, err
 
 
 def test_a_figure_of_data_whose_file_name_is_not_utf8(cli_files, tmp_path, capsys):

@@ -12,7 +12,7 @@ one model and the box of its training data (stored in the model file):
 ``convergence``
     Euler rollouts from ``n_starts`` uniform starts in the data box grown 3×
     about its centre all come within the goal radius (1 % of the largest data
-    range) in at most 20 × the longest demo's length of steps, and each ends
+    range) in at most 20 × the longest demo's length of steps (capped, see the budget below), and each ends
     with V below its start's. A step is
     x + h f(x) with h = min(dt, 5 % of the range / ‖f(x)‖): plain Euler at the
     data's dt wherever the field moves less than 5 % of the data range per step
@@ -61,12 +61,17 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from sdsef.errors import ConfigError
 from sdsef.model.policy import Policy
-from sdsef.region import DataRegion
+from sdsef.region import MAX_STARTS, DataRegion
+from sdsef.rollouts import MAX_ROLLOUT_STATES, MAX_ROLLOUT_WORK, check_rollout_cost, step_cost
 from sdsef.stability import VDOT_EVERY, MonitoredRollouts, goal_radius_for, monitored_rollouts, random_starts
 
 __all__ = [
     "COND_BOUND",
+    "MAX_HORIZON_STEPS",
+    "MAX_STARTS",
+    "Budget",
     "Certificate",
     "Check",
     "DataRegion",
@@ -74,6 +79,7 @@ __all__ = [
     "field_checks",
     "float32_error",
     "lyapunov_check",
+    "rollout_budget",
 ]
 
 COND_BOUND = 1e4
@@ -83,6 +89,50 @@ SLOPE_TOL = 0.1
 RADII = (1e-2, 1e-3, 1e-4)
 MAX_STEP_FRACTION = 0.05
 HORIZON_FACTOR = 20
+#: The most steps one start runs: 20 × 30,000, the horizon of a 30 s recording at 1 kHz (the longest
+#: real demonstrations sdsef is used on), so that one keeps its 20× horizon. A file may record demos
+#: up to :data:`sdsef.modelspec.MAX_RECORDED_SAMPLES` long; its check integrates no further than this.
+MAX_HORIZON_STEPS = 20 * 30_000
+
+
+@dataclass(frozen=True)
+class Budget:
+    """What a certificate's rollouts may spend, fixed before any of it is spent (:func:`rollout_budget`).
+
+    ``max_steps`` = (starts + far) × max_steps_per_start, the states the rollouts may visit at
+    most; ``work`` = max_steps × step_cost (numbers of the model read per state).
+    """
+
+    starts: int
+    far: int
+    max_steps_per_start: int
+    dt: float
+    max_steps: int
+    step_cost: int
+    work: int
+
+    def line(self) -> str:
+        return (
+            f"  budget: {self.starts} + {self.far} starts x at most {self.max_steps_per_start} steps of dt "
+            f"{self.dt:g} s ({self.max_steps:.3g} steps, {self.work:.2g} of the {MAX_ROLLOUT_WORK:.0e} work allowed)"
+        )
+
+
+def rollout_budget(policy: Policy, region: DataRegion, n_starts: int, n_far: int, where: str = "policy") -> Budget:
+    """The :class:`Budget` of :func:`certify`'s rollouts; one-line ConfigError beyond the caps of the module docstring.
+
+    ``where`` (the model file) starts the message. The horizon comes from ``region.max_length``,
+    already within :data:`sdsef.modelspec.MAX_RECORDED_SAMPLES` for a region read from a file.
+    """
+    for name, n, lo in (("starts", n_starts, 1), ("far starts", n_far, 0)):
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or not lo <= n <= MAX_STARTS:
+            raise ConfigError(f"{where}: the number of {name} must be a whole number in {lo}..{MAX_STARTS}, got {n!r}")
+    horizon = max(1, min(HORIZON_FACTOR * int(region.max_length), MAX_HORIZON_STEPS))
+    states = (int(n_starts) + int(n_far)) * horizon
+    fit = min(MAX_ROLLOUT_STATES // horizon, MAX_ROLLOUT_WORK // (horizon * step_cost(policy)))
+    advice = f"ask for fewer starts (at most {fit:,} in all fit)"
+    work = check_rollout_cost(policy, states, f"{where}: checking {n_starts} + {n_far} starts", advice)
+    return Budget(int(n_starts), int(n_far), horizon, float(region.dt), states, step_cost(policy), work)
 
 
 @dataclass(frozen=True)
@@ -100,6 +150,7 @@ class Check:
 class Certificate:
     checks: tuple[Check, ...]
     seconds: float
+    budget: Budget | None = None  # what the rollouts were allowed to spend (:func:`rollout_budget`)
 
     @property
     def passed(self) -> bool:
@@ -122,7 +173,8 @@ class Certificate:
 
     def lines(self) -> list[str]:
         tag = lambda c: "ok  " if c.passed else ("warn" if c.advisory else "FAIL")
-        return [f"  {tag(c)}  {c.name:<16} {c.summary}" for c in self.checks]
+        lines = [f"  {tag(c)}  {c.name:<16} {c.summary}" for c in self.checks]
+        return lines + ([self.budget.line()] if self.budget is not None else [])
 
     def to_json(self) -> dict:
         return {
@@ -131,6 +183,7 @@ class Certificate:
             "warnings": self.warnings,
             "seconds": self.seconds,
             "checks": [asdict(c) for c in self.checks],
+            "budget": asdict(self.budget) if self.budget is not None else None,
         }
 
 
@@ -144,10 +197,10 @@ def _equilibrium(policy: Policy) -> Check:
     return Check("equilibrium", ok, f"|f(x*)| = {norm:.3g} (must be 0)", values={"norm": norm})
 
 
-def _rollout_checks(policy: Policy, region: DataRegion, n_starts: int, n_far: int, seed: int) -> list[Check]:
+def _rollout_checks(policy: Policy, region: DataRegion, budget: Budget, seed: int) -> list[Check]:
     radius = goal_radius_for(region.lo, region.hi)
     max_step = MAX_STEP_FRACTION * float(np.max(region.hi - region.lo))
-    max_steps = HORIZON_FACTOR * region.max_length
+    max_steps, n_starts, n_far = budget.max_steps_per_start, budget.starts, budget.far
     runs = {}
     for name, box, n in (("3x", 3.0, n_starts), ("10x", 10.0, n_far)):
         if n > 0:
@@ -218,10 +271,35 @@ def _jacobians(policy: Policy, x_n):
     return policy.flow.jacobian(x_n)
 
 
+#: The most feature values in flight while the field checks evaluate a batch of points: points ×
+#: n tangents × m (Jacobians), points × Σ_k m_k (velocities, which keep every layer's features for
+#: the inverse JVP). At once, 1,000 Jacobians of an n = 64, K = 64, m = 4096 model asked XLA for
+#: 3.1 GB, its 512 float32 velocities for 574 MB; a default model's points all fit in one chunk.
+MAX_CHUNK_FEATURES = 1 << 22
+
+
+def _in_chunks(fn, policy: Policy, x, per_point: int) -> np.ndarray:
+    """``fn(policy, x)`` (float64) over the rows of ``x``, at most ``MAX_CHUNK_FEATURES / per_point`` at
+    a time (the last chunk padded with copies, so that one compilation serves every chunk)."""
+    x = jnp.asarray(x)
+    chunk = max(1, min(len(x), MAX_CHUNK_FEATURES // max(per_point, 1)))
+    padded = jnp.concatenate([x, jnp.repeat(x[-1:], -len(x) % chunk, axis=0)])
+    parts = [np.asarray(fn(policy, padded[i : i + chunk]), np.float64) for i in range(0, len(padded), chunk)]
+    return np.concatenate(parts)[: len(x)]
+
+
+def _widths(policy: Policy) -> list[int]:
+    return [int(layer.features.phases.shape[0]) for layer in policy.flow.layers]
+
+
+def _dense_jacobians(policy: Policy, x_n) -> np.ndarray:
+    """J_ψ ``[P, n, n]`` (float64) at normalised points ``x_n`` ``[P, n]``, in chunks (:data:`MAX_CHUNK_FEATURES`)."""
+    return _in_chunks(_jacobians, policy, x_n, policy.n_dim * max(_widths(policy)))
+
+
 def _jacobian(policy: Policy, region: DataRegion, n: int, seed: int) -> Check:
     x = random_starts(region.lo, region.hi, n, 1.0, seed + 1)
-    x_n = policy.normalize(jnp.asarray(x, policy.goal.dtype))
-    J = np.asarray(_jacobians(policy, x_n), np.float64)
+    J = _dense_jacobians(policy, policy.normalize(jnp.asarray(x, policy.goal.dtype)))
     if not np.all(np.isfinite(J)):
         return Check("jacobian", False, "J_psi is not finite on the data box", values={"finite": False})
     sign, _ = np.linalg.slogdet(J)
@@ -290,10 +368,11 @@ def float32_error(policy: Policy, points) -> float:
     does not dominate.
     """
     points = np.asarray(points, np.float64)
-    v32 = np.asarray(_velocity(policy, jnp.asarray(points, jnp.float32)), np.float64)
+    features = sum(_widths(policy))  # evaluated in chunks (MAX_CHUNK_FEATURES), each row on its own
+    v32 = _in_chunks(_velocity, policy, jnp.asarray(points, jnp.float32), features)
     with jax.enable_x64(True):
         p64 = jax.tree.map(lambda a: jnp.asarray(a, jnp.float64), policy)
-        v64 = np.asarray(_velocity(p64, jnp.asarray(points, jnp.float64)))
+        v64 = _in_chunks(_velocity, p64, jnp.asarray(points, jnp.float64), 2 * features)
     speed = np.linalg.norm(v64, axis=-1)
     floor = 1e-6 * np.median(speed) if np.all(np.isfinite(speed)) else 0.0
     rel = np.linalg.norm(v32 - v64, axis=-1) / np.maximum(speed, max(floor, 1e-300))
@@ -323,18 +402,23 @@ def certify(
     n_far: int = 1000,
     n_jacobian: int = 1000,
     seed: int = 0,
+    where: str = "policy",
 ) -> Certificate:
-    """Run every check of the module docstring on ``policy``; the certificate never raises.
+    """Run every check of the module docstring on ``policy``; a failed check is a line of the certificate.
+
+    What is asked for is checked against the budget first (:func:`rollout_budget`): beyond it,
+    a one-line ConfigError (naming ``where``, the model file) before anything runs.
 
     Args:
         region: the training data's box, time step and longest demo.
         n_starts: starts in the 3× box; n_far: starts in the 10× box.
     """
+    budget = rollout_budget(policy, region, n_starts, n_far, where)
     start = time.perf_counter()
     checks = [_equilibrium(policy)]
-    checks += _rollout_checks(policy, region, n_starts, n_far, seed)
+    checks += _rollout_checks(policy, region, budget, seed)
     checks += field_checks(policy, region, n_jacobian, seed)
-    return Certificate(checks=tuple(checks), seconds=time.perf_counter() - start)
+    return Certificate(checks=tuple(checks), seconds=time.perf_counter() - start, budget=budget)
 
 
 def field_checks(policy: Policy, region: DataRegion, n_jacobian: int = 1000, seed: int = 0) -> list[Check]:

@@ -23,9 +23,12 @@ policy, as every file written before pose skills existed.
 Caps (a file that declares more is refused before anything is allocated for it):
 dimension ``n ≤ MAX_DIM``, layers ``K ≤ MAX_LAYERS``, features per layer
 ``m ≤ MAX_FEATURES``, ``MAX_PARAMETERS`` numbers in all, each within
-``±MAX_MAGNITUDE``. Real models are far
-inside them (LASA: n = 2, K = 10, m = 200, 12,000 numbers). This module needs
-numpy only.
+``±MAX_MAGNITUDE``; in the ``data`` record the box within ``±MAX_MAGNITUDE``, the
+time step (``data.dt``, ``source.dt``) in ``MIN_DT``..``MAX_DT`` seconds, the longest
+demo at most ``MAX_RECORDED_SAMPLES`` samples. Real models are far
+inside them (LASA: n = 2, K = 10, m = 200, 8,807 numbers, dt 0.01–0.03 s, 1,000 samples). What a
+command may *spend* on a model is capped where it is spent (``sdsef.rollouts``,
+``sdsef.certificate``), not here. This module needs numpy only.
 """
 
 from __future__ import annotations
@@ -43,11 +46,13 @@ from sdsef.rotations import QUAT_ORDERS
 __all__ = [
     "GOAL_ORIENTATION_TOLERANCE",
     "MAX_DIM",
+    "MAX_DT",
     "MAX_FEATURES",
     "MAX_LAYERS",
     "MAX_MAGNITUDE",
     "MAX_PARAMETERS",
     "MAX_RECORDED_SAMPLES",
+    "MIN_DT",
     "POSE_CHARTS",
     "POSE_KEYS",
     "POTENTIALS",
@@ -68,8 +73,18 @@ MAX_PARAMETERS = 10**8
 #: Largest magnitude of any number in the arrays: a fitted model's are O(1)–O(10³) (data far
 #: from the origin, tiny units); beyond this, sums of features overflow before they mean anything.
 MAX_MAGNITUDE = 1e12
-#: Longest demonstration a model's ``data`` record may declare (the certificate's horizon scales with it).
+#: Longest demonstration a model's ``data`` record may declare: the data readers' own cap on samples
+#: per demo (``sdsef.data.assemble.MAX_SAMPLES``, 1,000,000), so that every file ``fit`` writes loads.
+#: Real recordings are far inside it (30 s at 1 kHz is 30,000); how much of it ``sdsef check``
+#: integrates is capped separately (``sdsef.certificate.MAX_HORIZON_STEPS``): what a file may
+#: record is not what a check may spend.
 MAX_RECORDED_SAMPLES = 10**6
+#: The time step a ``data`` or ``source`` record may declare, seconds: 1 µs (a 1 MHz stream, beyond
+#: any robot's sensing or control rate: 1–10 kHz) to 10 s (a sample every 10 s does not resolve a
+#: motion). Outside it the number is a unit mistake or a hostile file: dt = 1e-300 made every
+#: certificate step a no-op, so each start ran its whole horizon; dt = 1e300 overflows h·f.
+MIN_DT = 1e-6
+MAX_DT = 10.0
 #: The charts a pose model's field may live in (its ``pose.chart``).
 POSE_CHARTS = (CHART,)
 #: The keys of a ``pose`` record, all required; any other is refused.
@@ -290,7 +305,14 @@ def _check_parameter_count(arrays: dict, where: str) -> None:
 
 
 def data_record(header: dict, n_dim: int, where: str) -> dict | None:
-    """The header's ``data`` record (box, time step, longest demo), checked; None if absent."""
+    """The header's ``data`` record (box, time step, longest demo), checked; None if absent.
+
+    The box ``lo``/``hi`` holds ``n_dim`` finite numbers each within ±:data:`MAX_MAGNITUDE`, lo ≤ hi
+    in every axis and lo < hi in at least one (the certificate's goal radius and step cap are
+    fractions of the largest range: a point box gives none); ``dt`` in
+    [:data:`MIN_DT`, :data:`MAX_DT`]; ``max_length`` an integer in 2..:data:`MAX_RECORDED_SAMPLES`.
+    A bad record is a load error (exit 2 from the CLI), never a failed certificate.
+    """
     data = header.get("data")
     if data is None:
         return None
@@ -298,9 +320,9 @@ def data_record(header: dict, n_dim: int, where: str) -> dict | None:
     lo, hi = (_vector(_field(data, key, "'data'", where), f"data.{key}", n_dim, where) for key in ("lo", "hi"))
     if not all(a <= b for a, b in zip(lo, hi)):
         raise ModelFileError(f"{where}: 'data' box has lo > hi")
-    dt = _number(_field(data, "dt", "'data'", where), "data.dt", where)
-    if not dt > 0:
-        raise ModelFileError(f"{where}: data.dt must be > 0, got {dt}")
+    if not any(a < b for a, b in zip(lo, hi)):
+        raise ModelFileError(f"{where}: 'data' box is a single point (lo = hi in every axis)")
+    dt = _time_step(_field(data, "dt", "'data'", where), "data.dt", where)
     length = _int(_field(data, "max_length", "'data'", where), "data.max_length", 2, MAX_RECORDED_SAMPLES, where)
     return {"lo": lo, "hi": hi, "dt": dt, "max_length": length}
 
@@ -308,7 +330,17 @@ def data_record(header: dict, n_dim: int, where: str) -> dict | None:
 def _vector(value, what: str, n: int, where: str) -> list[float]:
     if not isinstance(value, list) or len(value) != n:
         raise ModelFileError(f"{where}: {what} must be a list of {n} numbers")
-    return [_number(v, what, where) for v in value]
+    values = [_number(v, what, where) for v in value]
+    if any(abs(v) > MAX_MAGNITUDE for v in values):
+        raise ModelFileError(f"{where}: {what} holds values beyond ±{MAX_MAGNITUDE:g}")
+    return values
+
+
+def _time_step(value, what: str, where: str) -> float:
+    dt = _number(value, what, where)
+    if not MIN_DT <= dt <= MAX_DT:
+        raise ModelFileError(f"{where}: {what} must be in {MIN_DT:g}..{MAX_DT:g} seconds, got {dt:g}")
+    return dt
 
 
 def source_record(header: dict, where: str) -> dict | None:
@@ -324,7 +356,7 @@ def source_record(header: dict, where: str) -> dict | None:
         raise ModelFileError(f"{where}: 'source.spec' must be a data path or lasa:NAME, got {_show(spec)}")
     dt = source.get("dt")
     if dt is not None:
-        dt = _number(dt, "source.dt", where)
+        dt = _time_step(dt, "source.dt", where)
     columns = source.get("columns")
     if columns is not None and (not isinstance(columns, str) or len(columns) > 256):
         raise ModelFileError(f"{where}: 'source.columns' must be a string like 0:3, got {_show(columns)}")

@@ -26,7 +26,7 @@ training data (the file's data region, whose first three axes are the position b
     (A bound on the turn by (π − θ)/2, tried first, made steps near π vanish: rollouts that
     swung past 179.9° stalled there, 7 of 10⁴ on openbox.) All must come
     within 1 % of the largest position range of p* *and* within ``ANGLE_RADIUS`` = 1° of q*
-    in at most 20 × the longest demo's length of steps, and end with V below their start's.
+    in at most 20 × the longest demo's length of steps (the budget of the position certificate), and end with V below their start's.
 ``lyapunov``
     As for position models (:func:`sdsef.certificate.lyapunov_check`): V̇ = ∇V·ż < 0 in the
     chart (forward-mode autodiff) at every start and every 8th visited state of every path
@@ -65,14 +65,15 @@ import numpy as np
 
 from sdsef import posechart, rotations
 from sdsef.certificate import (
-    HORIZON_FACTOR,
     MAX_STEP_FRACTION,
     PRECISION_BOUND,
+    Budget,
     Certificate,
     Check,
     field_checks,
     float32_error,
     lyapunov_check,
+    rollout_budget,
 )
 from sdsef.pose import PosePolicy
 from sdsef.region import DataRegion
@@ -248,9 +249,10 @@ def _arrival(run: MonitoredRollouts, starts: np.ndarray, goal, label: str, limit
     return ok, text, values
 
 
-def _rollout_checks(pose: PosePolicy, region: DataRegion, n_starts: int, n_far: int, seed: int) -> list[Check]:
+def _rollout_checks(pose: PosePolicy, region: DataRegion, budget: Budget, seed: int) -> list[Check]:
     lo, hi = region.lo[posechart.POSITION], region.hi[posechart.POSITION]
-    limits = {"radius": goal_radius_for(lo, hi), "max_steps": HORIZON_FACTOR * region.max_length}
+    limits = {"radius": goal_radius_for(lo, hi), "max_steps": budget.max_steps_per_start}
+    n_starts, n_far = budget.starts, budget.far
     max_step = MAX_STEP_FRACTION * float(np.max(hi - lo))
     step = PoseStep(pose.goal_quaternion)
     goal = np.asarray(pose.policy.goal, np.float64)
@@ -302,17 +304,22 @@ def certify_pose(
     n_far: int = 1000,
     n_jacobian: int = 1000,
     seed: int = 0,
+    where: str = "pose policy",
 ) -> Certificate:
-    """Run every check of the module docstring on ``pose``; the certificate never raises.
+    """Run every check of the module docstring on ``pose``; a failed check is a line of the certificate.
+
+    The rollouts' budget is that of the position certificate (:func:`sdsef.certificate.rollout_budget`,
+    on the chart policy), checked before anything runs: beyond it a one-line ConfigError naming ``where``.
 
     Args:
         region: the chart box of the training data (6-D: position, then g), time step and
             longest demo, as the model file records it.
         n_starts: starts in the 3× position box; n_far: in the 10× box (advisory).
     """
+    budget = rollout_budget(pose.policy, region, n_starts, n_far, where)
     start = time.perf_counter()
     checks = [_equilibrium(pose)]
-    checks += _rollout_checks(pose, region, n_starts, n_far, seed)
+    checks += _rollout_checks(pose, region, budget, seed)
     checks += field_checks(pose.policy, region, n_jacobian, seed)
     checks.append(_angle_precision(pose, region, seed))
-    return Certificate(checks=tuple(checks), seconds=time.perf_counter() - start)
+    return Certificate(checks=tuple(checks), seconds=time.perf_counter() - start, budget=budget)

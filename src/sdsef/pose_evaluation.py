@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sdsef.data.pose import PoseDemonstrations
-from sdsef.evaluation import METRICS, Evaluation
+from sdsef.evaluation import METRICS, Evaluation, rollout_groups
 from sdsef.metrics import orientation_metrics, trajectory_metrics
 from sdsef.pose import PosePolicy
 
@@ -87,25 +87,33 @@ class PoseEvaluation:
 
 
 def reproduce_pose(
-    pose_policy: PosePolicy, pose_demos: PoseDemonstrations
+    pose_policy: PosePolicy, pose_demos: PoseDemonstrations, where: str = "pose policy"
 ) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]:
     """``(positions, quaternions)``: rollouts on the manifold from every demo's first pose, each as long as its demo.
 
     Positions ``[T_i, 3]`` and quaternions ``[T_i, 4]`` (w, x, y, z) as float64 arrays, the first
-    sample the demo's own (rounded to the policy's dtype, float32 as fitted).
+    sample the demo's own (rounded to the policy's dtype, float32 as fitted). Batched and budgeted
+    as :func:`sdsef.evaluation.reproduce` is (a one-line ConfigError naming ``where`` beyond it).
     """
-    p0 = np.stack([p[0] for p in pose_demos.positions])
-    q0 = np.stack([q[0] for q in pose_demos.quaternions])
-    # One batched rollout for the longest demo (one compilation), cut to each demo's length.
-    ps, qs = pose_policy.rollout(p0, q0, dt=pose_demos.dt, steps=max(pose_demos.lengths) - 1)
-    ps, qs = np.asarray(ps, np.float64), np.asarray(qs, np.float64)
-    lengths = pose_demos.lengths
-    return tuple(ps[:n, i] for i, n in enumerate(lengths)), tuple(qs[:n, i] for i, n in enumerate(lengths))
+    lengths = list(pose_demos.lengths)
+    groups = rollout_groups(pose_policy.policy, lengths, where)
+    positions: list = [None] * len(lengths)
+    quaternions: list = [None] * len(lengths)
+    for group in groups:  # one batched rollout per group, as long as its longest demo, cut to each demo's length
+        p0 = np.stack([pose_demos.positions[i][0] for i in group])
+        q0 = np.stack([pose_demos.quaternions[i][0] for i in group])
+        ps, qs = pose_policy.rollout(p0, q0, dt=pose_demos.dt, steps=lengths[group[0]] - 1)
+        ps, qs = np.asarray(ps, np.float64), np.asarray(qs, np.float64)
+        for k, i in enumerate(group):
+            positions[i], quaternions[i] = ps[: lengths[i], k], qs[: lengths[i], k]
+    return tuple(positions), tuple(quaternions)
 
 
-def evaluate_pose(pose_policy: PosePolicy, pose_demos: PoseDemonstrations) -> PoseEvaluation:
+def evaluate_pose(
+    pose_policy: PosePolicy, pose_demos: PoseDemonstrations, where: str = "pose policy"
+) -> PoseEvaluation:
     """Position metrics (data units) and orientation metrics (degrees) of ``pose_policy`` on ``pose_demos``."""
-    positions, quaternions = reproduce_pose(pose_policy, pose_demos)
+    positions, quaternions = reproduce_pose(pose_policy, pose_demos, where)
     per_demo = tuple(
         {**trajectory_metrics(p, dp), **orientation_metrics(q, dq)}
         for p, q, dp, dq in zip(positions, quaternions, pose_demos.positions, pose_demos.quaternions)

@@ -13,7 +13,12 @@ import numpy as np
 
 from sdsef.modelspec import data_record
 
-__all__ = ["DataRegion"]
+__all__ = ["MAX_STARTS", "DataRegion"]
+
+#: The most random starts a certificate over a region may ask for, in the 3× box and in the 10×
+#: box each (``sdsef check --starts/--far``, :func:`sdsef.certificate.certify`): 10× the default.
+#: Here, not in the certificate, so that the command line can cap them without importing JAX.
+MAX_STARTS = 100_000
 
 
 @dataclass(frozen=True)

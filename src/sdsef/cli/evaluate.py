@@ -7,7 +7,6 @@ orientations, as the geodesic angle in degrees (:mod:`sdsef.pose_evaluation`).
 from __future__ import annotations
 
 import argparse
-import json
 
 from sdsef.cli.common import (
     add_data_options,
@@ -36,7 +35,7 @@ def add_parser(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from sdsef.evaluation import evaluate
+    from sdsef.evaluation import evaluate, json_report
     from sdsef.modelfile import atomic_write_bytes
     from sdsef.pose import PosePolicy
     from sdsef.pose_evaluation import evaluate_pose
@@ -47,15 +46,15 @@ def run(args: argparse.Namespace) -> int:
     policy = load_model(args.model)
     if isinstance(policy, PosePolicy):
         demos = load_pose_data(policy, *spec)
-        evaluation = evaluate_pose(policy, demos)
+        evaluation = evaluate_pose(policy, demos, where=str(args.model))
         print_metrics(evaluation.position, demos.name)
         print_orientation_metrics(evaluation, demos.name)
     else:
         demos = load_data(*spec)
-        evaluation = evaluate(policy, demos)
+        evaluation = evaluate(policy, demos, where=str(args.model))
         print_metrics(evaluation, demos.name)
     if args.json:
         doc = {"model": str(args.model), "data": demos.name, **evaluation.to_json()}
-        atomic_write_bytes(args.json, (json.dumps(doc, indent=2) + "\n").encode())
+        atomic_write_bytes(args.json, json_report(doc))
         wrote(args.json)
     return 0
