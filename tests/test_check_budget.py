@@ -28,7 +28,7 @@ from sdsef.errors import ConfigError
 from sdsef.evaluation import MAX_BATCH_STATES, json_report, length_groups, reproduce
 from sdsef.io import policy_arrays, save
 from sdsef.modelfile import read_model_file, write_model_file
-from sdsef.modelspec import MAX_DT, MIN_DT
+from sdsef.modelspec import MAX_COMPILED_NUMBERS, MAX_DT, MIN_DT
 from sdsef.region import MAX_STARTS, DataRegion
 from sdsef.rollouts import MAX_COMPILED_LAYERS, MAX_ROLLOUT_STATES, rollout
 
@@ -134,7 +134,12 @@ def test_a_long_horizon_with_a_tiny_step_is_refused_by_the_budget(base, tmp_path
 
 def test_a_model_too_deep_to_compile_is_refused_by_check_and_evaluate(base, tmp_path, capsys, no_rollouts):
     folder, header, _ = base
-    structure, arrays = policy_arrays(random_policy(2, n_layers=MAX_COMPILED_LAYERS + 1, n_features=2))
+    # A fit cannot make one (ModelConfig stops at the same cap): the file repeats its last layer.
+    structure, arrays = policy_arrays(random_policy(2, n_layers=MAX_COMPILED_LAYERS, n_features=2))
+    last = MAX_COMPILED_LAYERS - 1
+    structure["layers"].append(structure["layers"][last])
+    for part in ("frequencies", "phases", "scale_weights", "shift_weights"):
+        arrays[f"layer{last + 1}.{part}"] = arrays[f"layer{last}.{part}"]
     path = tmp_path / "deep.sdsef"
     write_model_file(path, {**header, "model": structure}, arrays)
     for argv in (["check", str(path)], ["evaluate", str(path), str(folder / "d.npy"), "--dt", "0.02"]):
@@ -170,7 +175,7 @@ def test_the_rollout_work_is_capped_by_the_model_size(monkeypatch):
     policy = random_policy(2, n_layers=2, n_features=8)
     region = DataRegion(np.zeros(2), np.ones(2), 0.01, 100)
     budget = rollout_budget(policy, region, 100, 10)
-    assert budget.work == budget.max_steps * sdsef.rollouts.step_cost(policy) == 110 * 2000 * budget.step_cost
+    assert budget.work == budget.max_steps * policy.n_numbers == 110 * 2000 * budget.step_cost
     monkeypatch.setattr(sdsef.rollouts, "MAX_ROLLOUT_WORK", budget.work - 1)
     with pytest.raises(ConfigError, match=r"model numbers each = .* over the budget of") as error:
         rollout_budget(policy, region, 100, 10, where="m.sdsef")
@@ -257,3 +262,24 @@ def test_dense_jacobians_in_chunks_are_the_jacobians_at_once(monkeypatch):
     at_once = sdsef.certificate.float32_error(policy, points)
     monkeypatch.setattr(sdsef.certificate, "MAX_CHUNK_FEATURES", 5 * 16)  # 5 points of 2 layers x 8 at a time
     assert sdsef.certificate.float32_error(policy, points) == pytest.approx(at_once, rel=1e-6)
+
+
+def test_a_model_with_too_many_numbers_to_compile_is_refused_before_compiling(tmp_path, capsys, no_rollouts):
+    # 10-D, 20 layers x 4096 features, its layers written twice: 40 layers, 2.6e6 numbers.
+    structure, arrays = policy_arrays(random_policy(10, n_layers=20, n_features=4096))
+    for k in range(20):
+        structure["layers"].append(structure["layers"][k])
+        for part in ("frequencies", "phases", "scale_weights", "shift_weights"):
+            arrays[f"layer{20 + k}.{part}"] = arrays[f"layer{k}.{part}"]
+    total = sum(a.size for a in arrays.values())
+    assert total > MAX_COMPILED_NUMBERS
+    path = tmp_path / "wide.sdsef"
+    data = {"lo": [-1.0] * 10, "hi": [1.0] * 10, "dt": 0.02, "max_length": 50}
+    write_model_file(path, {"model": structure, "data": data}, arrays)
+    assert main(["check", str(path), "--starts", "1", "--far", "0"]) == 2
+    _one_line_error(capsys, str(path), f"holds {total:,} numbers", f"at most {MAX_COMPILED_NUMBERS:,}")
+
+
+def test_a_fit_cannot_make_a_model_too_large_to_compile():
+    with pytest.raises(ConfigError, match=f"sdsef compiles at most {MAX_COMPILED_NUMBERS:,}"):
+        random_policy(16, n_layers=64, n_features=4096)

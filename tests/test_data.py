@@ -419,3 +419,13 @@ def test_more_position_columns_than_sdsef_fits_are_refused_before_resampling(tmp
     assert load_demos(tmp_path / "wide.npy", dt=0.1, columns="0:64").n_dim == 64
     with pytest.raises(DataError, match=r"columns list 100 columns, more than the 64"):
         load_demos(tmp_path / "wide.npy", dt=0.1, columns=[0] * 100)
+
+
+@pytest.mark.parametrize("dt", [20.0, 1e-7, 1e-300])
+def test_a_time_step_no_model_file_may_record_is_refused_at_load(tmp_path: Path, dt):
+    # A fit at dt = 20 s once wrote a model that no reader would load (data.dt beyond 10 s).
+    np.save(tmp_path / "demos.npy", _curves())
+    with pytest.raises(DataError, match=r"demos.npy: time step dt must be a positive number of seconds in 1e-06..10"):
+        load_demos(tmp_path / "demos.npy", dt=dt)
+    with pytest.raises(DataError, match=r"time step dt must be a positive number of seconds in 1e-06..10"):
+        Demonstrations(trajectories=tuple(_curves()), dt=dt)

@@ -64,7 +64,7 @@ import numpy as np
 from sdsef.errors import ConfigError
 from sdsef.model.policy import Policy
 from sdsef.region import MAX_STARTS, DataRegion
-from sdsef.rollouts import MAX_ROLLOUT_STATES, MAX_ROLLOUT_WORK, check_rollout_cost, step_cost
+from sdsef.rollouts import MAX_ROLLOUT_STATES, MAX_ROLLOUT_WORK, check_rollout_cost
 from sdsef.stability import VDOT_EVERY, MonitoredRollouts, goal_radius_for, monitored_rollouts, random_starts
 
 __all__ = [
@@ -129,10 +129,10 @@ def rollout_budget(policy: Policy, region: DataRegion, n_starts: int, n_far: int
             raise ConfigError(f"{where}: the number of {name} must be a whole number in {lo}..{MAX_STARTS}, got {n!r}")
     horizon = max(1, min(HORIZON_FACTOR * int(region.max_length), MAX_HORIZON_STEPS))
     states = (int(n_starts) + int(n_far)) * horizon
-    fit = min(MAX_ROLLOUT_STATES // horizon, MAX_ROLLOUT_WORK // (horizon * step_cost(policy)))
+    fit = min(MAX_ROLLOUT_STATES // horizon, MAX_ROLLOUT_WORK // (horizon * policy.n_numbers))
     advice = f"ask for fewer starts (at most {fit:,} in all fit)"
     work = check_rollout_cost(policy, states, f"{where}: checking {n_starts} + {n_far} starts", advice)
-    return Budget(int(n_starts), int(n_far), horizon, float(region.dt), states, step_cost(policy), work)
+    return Budget(int(n_starts), int(n_far), horizon, float(region.dt), states, policy.n_numbers, work)
 
 
 @dataclass(frozen=True)

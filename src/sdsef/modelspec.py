@@ -45,6 +45,8 @@ from sdsef.rotations import QUAT_ORDERS
 
 __all__ = [
     "GOAL_ORIENTATION_TOLERANCE",
+    "MAX_COMPILED_LAYERS",
+    "MAX_COMPILED_NUMBERS",
     "MAX_DIM",
     "MAX_DT",
     "MAX_FEATURES",
@@ -69,6 +71,17 @@ __all__ = [
 MAX_DIM = 64
 MAX_LAYERS = 256
 MAX_FEATURES = 4096
+#: The most coupling layers sdsef compiles (JAX unrolls the flow: a fit, a check, an evaluation);
+#: a file may hold up to MAX_LAYERS, which the numpy runtime and the C export evaluate as they are.
+#: Measured (2-core CPU, n = 2, m = 8, ``sdsef check --starts 10 --far 0`` under ``ulimit -v 3000000``): K = 32 peaked at 0.85 GB RSS,
+#: K = 64 at 1.36 GB and passed; K = 128 (1.8 GB RSS, after 4 min) and K = 256 (after 1 min)
+#: aborted in XLA's compiler (std::bad_alloc, exit 134). Fitted models use K = 10 (the default).
+MAX_COMPILED_LAYERS = 64
+#: The most numbers (weights, frequencies, phases) a model sdsef compiles may hold: XLA's program
+#: grows with them. Measured (2-core CPU, ``ulimit -v 3000000``): n = 4, K = 64, m = 4096 (1.86e6
+#: numbers) evaluated at 0.55 GB and checked at 1.1 GB RSS; n = 64, K = 64, m = 4096 (2.5e7) ran out
+#: of the 3 GB in XLA after 3.5 minutes. Default fits hold 8,807 (LASA) to 21,619 (pose) numbers.
+MAX_COMPILED_NUMBERS = 2_000_000
 MAX_PARAMETERS = 10**8
 #: Largest magnitude of any number in the arrays: a fitted model's are O(1)–O(10³) (data far
 #: from the origin, tiny units); beyond this, sums of features overflow before they mean anything.

@@ -8,9 +8,10 @@ applied afterwards.
 
 What a rollout may cost is fixed before it is compiled (:func:`check_rollout_cost`): JAX unrolls
 the flow, one copy of every layer per evaluation in the program, so compiling costs time and
-memory in proportion to K (at most :data:`MAX_COMPILED_LAYERS`); a command's rollouts visit at
+memory in proportion to K (at most :data:`MAX_COMPILED_LAYERS`) and to the model's numbers (at most
+:data:`~sdsef.modelspec.MAX_COMPILED_NUMBERS`); a command's rollouts visit at
 most :data:`MAX_ROLLOUT_STATES` states, and every step reads every number of the model once
-(:func:`step_cost`), so S states cost S × step_cost (at most :data:`MAX_ROLLOUT_WORK`).
+(``Policy.n_numbers``), so S states cost S × n_numbers (at most :data:`MAX_ROLLOUT_WORK`).
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ import numpy as np
 from sdsef.errors import ConfigError
 from sdsef.integrators import METHODS, integrator_step
 from sdsef.model.policy import Policy
+from sdsef.modelspec import MAX_COMPILED_LAYERS, MAX_COMPILED_NUMBERS
 
 __all__ = [
     "MAX_COMPILED_LAYERS",
@@ -35,20 +37,14 @@ __all__ = [
     "check_rollout_cost",
     "integrator_step",
     "rollout",
-    "step_cost",
 ]
 
-#: The most coupling layers sdsef compiles a rollout for. Measured (2-core CPU, n = 2, m = 8,
-#: ``sdsef check --starts 10 --far 0`` under ``ulimit -v 3000000``): K = 32 peaked at 0.85 GB RSS,
-#: K = 64 at 1.36 GB and passed; K = 128 (1.8 GB RSS, after 4 min) and K = 256 (after 1 min)
-#: aborted in XLA's compiler (std::bad_alloc, exit 134). Fitted models use K = 10 (the default).
-MAX_COMPILED_LAYERS = 64
 #: The most states one command's rollouts may visit. ``sdsef check`` of a default LASA or RoboTasks
 #: model (1,000 samples per demo) asks for at most 11,000 starts × 20,000 steps = 2.2e8 (a start
 #: that has arrived takes no more steps); the cap leaves 4.5× that. A 30 s recording at 1 kHz
 #: (horizon 600,000 steps) is checked with up to 1,666 starts.
 MAX_ROLLOUT_STATES = 10**9
-#: The most work one command's rollouts may take, in states × :func:`step_cost` (numbers of the
+#: The most work one command's rollouts may take, in states × ``Policy.n_numbers`` (numbers of the
 #: model read). The default check of a LASA model (K = 10, m = 200, n = 2: 8,807 numbers) is at most
 #: 1.9e12, of a pose model (n = 6: 21,619) 4.8e12; the cap leaves 20× that, and refuses e.g. the
 #: default check of a K = 64, m = 4096 model (1.06e6 numbers: 2.3e14).
@@ -71,11 +67,6 @@ class Rollout:
     final_distance: np.ndarray
 
 
-def step_cost(policy: Policy) -> int:
-    """The numbers of ``policy`` one step reads: every array of the flow and the speed factor."""
-    return sum(int(np.size(leaf)) for leaf in jax.tree.leaves(policy))
-
-
 def check_rollout_cost(policy: Policy, states: int, what: str, advice: str) -> int:
     """Refuse, before anything is compiled, rollouts the caps above do not allow; the work (states × step cost).
 
@@ -87,7 +78,12 @@ def check_rollout_cost(policy: Policy, states: int, what: str, advice: str) -> i
             f"{what}: the model has {policy.n_layers} layers; sdsef compiles rollouts of at most "
             f"{MAX_COMPILED_LAYERS} (compiling the unrolled flow costs memory and time in proportion to K)"
         )
-    cost = step_cost(policy)
+    cost = policy.n_numbers
+    if cost > MAX_COMPILED_NUMBERS:
+        raise ConfigError(
+            f"{what}: the model holds {cost:,} numbers; sdsef compiles models of at most {MAX_COMPILED_NUMBERS:,} "
+            "(XLA's program grows with them; the numpy runtime and the C export evaluate it as it is)"
+        )
     if states > MAX_ROLLOUT_STATES:
         raise ConfigError(
             f"{what}: up to {states:.3g} rollout states, over the budget of {MAX_ROLLOUT_STATES:.0e}; {advice}"

@@ -232,11 +232,11 @@ def add_seed_option(parser) -> None:
 
 
 def add_model_options(parser) -> None:
-    """``--layers`` and ``--features``, in the ranges a model file may hold."""
-    from sdsef.modelspec import MAX_FEATURES, MAX_LAYERS
+    """``--layers`` and ``--features``, in ``ModelConfig``'s ranges (what sdsef compiles and a model file holds)."""
+    from sdsef.modelspec import MAX_COMPILED_LAYERS, MAX_FEATURES
 
     parser.add_argument(
-        "--layers", type=whole(1, MAX_LAYERS), default=model_default("n_layers"), help="coupling layers K"
+        "--layers", type=whole(1, MAX_COMPILED_LAYERS), default=model_default("n_layers"), help="coupling layers K"
     )
     parser.add_argument(
         "--features", type=whole(1, MAX_FEATURES), default=model_default("n_features"), help="Fourier features m"

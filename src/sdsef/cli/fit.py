@@ -173,9 +173,9 @@ def run(args: argparse.Namespace) -> int:
 
     region, n_far = DataRegion.from_demos(demos), QUICK_STARTS // 10
     if wrap is None:
-        certificate = certify(result.policy, region, n_starts=QUICK_STARTS, n_far=n_far)
+        certificate = certify(result.policy, region, n_starts=QUICK_STARTS, n_far=n_far, where=str(args.out))
     else:  # a pose skill: starts all over SO(3), steps on the manifold
-        certificate = certify_pose(wrap(result.policy), region, n_starts=QUICK_STARTS, n_far=n_far)
+        certificate = certify_pose(wrap(result.policy), region, n_starts=QUICK_STARTS, n_far=n_far, where=str(args.out))
     print(f"check ({QUICK_STARTS} starts): {certificate.verdict()}")
     if not certificate.passed:
         print(*certificate.lines(), sep="\n")

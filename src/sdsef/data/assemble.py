@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sdsef.data.demos import Demonstrations, check_common_goal
+from sdsef.data.demos import Demonstrations, check_common_goal, check_dt
 from sdsef.data.safe_npy import MAX_ARRAY_BYTES
 from sdsef.errors import DataError
 from sdsef.modelspec import MAX_DIM
@@ -34,7 +34,6 @@ __all__ = [
     "ReadHook",
     "assemble",
     "check_demo_count",
-    "check_dt",
     "check_max_samples",
     "existing_file",
     "select_columns",
@@ -168,16 +167,6 @@ def _column_indices(columns: slice | Sequence[int] | str, n_cols: int, where: st
 
 
 # ------------------------------------------------------------------ checks and time
-
-
-def check_dt(dt: object, where: str) -> float:
-    try:
-        value = float(np.asarray(dt, dtype=np.float64).reshape(()))
-    except (TypeError, ValueError):
-        raise DataError(f"{where}: time step dt must be a positive number, got {dt!r}") from None
-    if not (np.isfinite(value) and value > 0):
-        raise DataError(f"{where}: time step dt must be a positive number, got {value}")
-    return value
 
 
 def _check_positions(demo: RawDemo, n_dim: int | None, max_samples: int) -> None:
@@ -319,7 +308,7 @@ def assemble(
     hook = hook or ReadHook()
     if isinstance(demos, list) and not demos:
         raise DataError(f"{name} holds no demonstrations")
-    step = check_dt(dt, name) if dt is not None else file_dt
+    step = check_dt(dt, f"{name}: ") if dt is not None else file_dt
     checked: list[RawDemo] = []
     n_dim = None
     for d in demos:

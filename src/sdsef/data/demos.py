@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sdsef.errors import DataError
+from sdsef.modelspec import MAX_DT, MIN_DT
 from sdsef.normalization import Normalizer, check_groups
 
 __all__ = ["GOAL_SPREAD_LIMIT", "Demonstrations", "Normalizer", "blend_onto_goal", "check_common_goal"]
@@ -21,6 +22,23 @@ __all__ = ["GOAL_SPREAD_LIMIT", "Demonstrations", "Normalizer", "blend_onto_goal
 #: How far (a fraction of the data's largest axis range) a demonstration's final
 #: point may lie from the common goal before :func:`blend_onto_goal` refuses it.
 GOAL_SPREAD_LIMIT = 0.05
+
+
+def check_dt(dt: object, where: str = "") -> float:
+    """``dt`` as a float; DataError (its text after ``where``) unless a number of seconds in MIN_DT..MAX_DT.
+
+    The range a model file may record (:mod:`sdsef.modelspec`): a fit must write
+    a file that loads, and a time step outside it is a unit mistake.
+    """
+    try:
+        value = float(np.asarray(dt, dtype=np.float64).reshape(()))
+    except (TypeError, ValueError):
+        raise DataError(f"{where}time step dt must be a positive number, got {dt!r}") from None
+    if not (np.isfinite(value) and MIN_DT <= value <= MAX_DT):
+        raise DataError(
+            f"{where}time step dt must be a positive number of seconds in {MIN_DT:g}..{MAX_DT:g}, got {value}"
+        )
+    return value
 
 
 def _finite_difference(trajectory: np.ndarray, dt: float) -> np.ndarray:
@@ -59,8 +77,7 @@ class Demonstrations:
         where = f"{self.name}: " if self.name else ""
         if len(trajs) == 0:
             raise DataError(f"{where}no demonstrations given")
-        if not (np.isfinite(self.dt) and self.dt > 0):
-            raise DataError(f"{where}time step dt must be a positive number, got {self.dt}")
+        check_dt(self.dt, where)
         n_dim = None
         for i, t in enumerate(trajs):
             if t.ndim != 2:

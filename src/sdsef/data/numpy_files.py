@@ -19,11 +19,10 @@ from sdsef.data.assemble import (
     ReadHook,
     assemble,
     check_demo_count,
-    check_dt,
     check_max_samples,
     existing_file,
 )
-from sdsef.data.demos import Demonstrations
+from sdsef.data.demos import Demonstrations, check_dt
 from sdsef.data.safe_npy import NpzArchive, read_npy
 from sdsef.errors import DataError
 
@@ -170,5 +169,5 @@ def load_npz(
             raw_dt = npz.read("dt")
             if raw_dt.size != 1:
                 raise DataError(f"{path.name}: 'dt' must be one number, got shape {raw_dt.shape}")
-            file_dt = check_dt(raw_dt, f"{path.name}: 'dt'")
+            file_dt = check_dt(raw_dt, f"{path.name}: 'dt': ")
     return assemble(path.name, demos, dt, columns, file_dt=file_dt, max_samples=max_samples, hook=hook)

@@ -42,7 +42,7 @@ import numpy as np
 
 from sdsef import posechart, rotations
 from sdsef.data.assemble import MAX_SAMPLES, Columns, RawDemo, ReadHook, assemble, check_demo_count, check_max_samples
-from sdsef.data.demos import Demonstrations, blend_onto_goal
+from sdsef.data.demos import Demonstrations, blend_onto_goal, check_dt
 from sdsef.data.files import load_demos
 from sdsef.errors import ConfigError, DataError
 from sdsef.rotations import QUATERNION_NORM_TOLERANCE
@@ -166,8 +166,7 @@ class PoseDemonstrations:
             raise DataError(f"{where}no demonstrations given")
         if len(quats) != len(positions):
             raise DataError(f"{where}{len(positions)} position arrays but {len(quats)} quaternion arrays")
-        if not (np.isfinite(self.dt) and self.dt > 0):
-            raise DataError(f"{where}time step dt must be a positive number, got {self.dt}")
+        check_dt(self.dt, where)
         out = []
         for i, (p, q) in enumerate(zip(positions, quats)):
             label = f"{where}demo {i}"

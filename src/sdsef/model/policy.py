@@ -24,7 +24,7 @@ from sdsef.errors import ConfigError, positive_finite
 from sdsef.model.flow import Flow
 from sdsef.model.potentials import POTENTIALS, potential_gradient, potential_value
 from sdsef.model.speed import SpeedScaling
-from sdsef.modelspec import MAX_FEATURES, MAX_LAYERS
+from sdsef.modelspec import MAX_COMPILED_LAYERS, MAX_COMPILED_NUMBERS, MAX_FEATURES
 from sdsef.normalization import NORMALIZATIONS, Normalizer
 
 __all__ = ["ModelConfig", "Policy"]
@@ -57,8 +57,9 @@ class ModelConfig:
 
     def __post_init__(self):
         # The model file's bounds (sdsef.modelspec): a fit must not produce a model nothing can load.
-        if not 1 <= self.n_layers <= MAX_LAYERS:
-            raise ConfigError(f"n_layers must be in 1..{MAX_LAYERS}, got {self.n_layers}")
+        # ... and what sdsef compiles: a fit must not produce a model its own check refuses.
+        if not 1 <= self.n_layers <= MAX_COMPILED_LAYERS:
+            raise ConfigError(f"n_layers must be in 1..{MAX_COMPILED_LAYERS}, got {self.n_layers}")
         if not 1 <= self.n_features <= MAX_FEATURES:
             raise ConfigError(f"n_features must be in 1..{MAX_FEATURES}, got {self.n_features}")
         positive_finite(self.length_scale, "length_scale")
@@ -130,7 +131,7 @@ class Policy:
         speed = (
             SpeedScaling.unit(k_speed, n_dim, config.n_features, config.length_scale) if config.learn_speed else None
         )
-        return cls(
+        policy = cls(
             flow=flow,
             speed=speed,
             goal=jnp.asarray(goal, dtype=jnp.float32),
@@ -139,6 +140,12 @@ class Policy:
             potential_name=config.potential,
             epsilon=config.epsilon,
         )
+        if policy.n_numbers > MAX_COMPILED_NUMBERS:  # before any compile: XLA would run out of memory on it
+            raise ConfigError(
+                f"a {n_dim}-D model of {config.n_layers} layers x {config.n_features} features holds "
+                f"{policy.n_numbers:,} numbers; sdsef compiles at most {MAX_COMPILED_NUMBERS:,} (use fewer layers or features)"
+            )
+        return policy
 
     # -- properties --------------------------------------------------------
     @property
@@ -148,6 +155,11 @@ class Policy:
     @property
     def n_layers(self) -> int:
         return len(self.flow.layers)
+
+    @property
+    def n_numbers(self) -> int:
+        """How many numbers the policy holds: every array of the flow, the speed and the goal (what a step reads)."""
+        return sum(int(np.size(leaf)) for leaf in jax.tree.leaves(self))
 
     @property
     def normalizer(self) -> Normalizer:
