@@ -28,9 +28,9 @@ from sdsef.errors import ConfigError
 from sdsef.evaluation import MAX_BATCH_STATES, json_report, length_groups, reproduce
 from sdsef.io import policy_arrays, save
 from sdsef.modelfile import read_model_file, write_model_file
-from sdsef.modelspec import MAX_COMPILED_NUMBERS, MAX_DT, MIN_DT
+from sdsef.modelspec import MAX_COMPILED_LAYERS, MAX_COMPILED_NUMBERS, MAX_DT, MIN_DT
 from sdsef.region import MAX_STARTS, DataRegion
-from sdsef.rollouts import MAX_COMPILED_LAYERS, MAX_ROLLOUT_STATES, rollout
+from sdsef.rollouts import MAX_ROLLOUT_STATES, rollout
 
 REGION = {"lo": [-1.0, -1.0], "hi": [1.0, 1.0], "dt": 0.01, "max_length": 50}
 
@@ -107,7 +107,11 @@ def test_hostile_data_records_are_load_errors_before_any_rollout(base, tmp_path,
     folder, header, arrays = base
     path = tmp_path / "bad.sdsef"
     write_model_file(path, {**header, **record}, arrays)
-    for argv in (["check", str(path)], ["evaluate", str(path), str(folder / "d.npy"), "--dt", "0.02"]):
+    for argv in (
+        ["check", str(path)],
+        ["evaluate", str(path), str(folder / "d.npy"), "--dt", "0.02"],
+        ["plot", str(path), "--out", str(tmp_path / "deep.png")],
+    ):
         assert main(argv) == 2, argv
         _one_line_error(capsys, str(path), words)
 
@@ -142,7 +146,11 @@ def test_a_model_too_deep_to_compile_is_refused_by_check_and_evaluate(base, tmp_
         arrays[f"layer{last + 1}.{part}"] = arrays[f"layer{last}.{part}"]
     path = tmp_path / "deep.sdsef"
     write_model_file(path, {**header, "model": structure}, arrays)
-    for argv in (["check", str(path)], ["evaluate", str(path), str(folder / "d.npy"), "--dt", "0.02"]):
+    for argv in (
+        ["check", str(path)],
+        ["evaluate", str(path), str(folder / "d.npy"), "--dt", "0.02"],
+        ["plot", str(path), "--out", str(tmp_path / "deep.png")],
+    ):
         assert main(argv) == 2, argv
         _one_line_error(capsys, str(path), f"{MAX_COMPILED_LAYERS + 1} layers", f"at most {MAX_COMPILED_LAYERS}")
 
@@ -277,9 +285,9 @@ def test_a_model_with_too_many_numbers_to_compile_is_refused_before_compiling(tm
     data = {"lo": [-1.0] * 10, "hi": [1.0] * 10, "dt": 0.02, "max_length": 50}
     write_model_file(path, {"model": structure, "data": data}, arrays)
     assert main(["check", str(path), "--starts", "1", "--far", "0"]) == 2
-    _one_line_error(capsys, str(path), f"holds {total:,} numbers", f"at most {MAX_COMPILED_NUMBERS:,}")
+    _one_line_error(capsys, str(path), f"{total:,} numbers", f"{MAX_COMPILED_NUMBERS:,} numbers")
 
 
 def test_a_fit_cannot_make_a_model_too_large_to_compile():
-    with pytest.raises(ConfigError, match=f"sdsef compiles at most {MAX_COMPILED_NUMBERS:,}"):
+    with pytest.raises(ConfigError, match=f"at most {MAX_COMPILED_LAYERS} layers and {MAX_COMPILED_NUMBERS:,} numbers"):
         random_policy(16, n_layers=64, n_features=4096)

@@ -27,7 +27,7 @@ from sdsef.model.flow import Flow
 from sdsef.model.policy import Policy
 from sdsef.model.speed import SpeedScaling
 from sdsef.modelfile import read_model_file, write_model_file
-from sdsef.modelspec import ModelSpec, model_spec
+from sdsef.modelspec import ModelSpec, compile_limit_problem, model_spec
 from sdsef.pose import PosePolicy
 from sdsef.region import DataRegion
 
@@ -204,6 +204,9 @@ def load(path: str | os.PathLike) -> Policy | PosePolicy:
     """
     header, arrays = read_model_file(path)
     spec = model_spec(header, arrays, str(path))
+    problem = compile_limit_problem(len(spec.layers), sum(a.size for a in arrays.values()))
+    if problem is not None:  # XLA would spend minutes and gigabytes on it, then fail
+        raise ModelFileError(f"{path}: {problem} (sdsef.runtime.load evaluates it, in numpy)")
     policy = _policy_from_spec(spec, path)
     if spec.pose is None:
         return policy

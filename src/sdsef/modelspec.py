@@ -62,6 +62,7 @@ __all__ = [
     "LayerSpec",
     "ModelSpec",
     "SpeedSpec",
+    "compile_limit_problem",
     "data_record",
     "model_spec",
     "pose_record",
@@ -305,6 +306,21 @@ def model_spec(header: dict, arrays: dict, where: str = "model") -> ModelSpec:
         data=data_record(header, n, where),
         source=source_record(header, where),
         pose=pose_record(header, n, goal, where),
+    )
+
+
+def compile_limit_problem(n_layers: int, n_numbers: int) -> str | None:
+    """Why sdsef cannot compile a model of ``n_layers`` layers holding ``n_numbers`` numbers, or None.
+
+    The JAX model (fits, ``sdsef.load``, check, evaluate, plot) unrolls the flow: its
+    program grows with both (:data:`MAX_COMPILED_LAYERS`, :data:`MAX_COMPILED_NUMBERS`).
+    The numpy runtime and the C export evaluate any file within the caps above.
+    """
+    if n_layers <= MAX_COMPILED_LAYERS and n_numbers <= MAX_COMPILED_NUMBERS:
+        return None
+    return (
+        f"the model has {n_layers} layers and {n_numbers:,} numbers; sdsef compiles models of at most "
+        f"{MAX_COMPILED_LAYERS} layers and {MAX_COMPILED_NUMBERS:,} numbers"
     )
 
 

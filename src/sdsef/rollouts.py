@@ -6,11 +6,11 @@ there for accurate long rollouts. A start that comes within ``goal_radius`` of
 the goal stops there, so reaching it is a recorded event, not a threshold
 applied afterwards.
 
-What a rollout may cost is fixed before it is compiled (:func:`check_rollout_cost`): JAX unrolls
+What a rollout may cost is fixed before it is compiled (:func:`check_rollout_cost`). JAX unrolls
 the flow, one copy of every layer per evaluation in the program, so compiling costs time and
-memory in proportion to K (at most :data:`MAX_COMPILED_LAYERS`) and to the model's numbers (at most
-:data:`~sdsef.modelspec.MAX_COMPILED_NUMBERS`); a command's rollouts visit at
-most :data:`MAX_ROLLOUT_STATES` states, and every step reads every number of the model once
+memory in proportion to K and to the model's numbers: no policy beyond
+:func:`sdsef.modelspec.compile_limit_problem`'s limits is ever made (a fit) or loaded
+(``sdsef.load``). A command's rollouts visit at most :data:`MAX_ROLLOUT_STATES` states, and every step reads every number of the model once
 (``Policy.n_numbers``), so S states cost S × n_numbers (at most :data:`MAX_ROLLOUT_WORK`).
 """
 
@@ -26,10 +26,8 @@ import numpy as np
 from sdsef.errors import ConfigError
 from sdsef.integrators import METHODS, integrator_step
 from sdsef.model.policy import Policy
-from sdsef.modelspec import MAX_COMPILED_LAYERS, MAX_COMPILED_NUMBERS
 
 __all__ = [
-    "MAX_COMPILED_LAYERS",
     "MAX_ROLLOUT_STATES",
     "MAX_ROLLOUT_WORK",
     "METHODS",
@@ -73,17 +71,7 @@ def check_rollout_cost(policy: Policy, states: int, what: str, advice: str) -> i
     ``what`` names the model and the rollouts in the one-line :class:`~sdsef.errors.ConfigError`,
     ``advice`` says how to ask for less.
     """
-    if policy.n_layers > MAX_COMPILED_LAYERS:
-        raise ConfigError(
-            f"{what}: the model has {policy.n_layers} layers; sdsef compiles rollouts of at most "
-            f"{MAX_COMPILED_LAYERS} (compiling the unrolled flow costs memory and time in proportion to K)"
-        )
     cost = policy.n_numbers
-    if cost > MAX_COMPILED_NUMBERS:
-        raise ConfigError(
-            f"{what}: the model holds {cost:,} numbers; sdsef compiles models of at most {MAX_COMPILED_NUMBERS:,} "
-            "(XLA's program grows with them; the numpy runtime and the C export evaluate it as it is)"
-        )
     if states > MAX_ROLLOUT_STATES:
         raise ConfigError(
             f"{what}: up to {states:.3g} rollout states, over the budget of {MAX_ROLLOUT_STATES:.0e}; {advice}"

@@ -24,7 +24,7 @@ from sdsef.errors import ConfigError, positive_finite
 from sdsef.model.flow import Flow
 from sdsef.model.potentials import POTENTIALS, potential_gradient, potential_value
 from sdsef.model.speed import SpeedScaling
-from sdsef.modelspec import MAX_COMPILED_LAYERS, MAX_COMPILED_NUMBERS, MAX_FEATURES
+from sdsef.modelspec import MAX_COMPILED_LAYERS, MAX_FEATURES, compile_limit_problem
 from sdsef.normalization import NORMALIZATIONS, Normalizer
 
 __all__ = ["ModelConfig", "Policy"]
@@ -140,11 +140,9 @@ class Policy:
             potential_name=config.potential,
             epsilon=config.epsilon,
         )
-        if policy.n_numbers > MAX_COMPILED_NUMBERS:  # before any compile: XLA would run out of memory on it
-            raise ConfigError(
-                f"a {n_dim}-D model of {config.n_layers} layers x {config.n_features} features holds "
-                f"{policy.n_numbers:,} numbers; sdsef compiles at most {MAX_COMPILED_NUMBERS:,} (use fewer layers or features)"
-            )
+        problem = compile_limit_problem(config.n_layers, policy.n_numbers)
+        if problem is not None:  # before any compile: XLA would run out of memory on it
+            raise ConfigError(f"a {n_dim}-D model of {config.n_features} features: {problem}; use fewer")
         return policy
 
     # -- properties --------------------------------------------------------
