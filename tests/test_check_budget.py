@@ -110,7 +110,7 @@ def test_hostile_data_records_are_load_errors_before_any_rollout(base, tmp_path,
     for argv in (
         ["check", str(path)],
         ["evaluate", str(path), str(folder / "d.npy"), "--dt", "0.02"],
-        ["plot", str(path), "--out", str(tmp_path / "deep.png")],
+        ["plot", str(path), str(folder / "d.npy"), "--dt", "0.02", "--out", str(tmp_path / "deep.png")],
     ):
         assert main(argv) == 2, argv
         _one_line_error(capsys, str(path), words)
@@ -149,7 +149,7 @@ def test_a_model_too_deep_to_compile_is_refused_by_check_and_evaluate(base, tmp_
     for argv in (
         ["check", str(path)],
         ["evaluate", str(path), str(folder / "d.npy"), "--dt", "0.02"],
-        ["plot", str(path), "--out", str(tmp_path / "deep.png")],
+        ["plot", str(path), str(folder / "d.npy"), "--dt", "0.02", "--out", str(tmp_path / "deep.png")],
     ):
         assert main(argv) == 2, argv
         _one_line_error(capsys, str(path), f"{MAX_COMPILED_LAYERS + 1} layers", f"at most {MAX_COMPILED_LAYERS}")
