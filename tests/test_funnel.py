@@ -64,11 +64,12 @@ def test_training_data_adds_the_funnel_at_its_weight_and_keeps_the_demos_speed_s
 
 
 def test_funnel_settings_are_checked():
-    for bad in (0.0, -0.1, float("nan"), float("inf")):
-        with pytest.raises(ConfigError, match="funnel_width must be > 0"):
+    for bad in (0.0, -0.1, 1.5, float("nan"), float("inf")):
+        with pytest.raises(ConfigError, match=r"funnel_width must be in \(0, 1\]"):
             FitConfig(funnel_width=bad)
-    with pytest.raises(ConfigError, match="funnel_time must be > 0"):
-        FitConfig(funnel_time=0.0)
+    for bad in (0.0, float("inf")):
+        with pytest.raises(ConfigError, match="funnel_time must be a finite number > 0"):
+            FitConfig(funnel_time=bad)
 
 
 def test_the_funnel_is_round_in_the_data_whatever_the_normalisation():
