@@ -453,12 +453,11 @@ def test_a_gap_in_the_time_stamps_is_refused_before_allocating(tmp_path: Path, g
 
 
 def test_uncountable_resampling_is_refused(tmp_path: Path):
+    # The smallest step a model may record (1e-6 s) over a span of 1e38 s: 1e44 samples, counted, not made.
     t = np.array([0.0, 1.0, 2.0, 1e38])
     pos = np.column_stack([np.linspace(1, 0, 4), np.linspace(2, 0, 4)])
     np.savez(tmp_path / "u.npz", positions=pos[None], time=t[None])
-    _refused_lean(
-        tmp_path / "u.npz", r"^u\.npz: demo 0: resampling at step 1e-300 s .* would make over 1e308 samples", dt=1e-300
-    )
+    _refused_lean(tmp_path / "u.npz", r"^u\.npz: demo 0: resampling at step 1e-06 s .* would make", dt=1e-6)
 
 
 def test_time_stamps_beyond_float32_are_refused(tmp_path: Path):
@@ -865,3 +864,13 @@ def test_npy_header_parser_agrees_with_numpy_on_what_numpy_writes(tmp_path: Path
         header_len = int.from_bytes(data[8:10], "little")
         shape, fortran, dtype = safe_npy.npy_header(data[10 : 10 + header_len].decode("latin1"))
         assert (shape, fortran, dtype) == (arr.shape, arr.flags.f_contiguous and arr.ndim > 1, arr.dtype)
+
+
+def test_npy_header_with_too_many_containers_is_refused():
+    from sdsef.data.safe_npy import npy_header
+
+    keys = "'descr': '<f8', 'fortran_order': False, "
+    assert npy_header("{" + keys + "'shape': (3, 60, 2), }") == ((3, 60, 2), False, np.dtype("<f8"))
+    crowded = "{" + keys + "'shape': (3, 60, 2), 'x': [" + "(), " * 300 + "]}"
+    with pytest.raises(ValueError, match="more than 256 tuples, lists and dicts"):
+        npy_header(crowded)

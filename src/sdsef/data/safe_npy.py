@@ -52,6 +52,10 @@ MAX_NPZ_MEMBERS = 1 << 16
 # levels its header's literal may nest (a structured descr in the dict: 5).
 _MAX_NDIM = 8
 _MAX_LITERAL_DEPTH = 8
+# Most tuples, lists and dicts a header may hold (numpy writes 2: the dict and the shape). Without a
+# cap, the garbage collector's scans of many small containers made parsing superlinear (2.4 s for
+# 10^6 bytes of nested lists against 95 ms for 10^5), beyond the 10,000-byte file cap or not.
+_MAX_LITERAL_CONTAINERS = 256
 # One token of a .npy header, a Python literal. Possessive quantifiers: a match
 # never backtracks, so each token costs its own length and parsing is linear.
 _TOKEN = re.compile(
@@ -115,7 +119,8 @@ class _Literal:
     """A recursive-descent reader of the Python literals a .npy header is written in.
 
     Strings, integers, True / False / None, tuples, lists and dicts with string
-    keys, nested at most :data:`_MAX_LITERAL_DEPTH` levels; each token is read
+    keys, nested at most :data:`_MAX_LITERAL_DEPTH` levels, at most
+    :data:`_MAX_LITERAL_CONTAINERS` containers in all; each token is read
     once (linear in the text), and ValueError (one line, naming the offset)
     stops at the first thing that is not such a literal.
     """
@@ -123,6 +128,7 @@ class _Literal:
     def __init__(self, text: str) -> None:
         self.text, self.pos = text, 0
         self.kind, self.token = "", ""
+        self.containers = 0
         self.advance()
 
     def advance(self) -> None:
@@ -155,6 +161,9 @@ class _Literal:
         if kind == "punct" and token in "([{":
             if depth >= _MAX_LITERAL_DEPTH:
                 raise ValueError(f"the header nests deeper than {_MAX_LITERAL_DEPTH} levels")
+            self.containers += 1
+            if self.containers > _MAX_LITERAL_CONTAINERS:
+                raise ValueError(f"the header holds more than {_MAX_LITERAL_CONTAINERS} tuples, lists and dicts")
             self.advance()
             return self.container(token, depth + 1)
         raise self.fail("a value")
