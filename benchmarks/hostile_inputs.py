@@ -1261,16 +1261,24 @@ def _data_record(**values) -> Callable[[Ctx], Path]:
 
 for _id, _label, _values in [
     ("max_length_1e6_dt_1e_9", "max_length 10**6, dt 1e-9 (hours of check)", dict(max_length=10**6, dt=1e-9)),
-    ("max_length_1e6", "max_length 10**6, dt 0.02", dict(max_length=10**6)),
     ("dt_1e_300", "dt 1e-300", dict(dt=1e-300)),
     ("dt_1e300", "dt 1e300", dict(dt=1e300)),
     ("dt_0", "dt 0", dict(dt=0.0)),
     ("dt_negative", "dt -0.02", dict(dt=-0.02)),
     ("box_nan", "data box lo NaN", dict(lo=[float("nan")] * 2)),
     ("box_1e300", "data box +-1e300", dict(lo=[-1e300] * 2, hi=[1e300] * 2)),
-    ("box_1e12", "data box +-1e12 (within the magnitude cap)", dict(lo=[-1e12] * 2, hi=[1e12] * 2)),
 ]:
     model_case(f"model data record: {_label}", id=f"res_data_{_id}", resource=True)(_data_record(**_values))
+
+# Records within every cap: legitimate, their work bounded by the check's budget (the horizon is
+# min(20 x max_length, 600,000) steps); a certificate that fails on them (exit 1) is an honest verdict.
+for _id, _label, _values in [
+    ("max_length_1e6", "max_length 10**6, dt 0.02 (within the caps)", dict(max_length=10**6)),
+    ("box_1e12", "data box +-1e12 (within the magnitude cap)", dict(lo=[-1e12] * 2, hi=[1e12] * 2)),
+]:
+    model_case(f"model data record: {_label}", valid=("evaluate", "check"), id=f"res_data_{_id}", resource=True)(
+        _data_record(**_values)
+    )
 
 
 # Valid by every structure cap (K <= 256, m <= 4096): finishing within the caps or a one-line refusal
@@ -1369,7 +1377,7 @@ def res_ragged_1e5_empty(c: Ctx) -> Path:
     return _zip(c, {f"positions_{i}.npy": empty for i in range(10**5)})
 
 
-@data_case(".npz: valid positions beside 10**5 empty unused members", valid=True, resource=True)
+@data_case(".npz: valid positions beside 10**5 empty unused members (beyond MAX_NPZ_MEMBERS)", resource=True)
 def res_npz_1e5_unused(c: Ctx) -> Path:
     empty = _npy_bytes(np.zeros(0))
     return _zip(c, {"positions.npy": _npy_bytes(c.base.positions), **{f"u{i}.npy": empty for i in range(10**5)}})
