@@ -541,3 +541,19 @@ def test_pose_policies_check_their_arguments_alike(tmp_path):
         with pytest.raises(ConfigError):
             call()
     assert pose.rollout(p, q, 0.01, steps=np.int32(2))[0].shape == (3, 3)
+
+
+def test_a_model_with_more_features_than_the_table_budget_is_evaluated_exactly(tmp_path, monkeypatch, caplog):
+    # 6 layers x 64 features + a 64-feature speed = 448 tabulable features, over a budget of 400.
+    import sdsef.runtime.compiled
+
+    path, demos = saved(tmp_path, 2, seed=3, n_layers=6, n_features=64)
+    monkeypatch.setattr(sdsef.runtime.compiled, "MAX_TABLE_FEATURES", 400)
+    with caplog.at_level("WARNING", logger="sdsef.runtime.compiled"):
+        policy = rt.load(path)
+    assert not policy.tables and all(L.table is None for L in policy.compiled.layers)
+    assert "448 features to tabulate" in caplog.text and "evaluated exactly" in caplog.text
+    x = random_points(demos, 50)
+    np.testing.assert_array_equal(policy.velocity(x), rt.load(path, tables=False).velocity(x))
+    monkeypatch.setattr(sdsef.runtime.compiled, "MAX_TABLE_FEATURES", 448)
+    assert rt.load(path).tables

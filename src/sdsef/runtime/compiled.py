@@ -9,6 +9,7 @@ writes it out as C.
 
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import dataclass
 
@@ -21,11 +22,23 @@ from sdsef.runtime.checks import as_point
 from sdsef.runtime.layers import CompiledLayer, CompiledSpeed, compile_layer, compile_speed, frozen, with_tables
 from sdsef.runtime.sweeps import forward_one, planar_rows
 
-__all__ = ["MAX_RUNTIME_BYTES", "CompiledModel", "check_runtime_size", "compile_model"]
+_log = logging.getLogger(__name__)
+
+__all__ = [
+    "MAX_RUNTIME_BYTES",
+    "MAX_TABLE_FEATURES",
+    "CompiledModel",
+    "affordable_tables",
+    "check_runtime_size",
+    "compile_model",
+]
 
 # What the arrays arranged for evaluation may take in all (a file's own arrays are
 # capped by sdsef.modelspec; the single-state path keeps d-fold copies of them).
 MAX_RUNTIME_BYTES = 1 << 30
+#: The most conditioner features the runtime tabulates (layers of <= 2 inputs, and a 2-D speed): 32x
+#: a default fit's 2,000 (K = 10, m = 200). Beyond it a model is evaluated exactly (affordable_tables).
+MAX_TABLE_FEATURES = 1 << 16
 
 
 @dataclass(frozen=True, slots=True)
@@ -64,6 +77,29 @@ def check_runtime_size(spec: ModelSpec, where: str) -> None:
             f"{where}: evaluating this model would take {nbytes / 2**30:.1f} GiB "
             f"(the runtime's limit is {MAX_RUNTIME_BYTES / 2**30:.0f} GiB)"
         )
+
+
+def affordable_tables(spec: ModelSpec, where: str) -> bool:
+    """Whether the runtime tabulates ``spec``: at most MAX_TABLE_FEATURES features in conditioners of <= 2 inputs.
+
+    Tables are an optimisation. Building them for a K = 256, m = 4096 file took
+    83 s, for a model no fit makes; exact evaluation gives the same field (to
+    ~1e-11) at once, only slower per query, so such a model is evaluated exactly,
+    with a warning.
+    """
+    n = spec.n_dim
+    tabulated = sum(L.phases.shape[0] for L in spec.layers if L.frequencies.shape[1] <= 2)
+    if spec.speed is not None and n == 2:
+        tabulated += spec.speed.phases.shape[0]
+    if tabulated <= MAX_TABLE_FEATURES:
+        return True
+    _log.warning(
+        "%s: %d features to tabulate, over the runtime's %d: the model is evaluated exactly (no tables)",
+        where,
+        tabulated,
+        MAX_TABLE_FEATURES,
+    )
+    return False
 
 
 def compile_model(

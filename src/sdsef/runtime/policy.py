@@ -13,7 +13,7 @@ from sdsef.modelspec import model_spec
 from sdsef.runtime import stepping
 from sdsef.runtime.avoidance import ObstacleSet, avoiding_rollout, avoiding_step
 from sdsef.runtime.checks import as_point, as_states, check_method, overflow, path_steps
-from sdsef.runtime.compiled import CompiledModel, compile_model
+from sdsef.runtime.compiled import CompiledModel, affordable_tables, compile_model
 from sdsef.runtime.field import Field
 from sdsef.runtime.layers import frozen
 from sdsef.runtime.obstacles import Obstacle
@@ -60,6 +60,7 @@ class RuntimePolicy:
         _where: str = "model",
     ):
         spec = model_spec(header, arrays, _where)
+        tables = bool(tables) and affordable_tables(spec, _where)
         model = compile_model(
             spec, goal=goal, speed_factor=speed_factor, max_speed=max_speed, tables=tables, where=_where
         )
