@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 import socket
 import subprocess
@@ -447,9 +448,13 @@ def test_the_largest_spec_parses_in_time_linear_in_its_cells(tmp_path):
     parse_spec(grid(100), tmp_path / "warm.toml")  # imports
     times = []
     for n in (MAX_CELLS // 10, MAX_CELLS):
-        start = time.perf_counter()
-        assert parse_spec(grid(n), tmp_path / "grid.toml").n_cells == n
-        times.append(time.perf_counter() - start)
+        # CPU time, the best of three: wall time on a shared 2-core machine measures the neighbours.
+        best = math.inf
+        for _ in range(3):
+            start = time.process_time()
+            assert parse_spec(grid(n), tmp_path / "grid.toml").n_cells == n
+            best = min(best, time.process_time() - start)
+        times.append(best)
     assert times[1] < 30 * max(times[0], 0.01)  # ten times the cells: not a hundred times the time
     with pytest.raises(ConfigError, match=f"{MAX_CELLS + 2} cells"):
         parse_spec(grid(MAX_CELLS + 2), tmp_path / "grid.toml")
