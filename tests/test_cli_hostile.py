@@ -201,9 +201,9 @@ def test_reference_parsing_is_linear_on_long_blank_cells_and_rules():
         "| shape | RMSE |\n|" + " " * n + "x\n"  # almost a header rule
         "| shape | RMSE | DTW |\n|---|---|---|\n| Angle | 1" + " " * n + "x | 2 " + " " * n + "* |\n"
     )
-    began = time.perf_counter()
+    began = time.process_time()  # CPU time: a loaded machine cannot fail it
     table = parse_reference_table(text)
-    assert time.perf_counter() - began < 2.0  # backtracking regular expressions took hours here
+    assert time.process_time() - began < 2.0  # backtracking regular expressions took hours here
     assert table == {"Angle": {"rmse": None, "dtwd": 2.0}}
 
 

@@ -432,10 +432,10 @@ def test_a_spec_that_is_not_a_regular_file_is_refused_without_blocking(tmp_path,
 def test_a_spec_of_too_many_cells_is_refused_before_it_is_expanded(tmp_path, text, message):
     from sdsef.sweep.spec import MAX_CELLS
 
-    start = time.perf_counter()
+    start = time.process_time()  # CPU time: a loaded machine cannot fail it
     with pytest.raises(ConfigError) as e:
         parse_spec('data = ["lasa:Angle", "lasa:CShape"]\n' + text, tmp_path / "grid.toml")
-    assert time.perf_counter() - start < 2.0  # expanding 10^6 settings took ~2 minutes
+    assert time.process_time() - start < 2.0  # expanding 10^6 settings took ~2 minutes
     assert message in str(e.value) and f"at most {MAX_CELLS}" in str(e.value) and "\n" not in str(e.value)
 
 
