@@ -129,10 +129,11 @@ def rollout_budget(policy: Policy, region: DataRegion, n_starts: int, n_far: int
             raise ConfigError(f"{where}: the number of {name} must be a whole number in {lo}..{MAX_STARTS}, got {n!r}")
     horizon = max(1, min(HORIZON_FACTOR * int(region.max_length), MAX_HORIZON_STEPS))
     states = (int(n_starts) + int(n_far)) * horizon
-    fit = min(MAX_ROLLOUT_STATES // horizon, MAX_ROLLOUT_WORK // (horizon * policy.n_numbers))
+    cost = policy.n_numbers  # a walk over every leaf of the policy: once
+    fit = min(MAX_ROLLOUT_STATES // horizon, MAX_ROLLOUT_WORK // (horizon * cost))
     advice = f"ask for fewer starts (at most {fit:,} in all fit)"
     work = check_rollout_cost(policy, states, f"{where}: checking {n_starts} + {n_far} starts", advice)
-    return Budget(int(n_starts), int(n_far), horizon, float(region.dt), states, policy.n_numbers, work)
+    return Budget(int(n_starts), int(n_far), horizon, float(region.dt), states, cost, work)
 
 
 @dataclass(frozen=True)

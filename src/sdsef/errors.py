@@ -53,7 +53,8 @@ def positive_finite(value: object, what: str) -> float:
     and so is an int beyond any float.
     """
     if type(value) is not float:  # the common case skips the checks below
-        if isinstance(value, bool) or type(value).__name__ == "bool_" or not isinstance(value, numbers.Real):
+        # numpy's bool_ is no numbers.Real; Python's bool is one, so it is named.
+        if isinstance(value, bool) or not isinstance(value, numbers.Real):
             raise ConfigError(f"{what} must be a real number, got {_shown(value)}")
     try:
         v = float(value)
