@@ -3,11 +3,11 @@
     python benchmarks/cluster_overhead.py overhead [--tasks 200] [--fits 6] [--cluster local:2]
     python benchmarks/cluster_overhead.py lasa [--shapes A B ...] [--workers 2] [--cluster local:2]
 
-``overhead``: through :func:`sdsef.executors.iter_outcomes` (what ``sdsef sweep``
+``overhead``: through :func:`sdsef.parallel.executors.iter_outcomes` (what ``sdsef sweep``
 and ``fit_many(executor=)`` use), ms per task of
 
 * a near-empty task, one at a time (round trip) and ``--tasks`` submitted at
-  once (throughput), in this process (:class:`~sdsef.executors.InlineExecutor`)
+  once (throughput), in this process (:class:`~sdsef.parallel.executors.InlineExecutor`)
   and on the cluster;
 * a tiny fit (2 layers, 16 features, 600 steps on LASA Angle's 7 demos; each
   process compiles once in a warm-up first), ``--fits`` one at a time: wall
@@ -15,7 +15,7 @@ and ``fit_many(executor=)`` use), ms per task of
   which is the engine's share (submission, scheduling, moving the demos there
   and the policy back).
 
-``lasa``: :func:`sdsef.fit_many.fit_many` over the LASA shapes (default all 30,
+``lasa``: :func:`sdsef.parallel.fit_many.fit_many` over the LASA shapes (default all 30,
 default configuration), once with the current process pool (``workers=2``)
 and once on ``--cluster`` (default ``local:2``), in that order, each starting
 cold (no persistent compilation cache); prints both wall times and their ratio,
@@ -31,7 +31,7 @@ import time
 
 import numpy as np
 
-from sdsef.executors import InlineExecutor, iter_outcomes
+from sdsef.parallel.executors import InlineExecutor, iter_outcomes
 
 
 def _noop(x):
@@ -39,7 +39,7 @@ def _noop(x):
 
 
 def _tiny_fit(demos, config):
-    from sdsef.fit_many import to_host
+    from sdsef.parallel.fit_many import to_host
     from sdsef.training import train
 
     return to_host(train(demos, config))
@@ -62,9 +62,9 @@ def _fits(executor, demos, config, n: int) -> tuple[float, float]:
 
 
 def overhead(args) -> None:
-    from sdsef.cluster import open_cluster
     from sdsef.data import load_lasa
     from sdsef.model.policy import ModelConfig
+    from sdsef.parallel.cluster import open_cluster
     from sdsef.training import FitConfig
 
     demos = load_lasa("Angle")
@@ -111,9 +111,9 @@ def _fit_seconds(results) -> str:
 
 
 def lasa(args) -> None:
-    from sdsef.cluster import open_cluster
     from sdsef.data import LASA_SHAPES, load_lasa
-    from sdsef.fit_many import fit_many
+    from sdsef.parallel.cluster import open_cluster
+    from sdsef.parallel.fit_many import fit_many
     from sdsef.training import FitConfig
 
     shapes = args.shapes or list(LASA_SHAPES)

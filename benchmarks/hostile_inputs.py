@@ -123,7 +123,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sdsef.modelfile import read_model_file, write_model_file
+from sdsef.core.modelfile import read_model_file, write_model_file
 
 RSS_FLAG_MB = 500
 DT = "0.02"

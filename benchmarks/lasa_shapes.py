@@ -13,9 +13,9 @@ from __future__ import annotations
 import argparse
 import time
 
+from sdsef.analysis.evaluation import evaluate
+from sdsef.analysis.stability import check_convergence
 from sdsef.data import load_lasa
-from sdsef.evaluation import evaluate
-from sdsef.stability import check_convergence
 from sdsef.training import FitConfig, train
 
 # ../shared/reference/lasa_reference.md: the authors' code, default settings, this machine type.

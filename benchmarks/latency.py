@@ -97,8 +97,8 @@ def default_model(path: Path, seed: int = 0, n_dim: int = 2) -> None:
     """An ``n_dim``-D (default 2), K = 10, m = 200 policy with random weights, saved to ``path``."""
     import jax.numpy as jnp
 
-    from sdsef import io
     from sdsef.data.demos import Demonstrations
+    from sdsef.model import io
     from sdsef.model.policy import ModelConfig
     from sdsef.training import FitConfig, initial_policy
 
@@ -130,7 +130,7 @@ def bench_jax(model: Path, x1: np.ndarray, xb: np.ndarray, repeats: int) -> tupl
     import jax
     import jax.numpy as jnp
 
-    from sdsef import io
+    from sdsef.model import io
 
     policy = io.load(model)
     f = jax.jit(lambda p, x: p(x))

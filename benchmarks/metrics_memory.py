@@ -11,8 +11,8 @@ and the child's peak RSS (``resource.getrusage``, so the interpreter, numpy and 
 data are included; the RSS before the first metric is printed too).
 
 ``--speed`` times ``trajectory_metrics`` on 1000 x 1000 points (the LASA size, n = 2,
-and n = 3) for this checkout's ``sdsef.metrics`` and for ``git show
-REV:src/sdsef/metrics.py`` (default ``HEAD``) imported from a temporary file,
+and n = 3) for this checkout's ``sdsef.analysis.metrics`` and for ``git show
+REV:src/sdsef/analysis/metrics.py`` (default ``HEAD``) imported from a temporary file,
 interleaved call by call so that both see the same machine load, and prints the
 medians and their ratio new / old. The machine's load average is printed too.
 """
@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sdsef import metrics
+from sdsef.analysis import metrics
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -71,7 +71,10 @@ def memory(demos: int, samples: int, dim: int) -> None:
 
 def _old_module(rev: str):
     source = subprocess.run(
-        ["git", "-C", str(REPO), "show", f"{rev}:src/sdsef/metrics.py"], check=True, capture_output=True, text=True
+        ["git", "-C", str(REPO), "show", f"{rev}:src/sdsef/analysis/metrics.py"],
+        check=True,
+        capture_output=True,
+        text=True,
     ).stdout
     folder = tempfile.mkdtemp(prefix="sdsef-old-metrics-")
     path = Path(folder, "old_metrics.py")
@@ -108,7 +111,7 @@ def main() -> None:
     parser.add_argument("--samples", type=int, default=30_000)
     parser.add_argument("--dim", type=int, default=3)
     parser.add_argument("--speed", action="store_true", help="old vs new time on 1000 x 1000 instead")
-    parser.add_argument("--old", default="HEAD", help="the git revision of the old sdsef/metrics.py (--speed)")
+    parser.add_argument("--old", default="HEAD", help="the git revision of the old sdsef/analysis/metrics.py (--speed)")
     parser.add_argument("--repeats", type=int, default=15, help="calls of each version per case (--speed)")
     parser.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()

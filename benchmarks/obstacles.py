@@ -5,7 +5,7 @@
 
 Each MODEL is a ``.sdsef`` file whose data is loaded from what it records (``sdsef fit`` records
 the data spec, dt and columns). Its obstacles are placed on the demonstrations by the rule of
-:func:`sdsef.obstacle_placement.obstacles_on_path`, nothing tuned per model: the first
+:func:`sdsef.sim.obstacle_placement.obstacles_on_path`, nothing tuned per model: the first
 ``--obstacles`` of a sphere, an ellipsoid and a rounded box at 30 %, 50 % and 70 % of the
 demos' mean path, sized ``--size`` × the data's largest axis range (ellipsoid 1.5× along the
 path, 0.75× across; box corners rounded at half its half-extent). The script checks that they
@@ -13,7 +13,7 @@ neither intersect (boundary points of each, from its Γ, tested against the othe
 definition) nor contain the goal.
 
 Starts: uniform in the data box scaled 3× about its centre, the first ``--starts`` outside every
-obstacle (:func:`sdsef.stability.random_starts`, seed ``--seed``). Each is integrated with
+obstacle (:func:`sdsef.analysis.stability.random_starts`, seed ``--seed``). Each is integrated with
 :meth:`sdsef.runtime.RuntimePolicy.rollout` of the policy ``with_obstacles`` — the integrator
 actually used, at the data's time step, whose steps shorten themselves to stay outside — in
 pieces of one demo length, for at most 20 demo durations, until it is within the goal radius (1 %
@@ -37,12 +37,12 @@ from pathlib import Path
 import numpy as np
 
 import sdsef.runtime as rt
+from sdsef.analysis.stability import goal_radius_for, random_starts
+from sdsef.core.modelfile import atomic_write_bytes
+from sdsef.core.modelspec import source_record
 from sdsef.data import load_demos
-from sdsef.io import read_info
-from sdsef.modelfile import atomic_write_bytes
-from sdsef.modelspec import source_record
-from sdsef.obstacle_placement import DEFAULT_FRACTIONS, DEFAULT_KINDS, obstacles_on_path
-from sdsef.stability import goal_radius_for, random_starts
+from sdsef.model.io import read_info
+from sdsef.sim.obstacle_placement import DEFAULT_FRACTIONS, DEFAULT_KINDS, obstacles_on_path
 
 MIN_REACHED = 0.999
 HORIZON = 20  # demo durations

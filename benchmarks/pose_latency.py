@@ -8,7 +8,7 @@ default size (K = 10 coupling layers, m = 200 features, learned speed) with rand
 up to 150° from the goal about uniform axes. Reported: the median time of one
 ``pose_velocity(p, q)`` for
 
-- JAX: ``jax.jit`` of :meth:`sdsef.pose.PosePolicy.pose_velocity`, float32 (the training precision);
+- JAX: ``jax.jit`` of :meth:`sdsef.model.pose.PosePolicy.pose_velocity`, float32 (the training precision);
 - ``sdsef.runtime``: :meth:`~sdsef.runtime.RuntimePosePolicy.pose_velocity`, numpy float64;
 - the C export's ``sdsef_pose_velocity`` (``cc -O2 -std=c99``), timed by a driver over many calls;
 
@@ -92,8 +92,9 @@ done:
 
 def random_pose_model(path: Path) -> None:
     """A default-size pose model with random weights: the 2-D benchmark model's recipe on a 6-D chart."""
-    from sdsef import io, rotations
-    from sdsef.pose import PosePolicy
+    from sdsef.core import rotations
+    from sdsef.model import io
+    from sdsef.model.pose import PosePolicy
 
     chart = Path(path).with_suffix(".chart.sdsef")
     default_model(chart, n_dim=6)
@@ -105,7 +106,7 @@ def random_pose_model(path: Path) -> None:
 
 def poses(runtime, n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """``n`` positions uniform in the data box and orientations up to 150° from the goal, either sign."""
-    from sdsef import rotations
+    from sdsef.core import rotations
 
     rng = np.random.default_rng(seed)
     lo, hi = runtime.policy.data_box
@@ -122,7 +123,7 @@ def jax_reference(model: Path, p: np.ndarray, q: np.ndarray) -> tuple[np.ndarray
     import jax
 
     jax.config.update("jax_enable_x64", True)
-    from sdsef import io
+    from sdsef.model import io
 
     pose = io.load(model)
     pose = jax.tree_util.tree_map(lambda a: a.astype(np.float64) if hasattr(a, "astype") else a, pose)
@@ -135,7 +136,7 @@ def bench_jax(model: Path, p: np.ndarray, q: np.ndarray, repeats: int) -> float:
     import jax
     import jax.numpy as jnp
 
-    from sdsef import io
+    from sdsef.model import io
 
     pose = io.load(model)
     f = jax.jit(lambda pp, a, b: pp.pose_velocity(a, b))

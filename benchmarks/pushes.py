@@ -34,8 +34,8 @@ import numpy as np
 
 import sdsef
 from robottasks import TASKS, shared_dir
+from sdsef.core.modelfile import atomic_write_bytes
 from sdsef.data import Demonstrations
-from sdsef.modelfile import atomic_write_bytes
 
 SHOULDER = np.array([0.0, 0.0, 0.333])
 REACH_WARNING = 0.9  # m from the shoulder

@@ -16,7 +16,7 @@ For each task (:func:`sdsef.bench.bench_task`, the same job as ``sdsef bench las
 compare settings on the same footing; fit time includes compilation, which the first task pays),
 RMSE / average DTWD / Fréchet distance of the Euler reproductions in the data's units, the
 average DTWD as a percentage of the data's largest axis range, and 1000 random starts in a box 3×
-the data range (:func:`sdsef.stability.check_convergence`). Writes ``results.md`` and
+the data range (:func:`sdsef.analysis.stability.check_convergence`). Writes ``results.md`` and
 ``results.json`` (plus each task's figure and model file) to ``--out`` and prints the table.
 
 ``--seeds 0 1 2 3`` fits every task once per seed (figures and models in ``--out``/seed<k>/) and
@@ -40,9 +40,9 @@ from dataclasses import asdict, replace
 from pathlib import Path
 
 from sdsef import bench
+from sdsef.core.modelfile import atomic_write_bytes
+from sdsef.core.potentials import POTENTIALS
 from sdsef.model.policy import ModelConfig
-from sdsef.model.potentials import POTENTIALS
-from sdsef.modelfile import atomic_write_bytes
 from sdsef.training import FitConfig
 
 TASKS = ("openbox", "bottle2shelf", "pouring", "scoop")

@@ -3,12 +3,12 @@
 For each task and seed (in this process, one after the other, so fit times are what a user sees;
 the first fit pays compilation): :func:`sdsef.data.pose.load_pose_demos` (``quat="wxyz"``, docs/pose.md
 says how the order was determined), :func:`~sdsef.data.pose.chart_demos`, a default fit of the 6-D
-chart field, :class:`~sdsef.pose.PosePolicy`, then
+chart field, :class:`~sdsef.model.pose.PosePolicy`, then
 
-* :func:`sdsef.pose_evaluation.evaluate_pose`: rollouts on the manifold from every demo's start,
+* :func:`sdsef.analysis.pose_evaluation.evaluate_pose`: rollouts on the manifold from every demo's start,
   position RMSE / average DTWD / Fréchet (data units and % of the largest position range) and the
   same three for orientation with the geodesic angle (degrees), against the recorded demos;
-* :func:`sdsef.pose_certificate.certify_pose` with ``--starts`` starts (orientations uniform on
+* :func:`sdsef.analysis.pose_certificate.certify_pose` with ``--starts`` starts (orientations uniform on
   SO(3) up to π − 10⁻³, positions in the 3× box; ``sdsef check`` runs it with 10⁴);
 * with ``--position``, a position-only fit of the same seed (columns 0:3) for the comparison the
   issue asks for (position DTWD of the pose fit within 10 % of it).
@@ -30,16 +30,16 @@ from pathlib import Path
 import numpy as np
 
 from sdsef import bench
+from sdsef.analysis.evaluation import evaluate
+from sdsef.analysis.pose_certificate import certify_pose
+from sdsef.analysis.pose_evaluation import evaluate_pose
+from sdsef.core.modelfile import atomic_write_bytes
+from sdsef.core.region import DataRegion
 from sdsef.data import load_demos
 from sdsef.data.pose import chart_demos, load_pose_demos
-from sdsef.evaluation import evaluate
-from sdsef.io import save
-from sdsef.modelfile import atomic_write_bytes
-from sdsef.plot_pose import plot_pose_policy
-from sdsef.pose import PosePolicy
-from sdsef.pose_certificate import certify_pose
-from sdsef.pose_evaluation import evaluate_pose
-from sdsef.region import DataRegion
+from sdsef.model.io import save
+from sdsef.model.pose import PosePolicy
+from sdsef.plot.pose import plot_pose_policy
 from sdsef.training import FitConfig, train
 
 MAX_FIT_SECONDS = 90.0
@@ -102,7 +102,7 @@ def render(rows: list[dict], seeds: list[int], n_starts: int, wall: float) -> st
         "",
         "Rollouts on the manifold from every demo's start, against the recorded demos; position metrics in "
         "the data's units (≈ cm), orientation metrics with the geodesic angle in degrees. Certificate: "
-        f"sdsef.pose_certificate.certify_pose with {n_starts} starts (orientations uniform on SO(3)).",
+        f"sdsef.analysis.pose_certificate.certify_pose with {n_starts} starts (orientations uniform on SO(3)).",
         "",
         "| task | seed | fit s | kept | angle RMSE ° | angle avg DTWD ° | angle Fréchet ° | position avg DTWD "
         "| % of range | position-only % | certificate |",

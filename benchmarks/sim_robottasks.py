@@ -27,7 +27,7 @@ import numpy as np
 
 import sdsef.runtime
 from robottasks import TASKS, shared_dir
-from sdsef.modelfile import atomic_write_bytes
+from sdsef.core.modelfile import atomic_write_bytes
 from sdsef.sim import SCENARIOS, SimConfig, run_scenario
 from sdsef.sim.figures import save_figures
 

@@ -3,7 +3,7 @@
     python examples/obstacle_avoidance.py [OUTDIR] [--model MODEL]      # or set SDSEF_EXAMPLES_OUT
 
 Without --model it first fits lasa:Angle (a short CLI fit). A sphere, an ellipsoid and a rounded
-box go on the demos' mean path (sdsef.obstacle_placement); the policy ``with_obstacles`` rolls out
+box go on the demos' mean path (sdsef.sim.obstacle_placement); the policy ``with_obstacles`` rolls out
 from every demo's start, every state checked outside every obstacle; then the same obstacles are
 passed to the C functions ``sdsef_velocity_obstacles`` / ``sdsef_step_obstacles`` (through ctypes),
 one of them moving, and the C loop is checked against the obstacles where they are at each step.
@@ -24,8 +24,8 @@ import numpy as np
 import sdsef
 import sdsef.runtime
 from sdsef.export_c.obstacles import c_obstacles
-from sdsef.obstacle_placement import obstacles_on_path
 from sdsef.runtime import Sphere
+from sdsef.sim.obstacle_placement import obstacles_on_path
 
 ap = argparse.ArgumentParser()
 ap.add_argument("outdir", nargs="?", default=os.environ.get("SDSEF_EXAMPLES_OUT") or tempfile.mkdtemp())

@@ -20,9 +20,9 @@ import numpy as np
 
 import sdsef
 import sdsef.runtime
-from sdsef import rotations
+from sdsef.analysis.pose_evaluation import evaluate_pose
+from sdsef.core import rotations
 from sdsef.data.pose import load_pose_demos
-from sdsef.pose_evaluation import evaluate_pose
 
 out = Path(sys.argv[1] if len(sys.argv) > 1 else os.environ.get("SDSEF_EXAMPLES_OUT") or tempfile.mkdtemp())
 out.mkdir(parents=True, exist_ok=True)

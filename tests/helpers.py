@@ -16,8 +16,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sdsef import io, synthetic
+from sdsef.analysis import synthetic
 from sdsef.data.demos import Demonstrations
+from sdsef.model import io
 from sdsef.model.policy import ModelConfig, Policy
 from sdsef.training import FitConfig, initial_policy
 

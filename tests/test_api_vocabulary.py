@@ -17,8 +17,8 @@ import pytest
 
 import sdsef.runtime as rt
 from helpers import saved
-from sdsef import io
-from sdsef.errors import ConfigError
+from sdsef.core.errors import ConfigError
+from sdsef.model import io
 
 SHARED = ("velocity", "potential", "velocity_and_potential", "with_goal", "with_speed", "with_max_speed")
 PROPERTIES = ("n_dim", "n_layers", "potential_name", "epsilon", "speed_factor", "max_speed")

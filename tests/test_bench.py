@@ -13,8 +13,8 @@ from helpers import synthetic_demos
 from sdsef import bench
 from sdsef.cli import main
 from sdsef.cli.app import use_compilation_cache
-from sdsef.fit_many import fit_many
 from sdsef.model.policy import ModelConfig
+from sdsef.parallel.fit_many import fit_many
 from sdsef.training import FitConfig, train
 
 TINY = ModelConfig(n_layers=2, n_features=16)
@@ -60,7 +60,7 @@ def test_fit_many_matches_fitting_each_alone_in_and_out_of_process():
 
 
 def test_fit_many_rejects_bad_arguments():
-    from sdsef.errors import ConfigError
+    from sdsef.core.errors import ConfigError
 
     demos = [synthetic_demos(2)]
     with pytest.raises(ConfigError, match="workers"):
@@ -71,7 +71,7 @@ def test_fit_many_rejects_bad_arguments():
 
 
 def test_reference_table_is_parsed_and_a_missing_file_is_an_error(tmp_path):
-    from sdsef.errors import ConfigError
+    from sdsef.core.errors import ConfigError
 
     table = bench.parse_reference_table(FAKE_REFERENCE)
     assert set(table) == {"Angle", "Other"}

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from sdsef.cli import main
-from sdsef.modelfile import read_model_file, write_model_file
+from sdsef.core.modelfile import read_model_file, write_model_file
 
 
 @pytest.fixture(scope="module")
@@ -96,8 +96,8 @@ def test_a_nan_weight_fails_the_certificate_with_a_report(fitted):
 
     import jax.numpy as jnp
 
-    from sdsef.certificate import DataRegion, certify
-    from sdsef.io import load, read_info
+    from sdsef.analysis.certificate import DataRegion, certify
+    from sdsef.model.io import load, read_info
 
     model, _, _ = fitted
     policy = load(model)
@@ -144,7 +144,7 @@ def test_a_damaged_file_is_refused_before_any_check(fitted, tmp_path, capsys):
 
 def test_a_model_without_its_data_region_needs_data(tmp_path, capsys):
     from helpers import random_policy
-    from sdsef.io import save
+    from sdsef.model.io import save
 
     path = tmp_path / "bare.sdsef"
     save(random_policy(2), path)

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from sdsef import chebyshev as cb
+from sdsef.runtime import chebyshev as cb
 
 
 def fourier(rng, d, outputs=2, m=200, lengthscale=0.45, weight_scale=0.5):

@@ -16,21 +16,21 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import sdsef.certificate
-import sdsef.evaluation
-import sdsef.rollouts
-import sdsef.stability
+import sdsef.analysis.certificate
+import sdsef.analysis.evaluation
+import sdsef.analysis.stability
+import sdsef.model.rollouts
 from helpers import random_policy
-from sdsef.certificate import HORIZON_FACTOR, MAX_HORIZON_STEPS, Certificate, Check, rollout_budget
+from sdsef.analysis.certificate import HORIZON_FACTOR, MAX_HORIZON_STEPS, Certificate, Check, rollout_budget
+from sdsef.analysis.evaluation import MAX_BATCH_STATES, json_report, length_groups, reproduce
 from sdsef.cli import main
+from sdsef.core.errors import ConfigError
+from sdsef.core.modelfile import read_model_file, write_model_file
+from sdsef.core.modelspec import MAX_COMPILED_LAYERS, MAX_COMPILED_NUMBERS, MAX_DT, MIN_DT
+from sdsef.core.region import MAX_STARTS, DataRegion
 from sdsef.data.demos import Demonstrations
-from sdsef.errors import ConfigError
-from sdsef.evaluation import MAX_BATCH_STATES, json_report, length_groups, reproduce
-from sdsef.io import policy_arrays, save
-from sdsef.modelfile import read_model_file, write_model_file
-from sdsef.modelspec import MAX_COMPILED_LAYERS, MAX_COMPILED_NUMBERS, MAX_DT, MIN_DT
-from sdsef.region import MAX_STARTS, DataRegion
-from sdsef.rollouts import MAX_ROLLOUT_STATES, rollout
+from sdsef.model.io import policy_arrays, save
+from sdsef.model.rollouts import MAX_ROLLOUT_STATES, rollout
 
 REGION = {"lo": [-1.0, -1.0], "hi": [1.0, 1.0], "dt": 0.01, "max_length": 50}
 
@@ -59,10 +59,13 @@ def no_rollouts(monkeypatch):
     def forbidden(*args, **kwargs):
         raise AssertionError("a rollout ran")
 
-    for module, name in ((sdsef.stability, "monitored_rollouts"), (sdsef.certificate, "monitored_rollouts")):
+    for module, name in (
+        (sdsef.analysis.stability, "monitored_rollouts"),
+        (sdsef.analysis.certificate, "monitored_rollouts"),
+    ):
         monkeypatch.setattr(module, name, forbidden)
-    monkeypatch.setattr(sdsef.certificate, "_equilibrium", forbidden)
-    monkeypatch.setattr(sdsef.evaluation, "rollout", forbidden)
+    monkeypatch.setattr(sdsef.analysis.certificate, "_equilibrium", forbidden)
+    monkeypatch.setattr(sdsef.analysis.evaluation, "rollout", forbidden)
 
 
 def _one_line_error(capsys, *words) -> str:
@@ -184,7 +187,7 @@ def test_the_rollout_work_is_capped_by_the_model_size(monkeypatch):
     region = DataRegion(np.zeros(2), np.ones(2), 0.01, 100)
     budget = rollout_budget(policy, region, 100, 10)
     assert budget.work == budget.max_steps * policy.n_numbers == 110 * 2000 * budget.step_cost
-    monkeypatch.setattr(sdsef.rollouts, "MAX_ROLLOUT_WORK", budget.work - 1)
+    monkeypatch.setattr(sdsef.model.rollouts, "MAX_ROLLOUT_WORK", budget.work - 1)
     with pytest.raises(ConfigError, match=r"model numbers each = .* over the budget of") as error:
         rollout_budget(policy, region, 100, 10, where="m.sdsef")
     assert str(error.value).startswith("m.sdsef: checking 100 + 10 starts")
@@ -254,7 +257,7 @@ def test_evaluation_beyond_the_budget_is_refused_before_any_rollout(monkeypatch,
     policy = random_policy(2, n_layers=2, n_features=8)
     rng = np.random.default_rng(1)
     demos = Demonstrations((rng.normal(size=(30, 2)), rng.normal(size=(10, 2))), dt=0.02)
-    monkeypatch.setattr(sdsef.rollouts, "MAX_ROLLOUT_STATES", 39)  # two batches: 30 + 10 states
+    monkeypatch.setattr(sdsef.model.rollouts, "MAX_ROLLOUT_STATES", 39)  # two batches: 30 + 10 states
     with pytest.raises(ConfigError, match=r"^m.sdsef: reproducing 2 demos: up to 40 rollout states"):
         reproduce(policy, demos, "m.sdsef")
 
@@ -262,14 +265,14 @@ def test_evaluation_beyond_the_budget_is_refused_before_any_rollout(monkeypatch,
 def test_dense_jacobians_in_chunks_are_the_jacobians_at_once(monkeypatch):
     policy = random_policy(3, n_layers=2, n_features=8)
     x = np.random.default_rng(2).normal(size=(37, 3)).astype(np.float32)
-    whole = np.asarray(sdsef.certificate._jacobians(policy, x), np.float64)
-    monkeypatch.setattr(sdsef.certificate, "MAX_CHUNK_FEATURES", 5 * 3 * 8)  # chunks of 5, the last padded
-    np.testing.assert_allclose(sdsef.certificate._dense_jacobians(policy, x), whole, rtol=1e-6, atol=1e-7)
+    whole = np.asarray(sdsef.analysis.certificate._jacobians(policy, x), np.float64)
+    monkeypatch.setattr(sdsef.analysis.certificate, "MAX_CHUNK_FEATURES", 5 * 3 * 8)  # chunks of 5, the last padded
+    np.testing.assert_allclose(sdsef.analysis.certificate._dense_jacobians(policy, x), whole, rtol=1e-6, atol=1e-7)
     points = np.random.default_rng(3).normal(size=(37, 3))
     monkeypatch.undo()
-    at_once = sdsef.certificate.float32_error(policy, points)
-    monkeypatch.setattr(sdsef.certificate, "MAX_CHUNK_FEATURES", 5 * 16)  # 5 points of 2 layers x 8 at a time
-    assert sdsef.certificate.float32_error(policy, points) == pytest.approx(at_once, rel=1e-6)
+    at_once = sdsef.analysis.certificate.float32_error(policy, points)
+    monkeypatch.setattr(sdsef.analysis.certificate, "MAX_CHUNK_FEATURES", 5 * 16)  # 5 points of 2 layers x 8 at a time
+    assert sdsef.analysis.certificate.float32_error(policy, points) == pytest.approx(at_once, rel=1e-6)
 
 
 def test_a_model_with_too_many_numbers_to_compile_is_refused_before_compiling(tmp_path, capsys, no_rollouts):

@@ -129,7 +129,7 @@ def _flipped(model, d):
 
 
 def _newer(model, d):
-    from sdsef import modelfile
+    from sdsef.core import modelfile
 
     header, arrays = modelfile.read_model_file(model)
     original = modelfile.FORMAT_VERSION
@@ -211,7 +211,7 @@ def test_fit_evaluate_plot_round_trip(tmp_path, capsys):
 
 
 def test_potential_and_its_smoothing_radius_reach_the_model_file(tmp_path, capsys):
-    from sdsef.io import load
+    from sdsef.model.io import load
 
     data = _write_npy(tmp_path / "demos.npy", _good_array(2, 40, 2))
     model = tmp_path / "m.sdsef"
@@ -267,7 +267,7 @@ def test_python_dash_m_runs_the_same_command_line():
 
 def test_export_writes_c_sources_and_refuses_a_missing_model(tmp_path, capsys):
     from helpers import random_policy
-    from sdsef.io import save
+    from sdsef.model.io import save
 
     model = tmp_path / "m.sdsef"
     save(random_policy(2), model)
@@ -348,7 +348,7 @@ def test_ctrl_c_during_fit_leaves_no_file(tmp_path):
 def test_ctrl_c_or_sigterm_with_checkpoint_keeps_the_best_parameters(tmp_path, signame, code, word):
     import signal
 
-    from sdsef.io import load, read_info
+    from sdsef.model.io import load, read_info
 
     checkpoint = tmp_path / "best.sdsef"
     rc, last = _fit_and_interrupt(tmp_path, "--checkpoint", str(checkpoint), signum=getattr(signal, signame))

@@ -246,7 +246,7 @@ def test_a_numpy_warning_is_one_line_after_a_command_that_succeeds(monkeypatch, 
 
 
 def test_no_warning_beside_the_one_line_error(monkeypatch, capsys):
-    from sdsef.errors import DataError
+    from sdsef.core.errors import DataError
 
     def body():
         with np.errstate(divide="warn", invalid="warn"):
@@ -293,7 +293,7 @@ def test_worker_processes_print_each_warning_as_one_line():
     # A bench or sweep worker shares the command's stderr: Python's two-line format must not reach it.
     code = (
         "import warnings\n"
-        "from sdsef.executors import apply_worker_settings\n"
+        "from sdsef.parallel.executors import apply_worker_settings\n"
         "apply_worker_settings(None, {})\n"
         "warnings.warn('overflow\\nencountered', RuntimeWarning)\n"
     )

@@ -17,9 +17,9 @@ import numpy as np
 import pytest
 
 from helpers import synthetic_demos
-from sdsef import io
 from sdsef.cli.app import use_compilation_cache
 from sdsef.data import load_demos
+from sdsef.model import io
 from sdsef.model.policy import ModelConfig
 from sdsef.sweep import cells_of, load_spec, run_sweep
 from sdsef.training import FitConfig, train
@@ -42,7 +42,7 @@ n_features = 16
 
 @pytest.fixture(scope="module")
 def cluster():
-    from sdsef.cluster import open_cluster
+    from sdsef.parallel.cluster import open_cluster
 
     use_compilation_cache()  # the workers take it over: what this process compiled, they load
     with open_cluster("local:2") as c:
@@ -103,7 +103,7 @@ def test_a_sweep_survives_a_killed_worker_and_equals_fits_in_this_process(cluste
 
 
 def test_fit_many_on_the_cluster_equals_fits_in_this_process(cluster):
-    from sdsef.fit_many import fit_many
+    from sdsef.parallel.fit_many import fit_many
 
     demos = [synthetic_demos(2, seed=0), synthetic_demos(2, seed=1)]
     config = FitConfig(model=TINY, steps=600, progress=False)

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from sdsef.core.errors import ConfigError
 from sdsef.data.consistency import disagreement
 from sdsef.data.demos import Demonstrations
-from sdsef.errors import ConfigError
 
 
 def _line(start, end, n=101):

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from scipy.io import loadmat
 
+from sdsef.core.errors import DataError
 from sdsef.data import LASA_SHAPES, Demonstrations, load_demos, load_lasa
 from sdsef.data.lasa import lasa_data_dir
-from sdsef.errors import DataError
 
 # ------------------------------------------------------------------------ LASA
 

@@ -18,9 +18,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from sdsef.core.errors import DataError
 from sdsef.data import Demonstrations, Normalizer, assemble, csv_files, load_demos, safe_npy
 from sdsef.data.files import MAX_ARRAY_BYTES, MAX_CSV_BYTES, MAX_SAMPLES, load_csv, load_npy, load_npz
-from sdsef.errors import DataError
 
 MB = 1 << 20
 

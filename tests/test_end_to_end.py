@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from sdsef import runtime
+from sdsef.analysis.stability import check_convergence
 from sdsef.cli import main
 from sdsef.data import load_lasa
-from sdsef.io import load
-from sdsef.stability import check_convergence
+from sdsef.model.io import load
 
 # The authors' implementation, ../shared/reference/lasa_reference.md (LASA units).
 REFERENCE = {"Angle": {"rmse": 6.45, "dtwd": 2.00, "frechet": 4.72}}

@@ -18,10 +18,11 @@ import pytest
 
 import sdsef.runtime as rt
 from helpers import CC, NO_CC, data_box, make_policy, random_points, rel_err
-from sdsef import io, modelfile
-from sdsef.errors import ConfigError, ModelFileError, SdsefError
+from sdsef.core import modelfile
+from sdsef.core.errors import ConfigError, ModelFileError, SdsefError
+from sdsef.core.modelspec import MAX_MAGNITUDE
 from sdsef.export_c import comment_text, export_c
-from sdsef.modelspec import MAX_MAGNITUDE
+from sdsef.model import io
 
 pytestmark = pytest.mark.skipif(CC is None, reason=NO_CC)
 

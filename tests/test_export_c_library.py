@@ -9,7 +9,7 @@ import pytest
 
 import sdsef.runtime as rt
 from helpers import CC, NO_CC, random_points, rel_err, saved
-from sdsef.errors import ConfigError, SdsefError
+from sdsef.core.errors import ConfigError, SdsefError
 from sdsef.export_c.library import CompiledPolicy
 from sdsef.runtime.obstacles import Sphere
 

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from helpers import CC, NO_CC, rel_err, saved
-from sdsef import posechart, rotations
 from sdsef import runtime as rt
-from sdsef.errors import ConfigError
+from sdsef.core import posechart, rotations
+from sdsef.core.errors import ConfigError
 from sdsef.export_c import export_c
 from sdsef.export_c.header import ERROR_CODES
 from sdsef.export_c.pose import pose_functions, pose_prototypes

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from helpers import synthetic_demos
-from sdsef.errors import ConfigError
+from sdsef.core.errors import ConfigError
 from sdsef.model.policy import ModelConfig
 from sdsef.training import CHECKPOINTS, MAX_AUTO_STEPS, MIN_STEPS, FitConfig, resolve, train
 
@@ -180,7 +180,7 @@ def test_fit_works_in_3_and_7_dimensions():
 
 
 def test_reproduction_score_is_the_metrics_of_the_returned_policy(demos2d):
-    from sdsef.evaluation import evaluate
+    from sdsef.analysis.evaluation import evaluate
 
     result = train(demos2d, _config())
     evaluation = evaluate(result.policy, demos2d)
@@ -203,12 +203,12 @@ def test_restarts_return_the_best_of_the_runs(demos2d):
 
 def test_package_level_names_are_the_functions_even_after_their_modules_are_imported():
     import sdsef
-    import sdsef.evaluation
-    import sdsef.rollouts
+    import sdsef.analysis.evaluation
+    import sdsef.model.rollouts
     import sdsef.training
 
     assert sdsef.fit is sdsef.training.fit and sdsef.train is sdsef.training.train
-    assert sdsef.evaluate is sdsef.evaluation.evaluate and sdsef.rollout is sdsef.rollouts.rollout
+    assert sdsef.evaluate is sdsef.analysis.evaluation.evaluate and sdsef.rollout is sdsef.model.rollouts.rollout
     demos = synthetic_demos()
     policy = sdsef.fit(demos, FitConfig(model=ModelConfig(n_layers=2, n_features=8), steps=20, progress=False))
     assert isinstance(policy, sdsef.Policy)

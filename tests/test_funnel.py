@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from helpers import synthetic_demos
+from sdsef.core.errors import ConfigError
+from sdsef.core.normalization import Normalizer
 from sdsef.data import Demonstrations
-from sdsef.errors import ConfigError
-from sdsef.normalization import Normalizer
 from sdsef.training import FitConfig
 from sdsef.training.objective import FUNNEL_WEIGHT, funnel_samples, funnel_widths, training_data
 

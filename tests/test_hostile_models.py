@@ -23,9 +23,9 @@ from hypothesis import strategies as st
 import sdsef.runtime as rt
 from helpers import random_policy
 from sdsef.cli import main
-from sdsef.errors import ConfigError, ModelFileError, SdsefError
-from sdsef.io import load, save
-from sdsef.modelfile import atomic_write_bytes, read_model_file, write_model_file
+from sdsef.core.errors import ConfigError, ModelFileError, SdsefError
+from sdsef.core.modelfile import atomic_write_bytes, read_model_file, write_model_file
+from sdsef.model.io import load, save
 
 MB = 1 << 20
 
@@ -429,12 +429,12 @@ def test_a_bad_split_is_exit_2_for_check_not_a_failed_certificate(cli_files, tmp
 
 def test_an_unexpected_error_is_one_line_and_exit_2(cli_files, monkeypatch, capsys):
     model, _ = cli_files
-    import sdsef.io
+    import sdsef.model.io
 
     def broken(path):
         raise RuntimeError("boom\nsecond line")
 
-    monkeypatch.setattr(sdsef.io, "load", broken)
+    monkeypatch.setattr(sdsef.model.io, "load", broken)
     monkeypatch.delenv("SDSEF_DEBUG", raising=False)
     assert main(["check", str(model)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
@@ -443,12 +443,12 @@ def test_an_unexpected_error_is_one_line_and_exit_2(cli_files, monkeypatch, caps
 
 def test_ctrl_c_during_the_post_fit_check_says_the_model_was_written(cli_files, tmp_path, monkeypatch, capsys):
     _, data = cli_files
-    import sdsef.certificate
+    import sdsef.analysis.certificate
 
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(sdsef.certificate, "certify", interrupted)
+    monkeypatch.setattr(sdsef.analysis.certificate, "certify", interrupted)
     out = tmp_path / "new.sdsef"
     code = main(
         ["fit", str(data), "--dt", "0.02", "--out", str(out), "--steps", "10", "--layers", "2", "--features", "8", "-q"]

@@ -1,4 +1,4 @@
-"""Regular files only: what sdsef reads (sdsef.inputs) and what it writes over (sdsef.outputs).
+"""Regular files only: what sdsef reads (sdsef.core.inputs) and what it writes over (sdsef.core.outputs).
 
 Every case that would block (a FIFO with no writer) runs under an alarm, so a
 regression fails instead of hanging the suite.
@@ -13,10 +13,10 @@ import tracemalloc
 
 import pytest
 
-from sdsef.errors import ModelFileError, SdsefError
-from sdsef.inputs import open_regular, read_regular, regular_size
-from sdsef.modelfile import atomic_write_bytes
-from sdsef.outputs import check_output
+from sdsef.core.errors import ModelFileError, SdsefError
+from sdsef.core.inputs import open_regular, read_regular, regular_size
+from sdsef.core.modelfile import atomic_write_bytes
+from sdsef.core.outputs import check_output
 
 
 @pytest.fixture

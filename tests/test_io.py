@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from helpers import random_policy
-from sdsef.errors import ModelFileError
-from sdsef.io import load, read_info, save
+from sdsef.core.errors import ModelFileError
+from sdsef.model.io import load, read_info, save
 
 _velocity = jax.jit(lambda policy, x: policy(x))
 

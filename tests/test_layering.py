@@ -1,4 +1,4 @@
-"""The shape of ``src/sdsef``, read from the source: no cycles, no private names, a JAX-free runtime, short files and functions.
+"""The shape of ``src/sdsef``, read from the source: floors, no cycles, no private names, JAX where it belongs, short files.
 
 Every ``import`` and ``from ... import`` statement counts, wherever it stands: a
 lazy import inside a function closes a cycle as surely as one at the top, only
@@ -8,6 +8,10 @@ nothing is imported to check it.
 No module is longer than :data:`MAX_MODULE_LINES` lines, no function or method
 longer than :data:`MAX_FUNCTION_LINES` (decorators and docstring included): the
 sizes issue 14 set, so that each piece can be read whole.
+
+Every module belongs to a package, and the packages stand in floors (:data:`FLOORS`):
+a package imports only the packages its row names, each on a lower floor, so that
+following any call through the code never climbs back up (docs/design.md).
 """
 
 from __future__ import annotations
@@ -23,6 +27,47 @@ SRC = Path(__file__).resolve().parents[1] / "src"
 JAX = {"jax", "jaxlib", "optax"}
 MAX_MODULE_LINES = 500
 MAX_FUNCTION_LINES = 80
+
+#: ``{package: (floor, the packages it may import)}``. The façade (``sdsef`` itself) sits above
+#: everything and imports its names lazily; ``sdsef.__main__`` counts as ``cli``.
+FLOORS: dict[str, tuple[int, frozenset[str]]] = {
+    "core": (0, frozenset()),
+    "data": (1, frozenset({"core"})),
+    "model": (1, frozenset({"core"})),
+    "runtime": (1, frozenset({"core"})),
+    "export_c": (2, frozenset({"core", "runtime"})),
+    "analysis": (2, frozenset({"core", "data", "model"})),
+    "training": (3, frozenset({"core", "data", "model", "analysis"})),
+    "plot": (3, frozenset({"core", "data", "model", "analysis"})),
+    "parallel": (4, frozenset({"core", "data", "model", "training"})),
+    "sim": (4, frozenset({"core", "runtime", "plot"})),
+    "bench": (5, frozenset({"core", "data", "model", "analysis", "training", "plot", "parallel"})),
+    "sweep": (6, frozenset({"core", "data", "model", "training", "parallel", "bench"})),
+    "cli": (
+        7,
+        frozenset(
+            {
+                "core",
+                "data",
+                "model",
+                "runtime",
+                "export_c",
+                "analysis",
+                "training",
+                "plot",
+                "parallel",
+                "sim",
+                "bench",
+                "sweep",
+            }
+        ),
+    ),
+    "": (8, frozenset({"core"})),  # the façade: __version__ and the lazy-export helper
+}
+#: Packages that never load JAX, whatever is imported from them (``sim.figures`` draws with
+#: :mod:`sdsef.plot`, lazily, and is the one exception).
+JAX_FREE = {"core", "data", "runtime", "export_c", "sim"}
+JAX_EXCEPTIONS = {"sdsef.sim.figures"}
 
 
 def modules(src: Path) -> dict[str, Path]:
@@ -174,7 +219,58 @@ def long_functions(src: Path, limit: int = MAX_FUNCTION_LINES) -> list[str]:
     return bad
 
 
+def package_of(module: str, root: str = "sdsef") -> str | None:
+    """The package of a module of ``root`` (``""`` for the façade); None for a module of another distribution."""
+    parts = module.split(".")
+    if parts[0] != root:
+        return None
+    if len(parts) == 1:
+        return ""
+    return "cli" if parts[1] == "__main__" else parts[1]
+
+
+def climbing_imports(graph: dict[str, set[str]], floors: dict, root: str = "sdsef") -> list[str]:
+    """``a -> b`` for every import from one package into another that the floor table does not allow."""
+    bad = []
+    for module, targets in sorted(graph.items()):
+        source = package_of(module, root)
+        for target in sorted(targets):
+            package = package_of(target, root)
+            if package is None or package == source or source is None:
+                continue
+            if package not in floors[source][1]:
+                bad.append(f"{module} -> {target}")
+    return bad
+
+
 # -- the checks, on src/sdsef -------------------------------------------------------------
+
+
+def test_every_module_is_in_a_package_of_the_floor_table():
+    assert {package_of(name) for name in modules(SRC)} <= set(FLOORS)
+    root_files = sorted(p.name for p in (SRC / "sdsef").glob("*.py"))
+    assert root_files == ["__init__.py", "__main__.py"], f"modules loose in src/sdsef: {root_files}"
+
+
+def test_the_floor_table_only_points_down():
+    for package, (floor, allowed) in FLOORS.items():
+        for below in allowed:
+            assert FLOORS[below][0] < floor, (
+                f"{package or 'sdsef'} (floor {floor}) may import {below} (floor {FLOORS[below][0]})"
+            )
+
+
+def test_no_import_climbs_a_floor():
+    bad = climbing_imports(import_graph(SRC), FLOORS)
+    assert bad == [], "imports the floor table does not allow (tests/test_layering.py FLOORS):\n" + "\n".join(bad)
+
+
+def test_the_jax_free_packages_never_load_jax():
+    graph = import_graph(SRC)
+    for module in sorted(graph):
+        if package_of(module) in JAX_FREE and module not in JAX_EXCEPTIONS:
+            chain = import_chain(graph, module, JAX)
+            assert chain is None, f"{module} loads JAX: " + " -> ".join(chain or [])
 
 
 def test_no_import_cycle():
@@ -184,16 +280,6 @@ def test_no_import_cycle():
 
 def test_no_private_name_is_imported_from_another_module():
     assert private_imports(SRC) == []
-
-
-def test_the_runtime_and_everything_it_imports_are_free_of_jax():
-    graph = import_graph(SRC)
-    # sdsef.runtime a module or a package: each of its modules on its own (export_c imports some directly).
-    runtime = [m for m in graph if m == "sdsef.runtime" or m.startswith("sdsef.runtime.")]
-    assert "sdsef.runtime" in runtime
-    for module in runtime:
-        chain = import_chain(graph, module, JAX)
-        assert chain is None, "the runtime loads JAX: " + " -> ".join(chain or [])
 
 
 def test_no_module_is_longer_than_500_lines():
@@ -238,6 +324,27 @@ def test_the_checker_finds_a_lazy_cycle_a_private_import_and_jax(planted: Path):
     assert import_chain(graph, "pkg.rt.step", {"numpy"}) == ["pkg.rt.step", "pkg.c", "numpy"]
     del graph["pkg.b"]
     assert find_cycle(graph) is None
+
+
+def test_the_floor_check_finds_an_import_that_climbs(planted: Path):
+    floors = {
+        "": (2, frozenset()),
+        "a": (0, frozenset()),
+        "b": (0, frozenset()),
+        "c": (1, frozenset({"a"})),
+        "d": (0, frozenset()),
+        "rt": (1, frozenset({"c"})),
+    }
+    graph = import_graph(planted)
+    # a -> b sideways (same floor, not allowed); b -> a too; c -> the façade (upwards); rt.step -> d (not in its row).
+    assert climbing_imports(graph, floors, root="pkg") == [
+        "pkg.a -> pkg.b",
+        "pkg.b -> pkg.a",
+        "pkg.c -> pkg",
+        "pkg.rt.step -> pkg.d",
+    ]
+    floors["rt"] = (1, frozenset({"c", "d"}))
+    assert "pkg.rt.step -> pkg.d" not in climbing_imports(graph, floors, root="pkg")
 
 
 def test_the_length_checks_find_a_long_module_and_long_functions(tmp_path: Path):

@@ -1,4 +1,4 @@
-"""Tests of sdsef.metrics: hand-worked cases, properties, and reference libraries."""
+"""Tests of sdsef.analysis.metrics: hand-worked cases, properties, and reference libraries."""
 
 from __future__ import annotations
 
@@ -8,9 +8,8 @@ import tracemalloc
 import numpy as np
 import pytest
 
-from sdsef import metrics, rotations
-from sdsef.errors import DataError
-from sdsef.metrics import (
+from sdsef.analysis import metrics
+from sdsef.analysis.metrics import (
     average_dtw_distance,
     dtw_distance,
     frechet_distance,
@@ -18,6 +17,8 @@ from sdsef.metrics import (
     rmse,
     trajectory_metrics,
 )
+from sdsef.core import rotations
+from sdsef.core.errors import DataError
 
 # Shapes chosen to exercise the anti-diagonal sweep: single rows/columns, squares,
 # and both orientations of a rectangle (the implementation transposes when Ta > Tb).

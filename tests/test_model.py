@@ -89,7 +89,7 @@ def test_lyapunov_function_decreases_along_the_field(n_dim, potential, learn_spe
     assert np.all(v_dot < 0), f"V increases at {np.sum(v_dot >= 0)} points"
     # V̇ = −α ‖∇Φ‖²: check the identity itself, not only its sign.
     r = policy.flow(x) - policy.latent_goal()
-    from sdsef.model.potentials import potential_gradient
+    from sdsef.core.potentials import potential_gradient
 
     alpha = policy.speed(x)[..., 0] if learn_speed else 1.0
     expected = -alpha * jnp.sum(potential_gradient(potential, r, policy.epsilon) ** 2, axis=-1)
@@ -128,7 +128,7 @@ def test_with_goal_translates_the_field():
 @pytest.mark.parametrize("value", [0.0, -1.0, float("inf"), float("nan")])
 def test_model_config_refuses_scales_that_are_not_finite_and_positive(field, value):
     from sdsef import ModelConfig
-    from sdsef.errors import ConfigError
+    from sdsef.core.errors import ConfigError
 
     with pytest.raises(ConfigError, match=f"{field} must be a finite number > 0"):
         ModelConfig(**{field: value})
@@ -136,7 +136,7 @@ def test_model_config_refuses_scales_that_are_not_finite_and_positive(field, val
 
 @pytest.mark.parametrize("factor", [True, "1.5", 10**400, float("inf"), 0.0])
 def test_speed_factors_must_be_finite_positive_real_numbers(factor):
-    from sdsef.errors import ConfigError
+    from sdsef.core.errors import ConfigError
 
     policy = random_policy(2, n_layers=1, n_features=4)
     with pytest.raises(ConfigError, match="speed factor must be a"):

@@ -11,10 +11,10 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from helpers import random_policy
-from sdsef import modelfile
-from sdsef.errors import ModelFileError
-from sdsef.io import save
-from sdsef.modelfile import MAX_JSON_CONTAINERS, json_nesting, read_model_file
+from sdsef.core import modelfile
+from sdsef.core.errors import ModelFileError
+from sdsef.core.modelfile import MAX_JSON_CONTAINERS, json_nesting, read_model_file
+from sdsef.model.io import save
 
 
 @pytest.fixture(scope="module")
@@ -44,7 +44,7 @@ def test_flipped_bytes_and_truncations_are_refused(tmp_path, model_bytes, data):
 
 
 def test_a_newer_format_version_is_refused_with_advice(tmp_path):
-    from sdsef import modelfile
+    from sdsef.core import modelfile
 
     path = tmp_path / "future.sdsef"
     original = modelfile.FORMAT_VERSION

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from sdsef.core.errors import ConfigError
+from sdsef.core.normalization import Normalizer, normalization_groups
 from sdsef.data import Demonstrations
-from sdsef.errors import ConfigError
 from sdsef.model.policy import ModelConfig
-from sdsef.normalization import Normalizer, normalization_groups
 from sdsef.training import FitConfig, initial_policy
 
 

@@ -21,12 +21,12 @@ import pytest
 
 import sdsef.runtime as rt
 from helpers import CC, NO_CC, data_box, saved
-from sdsef.errors import ConfigError
+from sdsef.core.errors import ConfigError
 from sdsef.export_c import export_c
 from sdsef.export_c.obstacles import MAX_OBSTACLES, c_obstacles, obstacle_struct
-from sdsef.obstacle_placement import obstacles_on_path
 from sdsef.runtime import Ellipsoid, RoundedBox, Sphere
 from sdsef.runtime.avoidance import ObstacleSet, avoiding_steps
+from sdsef.sim.obstacle_placement import obstacles_on_path
 
 DIMS = (2, 3, 7)
 

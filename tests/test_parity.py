@@ -58,8 +58,8 @@ import pytest
 
 import sdsef.runtime as rt
 from helpers import CC, NO_CC, data_box, rel_err, saved
-from sdsef import io
 from sdsef.export_c import export_c
+from sdsef.model import io
 
 POTENTIALS = ("l2", "soft-l2", "quadratic")
 MODELS = [(n, potential, speed) for n in (2, 3, 7) for potential in POTENTIALS for speed in (True, False)]

@@ -1,4 +1,4 @@
-"""Tests of sdsef.plot on untrained policies (ψ = identity: a straight-line field)."""
+"""Tests of sdsef.plot.policy on untrained policies (ψ = identity: a straight-line field)."""
 
 from __future__ import annotations
 
@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from matplotlib.figure import Figure
 
+from sdsef.core.errors import DataError
 from sdsef.data.demos import Demonstrations
-from sdsef.errors import DataError
 from sdsef.model.policy import ModelConfig
-from sdsef.plot import (
+from sdsef.plot.policy import (
     field_on_grid,
     plot_grid,
     plot_metric_boxplot,

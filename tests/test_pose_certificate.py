@@ -17,14 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sdsef import io, posechart, rotations
-from sdsef.cli import main
-from sdsef.data.demos import Demonstrations
-from sdsef.model.policy import ModelConfig
-from sdsef.modelfile import read_model_file, write_model_file
-from sdsef.normalization import Normalizer
-from sdsef.pose import PosePolicy
-from sdsef.pose_certificate import (
+from sdsef.analysis.pose_certificate import (
     EDGE_ANGLE,
     MAX_ANGLE_STEP,
     PoseStep,
@@ -33,8 +26,16 @@ from sdsef.pose_certificate import (
     pose_starts,
     uniform_orientations,
 )
-from sdsef.region import DataRegion
-from sdsef.synthetic import random_policy
+from sdsef.analysis.synthetic import random_policy
+from sdsef.cli import main
+from sdsef.core import posechart, rotations
+from sdsef.core.modelfile import read_model_file, write_model_file
+from sdsef.core.normalization import Normalizer
+from sdsef.core.region import DataRegion
+from sdsef.data.demos import Demonstrations
+from sdsef.model import io
+from sdsef.model.policy import ModelConfig
+from sdsef.model.pose import PosePolicy
 
 GOAL_Q = rotations.quat_normalize(np.array([0.3, -0.5, 0.7, 0.4]))
 DT, LENGTH = 0.02, 500

@@ -10,9 +10,9 @@ import pytest
 
 import sdsef
 from helpers import CC, NO_CC
-from sdsef import rotations
 from sdsef.cli import main
-from sdsef.pose import PosePolicy
+from sdsef.core import rotations
+from sdsef.model.pose import PosePolicy
 from sdsef.runtime import load_pose
 
 DOUBLES = ctypes.POINTER(ctypes.c_double)

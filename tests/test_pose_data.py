@@ -8,7 +8,9 @@ import numpy as np
 import pytest
 
 from helpers import robottasks_file
-from sdsef import posechart, rotations
+from sdsef.core import posechart, rotations
+from sdsef.core.errors import ConfigError, DataError
+from sdsef.core.normalization import Normalizer
 from sdsef.data import (
     ORIENTATION_GOAL_TOLERANCE_DEG,
     Demonstrations,
@@ -18,8 +20,6 @@ from sdsef.data import (
     load_pose_demos,
     pose_demos_from_arrays,
 )
-from sdsef.errors import ConfigError, DataError
-from sdsef.normalization import Normalizer
 from sdsef.training import FitConfig, initial_policy
 
 GOAL = rotations.quat_normalize(np.array([0.8, 0.2, -0.5, 0.25]))

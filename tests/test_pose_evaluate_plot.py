@@ -1,4 +1,4 @@
-"""Evaluating and drawing pose skills: `sdsef.pose_evaluation`, `sdsef.plot_pose`, `sdsef evaluate` / `plot` of a pose model."""
+"""Evaluating and drawing pose skills: `sdsef.analysis.pose_evaluation`, `sdsef.plot.pose`, `sdsef evaluate` / `plot` of a pose model."""
 
 from __future__ import annotations
 
@@ -8,15 +8,15 @@ import numpy as np
 import pytest
 
 import sdsef
-from sdsef import rotations
+from sdsef.analysis.metrics import orientation_metrics, trajectory_metrics
+from sdsef.analysis.pose_evaluation import ORIENTATION_METRICS, evaluate_pose, reproduce_pose
 from sdsef.cli import main
 from sdsef.cli.common import load_model
+from sdsef.core import rotations
+from sdsef.core.rotations import QuatOrder
 from sdsef.data.pose import PoseDemonstrations, load_pose_demos
-from sdsef.metrics import orientation_metrics, trajectory_metrics
-from sdsef.plot_pose import plot_pose_policy, pose_figure, rotation_from_goal_deg
-from sdsef.pose import PosePolicy
-from sdsef.pose_evaluation import ORIENTATION_METRICS, evaluate_pose, reproduce_pose
-from sdsef.rotations import QuatOrder
+from sdsef.model.pose import PosePolicy
+from sdsef.plot.pose import plot_pose_policy, pose_figure, rotation_from_goal_deg
 
 GOAL = rotations.quat_normalize(np.array([0.3, -0.5, 0.7, 0.4]))
 DT = 0.02

@@ -1,4 +1,4 @@
-"""Pose models: the JAX :class:`~sdsef.pose.PosePolicy`, the numpy :class:`~sdsef.runtime.RuntimePosePolicy`, their file.
+"""Pose models: the JAX :class:`~sdsef.model.pose.PosePolicy`, the numpy :class:`~sdsef.runtime.RuntimePosePolicy`, their file.
 
 A pose skill is a 6-D policy on the chart z = (p, r), r the stretched Gibbs vector of q*⁻¹ ⊗ q, plus the goal
 quaternion q* (docs/pose.md). For random weights (every potential, non-trivial
@@ -18,13 +18,14 @@ import pytest
 
 import sdsef
 import sdsef.runtime as rt
-from sdsef import io, posechart, rotations
-from sdsef.errors import ConfigError, ModelFileError
+from sdsef.analysis.synthetic import random_policy
+from sdsef.core import posechart, rotations
+from sdsef.core.errors import ConfigError, ModelFileError
+from sdsef.core.modelfile import read_model_file, write_model_file
+from sdsef.core.normalization import Normalizer
+from sdsef.model import io
 from sdsef.model.policy import ModelConfig
-from sdsef.modelfile import read_model_file, write_model_file
-from sdsef.normalization import Normalizer
-from sdsef.pose import PosePolicy
-from sdsef.synthetic import random_policy
+from sdsef.model.pose import PosePolicy
 
 POTENTIALS = ("l2", "soft-l2", "quadratic")
 

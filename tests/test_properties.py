@@ -3,7 +3,7 @@
 Weight scales up to 0.3 (the realistic range and somewhat beyond: trained LASA
 weights give |s| well below 1 per layer) must give exact-to-float32 results;
 beyond ~1 float32 breaks down (README, "Numerical limits"), which
-:func:`sdsef.certificate.float32_error` must detect.
+:func:`sdsef.analysis.certificate.float32_error` must detect.
 """
 
 from __future__ import annotations
@@ -15,8 +15,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from helpers import random_policy
-from sdsef.certificate import PRECISION_BOUND, float32_error
-from sdsef.model.potentials import POTENTIALS
+from sdsef.analysis.certificate import PRECISION_BOUND, float32_error
+from sdsef.core.potentials import POTENTIALS
 
 # Few examples, no deadline: each new dimension compiles anew.
 SETTINGS = settings(max_examples=8, deadline=None)

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from helpers import robottasks_file
+from sdsef.core.errors import DataError
 from sdsef.data import load_demos
 from sdsef.data.demos import GOAL_SPREAD_LIMIT, Demonstrations, blend_onto_goal
-from sdsef.errors import DataError
 from sdsef.model.policy import ModelConfig
 from sdsef.training import FitConfig, train
 

@@ -1,4 +1,4 @@
-"""The quaternion toolkit of pose skills (:mod:`sdsef.rotations`): algebra, Gibbs chart, averages, rates.
+"""The quaternion toolkit of pose skills (:mod:`sdsef.core.rotations`): algebra, Gibbs chart, averages, rates.
 
 The angular-velocity conventions are checked against finite differences of quaternions along a
 smooth trajectory built without the module: the world-frame formula (sdsef's, q̇ = ½ ω ⊗ q)
@@ -14,7 +14,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sdsef import rotations as rot
+from sdsef.core import rotations as rot
 
 SETTINGS = settings(max_examples=40, deadline=None)
 seeds = st.integers(0, 2**32 - 1)

@@ -13,8 +13,8 @@ import pytest
 import sdsef
 import sdsef.runtime as rt
 from helpers import data_box, random_points, rel_err, saved
-from sdsef.errors import ConfigError, ModelFileError
-from sdsef.modelfile import read_model_file
+from sdsef.core.errors import ConfigError, ModelFileError
+from sdsef.core.modelfile import read_model_file
 from sdsef.runtime.numerics import sincos
 
 SRC = Path(sdsef.__file__).resolve().parents[1]

@@ -20,10 +20,10 @@ from pathlib import Path
 
 import pytest
 
+from sdsef.core.errors import DataError, ModelFileError
+from sdsef.core.modelfile import read_model_file
 from sdsef.data import safe_npy
 from sdsef.data.csv_files import load_csv
-from sdsef.errors import DataError, ModelFileError
-from sdsef.modelfile import read_model_file
 
 SIZES = (10**3, 10**4, 10**5, 10**6)
 GROWTH = 20  # allowed time ratio per tenfold size

@@ -10,7 +10,7 @@ import pytest
 
 pytest.importorskip("pybullet", reason="sdsef.sim needs the sim extra (pip install -e '.[sim]')")
 
-from sdsef.errors import SdsefError
+from sdsef.core.errors import SdsefError
 from sdsef.sim import (
     SCENARIOS,
     JointLimits,
@@ -300,7 +300,7 @@ INF, NAN = float("inf"), float("nan")
     ids=lambda bad: next(iter(bad)) + "=" + str(next(iter(bad.values())))[:20],
 )
 def test_sim_config_refuses_what_is_not_finite_or_over_its_cap(bad):
-    from sdsef.errors import ConfigError
+    from sdsef.core.errors import ConfigError
 
     with pytest.raises(ConfigError) as e:
         SimConfig(**bad)
@@ -311,7 +311,7 @@ def test_sim_config_refuses_what_is_not_finite_or_over_its_cap(bad):
     "bad", [dict(duration=1e7), dict(duration=INF), dict(control_dt=NAN), dict(physics_substeps=10**6)]
 )
 def test_loop_config_caps_the_run(bad):
-    from sdsef.errors import ConfigError
+    from sdsef.core.errors import ConfigError
 
     with pytest.raises(ConfigError):
         LoopConfig(**bad)

@@ -18,8 +18,8 @@ import pytest
 
 from helpers import synthetic_demos
 from sdsef.cli import main
-from sdsef.errors import ClusterError, ConfigError, SdsefError, TrainingError
-from sdsef.executors import InlineExecutor, iter_outcomes, map_on_executor
+from sdsef.core.errors import ClusterError, ConfigError, SdsefError, TrainingError
+from sdsef.parallel.executors import InlineExecutor, iter_outcomes, map_on_executor
 from sdsef.sweep import cells_of, load_spec, parse_spec, run_sweep, worker
 from sdsef.training import FitConfig, TrainingResult, initial_policy
 
@@ -325,7 +325,7 @@ def test_sweep_command_line_errors_are_one_line(spec_file, tmp_path, capsys):
 
 def test_an_unreachable_cluster_is_a_one_line_error_within_the_timeout():
     pytest.importorskip("distributed")
-    from sdsef.cluster import open_cluster
+    from sdsef.parallel.cluster import open_cluster
 
     with socket.socket() as s:  # a loopback port nobody listens on
         s.bind(("127.0.0.1", 0))
@@ -336,7 +336,7 @@ def test_an_unreachable_cluster_is_a_one_line_error_within_the_timeout():
 
 def test_the_core_does_not_import_the_cluster_engine():
     code = (
-        "import sys, sdsef, sdsef.fit_many, sdsef.sweep, sdsef.cluster, sdsef.cli.app, sdsef.bench\n"
+        "import sys, sdsef, sdsef.parallel.fit_many, sdsef.sweep, sdsef.parallel.cluster, sdsef.cli.app, sdsef.bench\n"
         "from sdsef.cli.app import build_parser; build_parser()\n"
         "bad = sorted(m for m in sys.modules if m.split('.')[0] in ('dask', 'distributed', 'ray'))\n"
         "assert not bad, bad\n"
@@ -345,7 +345,7 @@ def test_the_core_does_not_import_the_cluster_engine():
 
 
 def test_fit_many_batched_goes_to_train_batched(monkeypatch):
-    from sdsef.fit_many import fit_many
+    from sdsef.parallel.fit_many import fit_many
 
     demos = [synthetic_demos(2)]
     with pytest.raises(ConfigError, match="workers=2"):
@@ -688,7 +688,7 @@ def test_an_answer_that_is_not_run_tasks_fails_its_task_and_is_not_retried(answe
 
 
 def test_fit_many_refuses_a_result_that_is_not_a_training_result_in_one_line(monkeypatch):
-    import sdsef.fit_many as fm
+    import sdsef.parallel.fit_many as fm
 
     monkeypatch.setattr(fm, "_train_in_worker", lambda demos, config: {"policy": "nope"})
     with pytest.raises(TrainingError, match=r"^skill 0: the worker's result is dict, not a TrainingResult$"):
@@ -723,7 +723,7 @@ def test_fit_many_refuses_a_result_that_is_not_a_training_result_in_one_line(mon
     ],
 )
 def test_a_cluster_beyond_the_loopback_is_warned_about_from_its_text_alone(text, warned):
-    from sdsef.cluster import parse_cluster, trust_warning
+    from sdsef.parallel.cluster import parse_cluster, trust_warning
 
     warning = trust_warning(parse_cluster(text))  # parse-only: nothing is resolved or contacted
     assert (warning is not None) == warned
@@ -732,7 +732,7 @@ def test_a_cluster_beyond_the_loopback_is_warned_about_from_its_text_alone(text,
 
 
 def test_a_scheduler_file_is_warned_about_and_must_be_a_small_regular_file(tmp_path):
-    from sdsef.cluster import parse_cluster, trust_warning
+    from sdsef.parallel.cluster import parse_cluster, trust_warning
 
     sched = tmp_path / "sched.json"
     sched.write_text('{"address": "tcp://127.0.0.1:8786"}')
@@ -753,7 +753,7 @@ def _no_network(monkeypatch, attempts):
     """Dask replaced by a fake whose Client records where it was pointed and refuses: nothing is contacted."""
     import types
 
-    import sdsef.cluster as cluster
+    import sdsef.parallel.cluster as cluster
 
     def client(*args, **kwargs):
         attempts.append((args, kwargs))

@@ -9,12 +9,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from sdsef.analysis.synthetic import random_policy, synthetic_task
 from sdsef.cli import main
-from sdsef.errors import ConfigError
-from sdsef.io import load
+from sdsef.core.errors import ConfigError
+from sdsef.model.io import load
 from sdsef.model.policy import ModelConfig
-from sdsef.rollouts import rollout
-from sdsef.synthetic import random_policy, synthetic_task
+from sdsef.model.rollouts import rollout
 from sdsef.training import FitConfig, initial_policy
 
 SMALL = ModelConfig(n_layers=4, n_features=32)

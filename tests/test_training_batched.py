@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from helpers import make_demos, synthetic_demos
+from sdsef.core.errors import ConfigError, DataError
+from sdsef.core.modelspec import MAX_DIM
 from sdsef.data.demos import Demonstrations
-from sdsef.errors import ConfigError, DataError
 from sdsef.model.policy import ModelConfig
-from sdsef.modelspec import MAX_DIM
 from sdsef.training import FitConfig, train, trainable_mask
 from sdsef.training.batched import compiled_batched, stack, step_samples, take, train_batched
 from sdsef.training.loop import Run

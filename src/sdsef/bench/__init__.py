@@ -1,10 +1,10 @@
 """The LASA benchmark: fit every shape, score it, check its stability, draw it.
 
 :func:`run_lasa_bench` (``sdsef bench lasa``) fits one policy per LASA shape,
-evaluates it with the paper's protocol (:func:`sdsef.evaluation.evaluate`:
+evaluates it with the paper's protocol (:func:`sdsef.analysis.evaluation.evaluate`:
 RMSE, average DTW distance and Fréchet distance of the Euler rollouts from each
 demonstration's start, in LASA units), checks that random starts in a box three
-times the data's range reach the goal (:func:`sdsef.stability.check_convergence`),
+times the data's range reach the goal (:func:`sdsef.analysis.stability.check_convergence`),
 and writes to one folder:
 
 * ``results.json`` and ``results.csv``: one row per shape (metric means and

@@ -8,16 +8,16 @@ from pathlib import Path
 
 import numpy as np
 
+from sdsef.analysis.evaluation import Evaluation, evaluate
+from sdsef.analysis.stability import check_convergence
+from sdsef.core.errors import SdsefError
+from sdsef.core.progress import Progress
 from sdsef.data import load_demos
 from sdsef.data.consistency import disagreement
-from sdsef.errors import SdsefError
-from sdsef.evaluation import Evaluation, evaluate
-from sdsef.executors import map_on_executor
-from sdsef.fit_many import map_in_workers, to_host
-from sdsef.io import save
-from sdsef.plot import plot_policy
-from sdsef.progress import Progress
-from sdsef.stability import check_convergence
+from sdsef.model.io import save
+from sdsef.parallel.executors import map_on_executor
+from sdsef.parallel.fit_many import map_in_workers, to_host
+from sdsef.plot.policy import plot_policy
 from sdsef.training import train
 
 __all__ = ["METRICS", "bench_task", "out_folder", "run_jobs", "score_fit"]
@@ -38,7 +38,7 @@ def out_folder(out_dir) -> Path:
 
 
 def score_fit(result, demos, n_starts: int) -> tuple[dict, Evaluation]:
-    """The result row of one fit, and its :class:`~sdsef.evaluation.Evaluation`.
+    """The result row of one fit, and its :class:`~sdsef.analysis.evaluation.Evaluation`.
 
     The row: the data's size and range, how much its demos disagree, the
     metrics (means in data units, per demo, and the average DTWD as a

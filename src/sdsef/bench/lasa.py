@@ -17,11 +17,11 @@ from sdsef.bench.jobs import METRICS, out_folder, run_jobs
 from sdsef.bench.machine import default_workers, environment_info
 from sdsef.bench.reference import read_reference
 from sdsef.bench.report import render_csv, render_markdown
+from sdsef.core.errors import ConfigError
+from sdsef.core.modelfile import atomic_write_bytes
+from sdsef.core.outputs import check_output
 from sdsef.data.lasa import LASA_SHAPES, load_lasa
-from sdsef.errors import ConfigError
-from sdsef.modelfile import atomic_write_bytes
-from sdsef.outputs import check_output
-from sdsef.plot import plot_grid, plot_metric_boxplot
+from sdsef.plot.policy import plot_grid, plot_metric_boxplot
 from sdsef.training import FitConfig
 
 __all__ = ["run_lasa_bench"]
@@ -61,7 +61,7 @@ def _reference(reference: str | os.PathLike | None, table: dict, rows: list[dict
 def _output_folder(out_dir, shapes: list[str], reference: str | os.PathLike | None, resolve: bool) -> Path:
     """The output folder (absolute with ``resolve``: workers elsewhere write there), created if need be.
 
-    Every file the run will write in it is checked now (:func:`~sdsef.outputs.check_output`), not after the fits.
+    Every file the run will write in it is checked now (:func:`~sdsef.core.outputs.check_output`), not after the fits.
     """
     out = out_folder(out_dir).resolve() if resolve else out_folder(out_dir)
     names = ["results.json", "results.csv", "results.md", "boxplot.png", "fields.png"]
@@ -101,7 +101,7 @@ def run_lasa_bench(
 
     Each shape is one job (fit, metrics, stability check, its figure and
     model file), done in this process (``workers=1``) or spread over worker
-    processes (:func:`sdsef.fit_many.map_in_workers`); the overview figures
+    processes (:func:`sdsef.parallel.fit_many.map_in_workers`); the overview figures
     and tables are made here once all are done. Files of the same names in
     ``out_dir`` are replaced; other files there are left alone.
 

@@ -9,7 +9,8 @@ from pathlib import Path
 import jax
 import jaxlib
 
-from sdsef import __version__
+from sdsef.core.version import __version__
+from sdsef.parallel.executors import usable_cpus
 
 __all__ = ["default_workers", "environment_info", "usable_cpus"]
 
@@ -22,14 +23,6 @@ def _cpu_model() -> str:
     except OSError:
         pass
     return platform.processor() or platform.machine() or "unknown"
-
-
-def usable_cpus() -> int:
-    """The cores this process may run on (its affinity mask on Linux, else all)."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        return os.cpu_count() or 1
 
 
 def environment_info(workers: int) -> dict:
@@ -58,7 +51,7 @@ def default_workers() -> int:
 
     Measured on the 2-core development CPU: one fit alone keeps ~1.8 cores
     busy, two side by side ~1 each at ~1.5x the time each (see
-    :mod:`sdsef.fit_many`); the whole benchmark did the same CPU work either
+    :mod:`sdsef.parallel.fit_many`); the whole benchmark did the same CPU work either
     way (~14.5 min) and 4 shapes took 60 s with one process against 48 s with
     two. On a GPU one process: each would claim the device's memory.
     """

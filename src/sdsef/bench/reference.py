@@ -10,8 +10,8 @@ from __future__ import annotations
 import os
 import re
 
-from sdsef.errors import ConfigError
-from sdsef.inputs import read_regular
+from sdsef.core.errors import ConfigError
+from sdsef.core.inputs import read_regular
 
 __all__ = ["MAX_REFERENCE_BYTES", "parse_reference_table", "read_reference"]
 
@@ -85,7 +85,7 @@ def read_reference(path: str | os.PathLike | None) -> dict[str, dict[str, float 
     """The reference table at ``path`` (None: no table, ``{}``).
 
     Given explicitly, a reference that cannot be used is a mistake, found before any
-    work: a :class:`~sdsef.errors.ConfigError` in one line for a path that is not a
+    work: a :class:`~sdsef.core.errors.ConfigError` in one line for a path that is not a
     regular file (a FIFO, a device, a folder, nothing), a file over
     :data:`MAX_REFERENCE_BYTES`, text that is not UTF-8, or text without a markdown
     table that has a ``shape`` column.

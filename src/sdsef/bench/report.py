@@ -12,7 +12,7 @@ import io
 import numpy as np
 
 from sdsef.bench.jobs import METRICS
-from sdsef.model.potentials import POTENTIALS, get_potential
+from sdsef.core.potentials import POTENTIALS, get_potential
 
 __all__ = ["CSV_COLUMNS", "potential_text", "render_csv", "render_markdown", "steps_text"]
 

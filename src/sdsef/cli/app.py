@@ -14,7 +14,7 @@ from pathlib import Path
 
 from sdsef.cli import bench, check, demo, evaluate, export, fit, plot, shapes, sim, sweep
 from sdsef.cli.common import written
-from sdsef.errors import SdsefError, warning_line
+from sdsef.core.errors import SdsefError, warning_line
 
 __all__ = ["DESCRIPTION", "MAX_WARNINGS", "Terminated", "UsageError", "build_parser", "main", "use_compilation_cache"]
 

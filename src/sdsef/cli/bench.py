@@ -13,7 +13,7 @@ from sdsef.cli.common import (
     funnel_width,
     whole,
 )
-from sdsef.errors import SdsefError
+from sdsef.core.errors import SdsefError
 
 __all__ = ["BENCH_SUITES", "MAX_BENCH_STARTS", "MAX_WORKERS", "add_parser", "run"]
 
@@ -64,7 +64,7 @@ def _on_cluster(args: argparse.Namespace, options: dict) -> dict:
     import sys
 
     from sdsef.bench import run_lasa_bench
-    from sdsef.cluster import open_cluster
+    from sdsef.parallel.cluster import open_cluster
 
     with open_cluster(args.cluster) as cluster:
         print(f"sdsef: {cluster.describe()}", file=sys.stderr)

@@ -1,7 +1,7 @@
 """``sdsef check MODEL``: the numerical stability certificate (exit 1 if it fails).
 
 What it may spend is fixed by what is asked for (``--starts``, ``--far``, each at most
-:data:`sdsef.region.MAX_STARTS`) and the caps of :func:`sdsef.certificate.rollout_budget`,
+:data:`sdsef.core.region.MAX_STARTS`) and the caps of :func:`sdsef.analysis.certificate.rollout_budget`,
 printed and written to ``--json`` as ``budget``; beyond them, one line and exit 2.
 """
 
@@ -10,9 +10,9 @@ from __future__ import annotations
 import argparse
 
 from sdsef.cli.common import add_data_options, data_spec, load_data, whole, wrote
-from sdsef.errors import SdsefError
-from sdsef.outputs import check_output, data_inputs
-from sdsef.region import MAX_STARTS
+from sdsef.core.errors import SdsefError
+from sdsef.core.outputs import check_output, data_inputs
+from sdsef.core.region import MAX_STARTS
 
 __all__ = ["add_parser", "run"]
 
@@ -41,12 +41,12 @@ def add_parser(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from sdsef.certificate import certify
-    from sdsef.evaluation import json_report
-    from sdsef.io import load, read_info
-    from sdsef.modelfile import atomic_write_bytes
-    from sdsef.pose import PosePolicy
-    from sdsef.region import DataRegion
+    from sdsef.analysis.certificate import certify
+    from sdsef.analysis.evaluation import json_report
+    from sdsef.core.modelfile import atomic_write_bytes
+    from sdsef.core.region import DataRegion
+    from sdsef.model.io import load, read_info
+    from sdsef.model.pose import PosePolicy
 
     # The header first, then the model: each read holds the file's arrays, and one after the
     # other they are not held twice at once (a 760 MB model within the caps ran out of 3 GB).
@@ -68,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _position_region(args: argparse.Namespace, policy, region):
     """The data region of a position model: ``region`` (the file's), else that of DATA (checking ``--json`` first)."""
-    from sdsef.region import DataRegion
+    from sdsef.core.region import DataRegion
 
     if region is not None:
         if args.json:
@@ -84,8 +84,8 @@ def _position_region(args: argparse.Namespace, policy, region):
 
 
 def _certify_pose(args: argparse.Namespace, pose, region):
-    """The pose certificate (:func:`sdsef.pose_certificate.certify_pose`) over ``region``, the one the file records."""
-    from sdsef.pose_certificate import certify_pose
+    """The pose certificate (:func:`sdsef.analysis.pose_certificate.certify_pose`) over ``region``, the one the file records."""
+    from sdsef.analysis.pose_certificate import certify_pose
 
     if args.data is not None:
         raise SdsefError(f"{args.model}: a pose model is checked over the data region its file records; pass no DATA")

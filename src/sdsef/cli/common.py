@@ -8,14 +8,14 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, cast
 
-from sdsef.errors import SdsefError
+from sdsef.core.errors import SdsefError
 
 if TYPE_CHECKING:  # the data loaders, the model and training are imported where a command needs them
+    from sdsef.core.rotations import QuatOrder
     from sdsef.data.demos import Demonstrations
     from sdsef.data.pose import PoseDemonstrations
     from sdsef.model.policy import Policy
-    from sdsef.pose import PosePolicy
-    from sdsef.rotations import QuatOrder
+    from sdsef.model.pose import PosePolicy
 
 __all__ = [
     "MAX_SAMPLES_OPTION",
@@ -119,8 +119,8 @@ def load_position_model(path: str, command: str) -> Any:
     A pose model's field lives on the chart (p, g), not on positions: checking, evaluating or
     plotting it as a position field would report numbers about the wrong thing.
     """
-    from sdsef.io import load
-    from sdsef.pose import PosePolicy
+    from sdsef.model.io import load
+    from sdsef.model.pose import PosePolicy
 
     policy = load(path)
     if isinstance(policy, PosePolicy):
@@ -132,8 +132,8 @@ def load_position_model(path: str, command: str) -> Any:
 
 
 def load_model(path: str) -> Policy | PosePolicy:
-    """The policy of the model file ``path``: a :class:`~sdsef.pose.PosePolicy` for a pose model, else a Policy."""
-    from sdsef.io import load
+    """The policy of the model file ``path``: a :class:`~sdsef.model.pose.PosePolicy` for a pose model, else a Policy."""
+    from sdsef.model.io import load
 
     return load(path)
 
@@ -150,10 +150,10 @@ def load_pose_data(
     """
     import numpy as np
 
-    from sdsef import rotations
+    from sdsef.core import rotations
+    from sdsef.core.errors import DataError
     from sdsef.data.files import MAX_SAMPLES
     from sdsef.data.pose import ORIENTATION_GOAL_TOLERANCE_DEG, load_pose_demos
-    from sdsef.errors import DataError
 
     order = policy.quaternion_order
     cap = MAX_SAMPLES if max_samples is None else max_samples
@@ -178,8 +178,8 @@ def load_data(spec: str, dt: float | None, columns: str | None, max_samples: int
 
 def data_spec(args) -> tuple:
     """``(spec, dt, columns, max_samples)``: the DATA on the command line, else the data the model was fitted on."""
-    from sdsef.io import read_info
-    from sdsef.modelspec import source_record
+    from sdsef.core.modelspec import source_record
+    from sdsef.model.io import read_info
 
     if args.data is not None:
         return args.data, args.dt, args.columns, args.max_samples
@@ -233,7 +233,7 @@ def add_seed_option(parser) -> None:
 
 def add_model_options(parser) -> None:
     """``--layers`` and ``--features``, in ``ModelConfig``'s ranges (what sdsef compiles and a model file holds)."""
-    from sdsef.modelspec import MAX_COMPILED_LAYERS, MAX_FEATURES
+    from sdsef.core.modelspec import MAX_COMPILED_LAYERS, MAX_FEATURES
 
     parser.add_argument(
         "--layers", type=whole(1, MAX_COMPILED_LAYERS), default=model_default("n_layers"), help="coupling layers K"
@@ -245,7 +245,7 @@ def add_model_options(parser) -> None:
 
 def add_off_data_options(parser) -> None:
     """``--normalization`` and ``--funnel``: how the field behaves off the demonstrations (docs/off-the-demos.md)."""
-    from sdsef.normalization import NORMALIZATIONS
+    from sdsef.core.normalization import NORMALIZATIONS
     from sdsef.training.config import MAX_FUNNEL_WIDTH
 
     parser.add_argument(
@@ -272,15 +272,15 @@ def funnel_width(args: argparse.Namespace) -> float | None:
 
 
 def print_metrics(evaluation, name: str) -> None:
-    """The metrics table of an :class:`~sdsef.evaluation.Evaluation`: one row per demo, then the mean."""
-    from sdsef.evaluation import METRICS
+    """The metrics table of an :class:`~sdsef.analysis.evaluation.Evaluation`: one row per demo, then the mean."""
+    from sdsef.analysis.evaluation import METRICS
 
     _print_table(f"{name}  (units: {evaluation.units})", evaluation, METRICS)
 
 
 def print_orientation_metrics(evaluation, name: str) -> None:
-    """The orientation table of a :class:`~sdsef.pose_evaluation.PoseEvaluation` (geodesic angle, degrees)."""
-    from sdsef.pose_evaluation import ORIENTATION_METRICS
+    """The orientation table of a :class:`~sdsef.analysis.pose_evaluation.PoseEvaluation` (geodesic angle, degrees)."""
+    from sdsef.analysis.pose_evaluation import ORIENTATION_METRICS
 
     title = f"{name}  orientation (units: {evaluation.angle_units}, geodesic angle)"
     _print_table(title, evaluation, ORIENTATION_METRICS)

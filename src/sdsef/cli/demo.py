@@ -8,8 +8,8 @@ from pathlib import Path
 
 from sdsef.cli.common import load_data, print_metrics, wrote
 from sdsef.cli.fit import fit_and_save
-from sdsef.errors import SdsefError
-from sdsef.outputs import check_output
+from sdsef.core.errors import SdsefError
+from sdsef.core.outputs import check_output
 
 __all__ = ["add_parser", "run"]
 
@@ -23,8 +23,8 @@ def add_parser(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from sdsef.evaluation import evaluate
-    from sdsef.plot import plot_policy
+    from sdsef.analysis.evaluation import evaluate
+    from sdsef.plot.policy import plot_policy
     from sdsef.training import FitConfig
 
     out = Path(args.out_dir)

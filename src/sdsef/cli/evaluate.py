@@ -1,7 +1,7 @@
 """``sdsef evaluate MODEL [DATA]``: RMSE, average DTW and Fréchet distance of the model's reproductions.
 
 For a pose model (docs/pose.md) the same three of the positions, in data units, and of the
-orientations, as the geodesic angle in degrees (:mod:`sdsef.pose_evaluation`).
+orientations, as the geodesic angle in degrees (:mod:`sdsef.analysis.pose_evaluation`).
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from sdsef.cli.common import (
     print_orientation_metrics,
     wrote,
 )
-from sdsef.outputs import check_output, data_inputs
+from sdsef.core.outputs import check_output, data_inputs
 
 __all__ = ["add_parser", "run"]
 
@@ -35,10 +35,10 @@ def add_parser(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from sdsef.evaluation import evaluate, json_report
-    from sdsef.modelfile import atomic_write_bytes
-    from sdsef.pose import PosePolicy
-    from sdsef.pose_evaluation import evaluate_pose
+    from sdsef.analysis.evaluation import evaluate, json_report
+    from sdsef.analysis.pose_evaluation import evaluate_pose
+    from sdsef.core.modelfile import atomic_write_bytes
+    from sdsef.model.pose import PosePolicy
 
     spec = data_spec(args)
     if args.json:

@@ -6,8 +6,8 @@ import argparse
 from pathlib import Path
 
 from sdsef.cli.common import wrote
-from sdsef.errors import SdsefError
-from sdsef.outputs import check_output
+from sdsef.core.errors import SdsefError
+from sdsef.core.outputs import check_output
 
 __all__ = ["add_parser", "run"]
 

@@ -21,7 +21,7 @@ from sdsef.cli.common import (
     whole,
     wrote,
 )
-from sdsef.outputs import check_output, data_inputs
+from sdsef.core.outputs import check_output, data_inputs
 
 if TYPE_CHECKING:  # JAX is imported when a fit starts, not with the command line
     from sdsef.training import TrainingResult
@@ -33,7 +33,7 @@ QUICK_STARTS = 1000
 
 
 def add_parser(sub) -> None:
-    from sdsef.model.potentials import POTENTIALS
+    from sdsef.core.potentials import POTENTIALS
     from sdsef.training.config import MAX_RESTARTS
 
     p = sub.add_parser("fit", help="fit a stable policy to demonstrations")
@@ -112,9 +112,9 @@ def fit_and_save(demos, config, out: str, source: dict, checkpoint: str | None =
     """Fit ``demos``, save the policy to ``out`` (and the best so far to ``checkpoint`` as it goes).
 
     ``wrap`` turns the fitted policy into what is saved (a pose skill's chart policy into its
-    :class:`~sdsef.pose.PosePolicy`); None saves it as it is.
+    :class:`~sdsef.model.pose.PosePolicy`); None saves it as it is.
     """
-    from sdsef.io import save
+    from sdsef.model.io import save
     from sdsef.training import train
 
     def saved(policy):
@@ -143,7 +143,7 @@ def _load(args: argparse.Namespace) -> tuple:
         return load_data(args.data, args.dt, args.columns, args.max_samples), None
     from sdsef.data.files import MAX_SAMPLES
     from sdsef.data.pose import chart_demos, load_pose_demos
-    from sdsef.pose import PosePolicy
+    from sdsef.model.pose import PosePolicy
 
     max_samples = MAX_SAMPLES if args.max_samples is None else args.max_samples
     poses = load_pose_demos(args.data, args.quat, columns=args.columns, dt=args.dt, max_samples=max_samples)
@@ -167,9 +167,9 @@ def run(args: argparse.Namespace) -> int:
     )
     if args.no_check:
         return 0
-    from sdsef.certificate import certify
-    from sdsef.pose_certificate import certify_pose
-    from sdsef.region import DataRegion
+    from sdsef.analysis.certificate import certify
+    from sdsef.analysis.pose_certificate import certify_pose
+    from sdsef.core.region import DataRegion
 
     region, n_far = DataRegion.from_demos(demos), QUICK_STARTS // 10
     if wrap is None:

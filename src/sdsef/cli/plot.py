@@ -1,7 +1,7 @@
 """``sdsef plot MODEL [DATA] --out FIG.png``: streamlines over the potential, the demos, the rollouts.
 
 For a pose model (docs/pose.md): the positions in 3-D with orientation triads, and the rotation
-from the goal against time (:func:`sdsef.plot_pose.plot_pose_policy`).
+from the goal against time (:func:`sdsef.plot.pose.plot_pose_policy`).
 """
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 
 from sdsef.cli.common import add_data_options, data_spec, load_data, load_model, load_pose_data, wrote
-from sdsef.outputs import check_output, data_inputs
+from sdsef.core.outputs import check_output, data_inputs
 
 __all__ = ["add_parser", "run"]
 
@@ -24,17 +24,17 @@ def add_parser(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from sdsef.pose import PosePolicy
+    from sdsef.model.pose import PosePolicy
 
     spec = data_spec(args)
     check_output(args.out, [args.model, *data_inputs(spec[0])], what="--out")
     policy = load_model(args.model)
     if isinstance(policy, PosePolicy):
-        from sdsef.plot_pose import plot_pose_policy
+        from sdsef.plot.pose import plot_pose_policy
 
         plot_pose_policy(policy, load_pose_data(policy, *spec), args.out)
     else:
-        from sdsef.plot import plot_policy
+        from sdsef.plot.policy import plot_policy
 
         plot_policy(policy, load_data(*spec), args.out)
     wrote(args.out)

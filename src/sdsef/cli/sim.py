@@ -7,8 +7,8 @@ import json
 from pathlib import Path
 
 from sdsef.cli.common import add_data_options, data_spec, load_data, number, whole, wrote
-from sdsef.errors import SdsefError
-from sdsef.outputs import check_output, data_inputs
+from sdsef.core.errors import SdsefError
+from sdsef.core.outputs import check_output, data_inputs
 
 __all__ = ["MAX_SIM_STARTS", "add_parser", "run"]
 
@@ -169,7 +169,7 @@ def run(args: argparse.Namespace) -> int:
         "reports": [r.to_json() for r in result.reports],
         "misses": result.misses(),
     }
-    from sdsef.modelfile import atomic_write_bytes
+    from sdsef.core.modelfile import atomic_write_bytes
 
     atomic_write_bytes(f"{stem}.json", (json.dumps(doc, indent=2) + "\n").encode())
     wrote(f"{stem}.json")

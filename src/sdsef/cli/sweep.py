@@ -6,13 +6,13 @@ import argparse
 import sys
 from typing import Any
 
-from sdsef.errors import SdsefError
+from sdsef.core.errors import SdsefError
 
 __all__ = ["add_parser", "run"]
 
 
 def add_parser(sub) -> None:
-    from sdsef.executors import DEFAULT_RETRIES
+    from sdsef.parallel.executors import DEFAULT_RETRIES
 
     p = sub.add_parser(
         "sweep",
@@ -60,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
     if args.cluster is None:
         summary = run_sweep(spec, args.out, **options)
     else:
-        from sdsef.cluster import open_cluster
+        from sdsef.parallel.cluster import open_cluster
 
         with open_cluster(args.cluster) as cluster:
             print(f"sdsef: {cluster.describe()}", file=sys.stderr)

@@ -7,6 +7,7 @@ orientation) load with ``load_pose_demos(spec, quat=...)`` and become the 6-D
 demos a pose skill is fitted on with ``chart_demos`` (:mod:`sdsef.data.pose`).
 """
 
+from sdsef.core.normalization import Normalizer
 from sdsef.data.demos import Demonstrations
 from sdsef.data.files import load_demos
 from sdsef.data.lasa import LASA_SHAPES, load_lasa
@@ -17,7 +18,6 @@ from sdsef.data.pose import (
     load_pose_demos,
     pose_demos_from_arrays,
 )
-from sdsef.normalization import Normalizer
 
 __all__ = [
     "LASA_SHAPES",

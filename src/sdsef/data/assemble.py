@@ -20,10 +20,10 @@ from pathlib import Path
 
 import numpy as np
 
+from sdsef.core.errors import DataError
+from sdsef.core.modelspec import MAX_DIM
 from sdsef.data.demos import Demonstrations, check_common_goal, check_dt
 from sdsef.data.safe_npy import MAX_ARRAY_BYTES
-from sdsef.errors import DataError
-from sdsef.modelspec import MAX_DIM
 
 __all__ = [
     "MAX_DEMOS",

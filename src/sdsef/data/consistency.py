@@ -27,9 +27,9 @@ from typing import NamedTuple
 
 import numpy as np
 
+from sdsef.core.errors import ConfigError
+from sdsef.core.normalization import Normalizer
 from sdsef.data.demos import Demonstrations
-from sdsef.errors import ConfigError
-from sdsef.normalization import Normalizer
 
 __all__ = ["Disagreement", "disagreement"]
 

@@ -21,6 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
+from sdsef.core.errors import DataError
+from sdsef.core.inputs import open_regular
 from sdsef.data.assemble import (
     MAX_DEMOS,
     MAX_SAMPLES,
@@ -34,8 +36,6 @@ from sdsef.data.assemble import (
 )
 from sdsef.data.demos import Demonstrations
 from sdsef.data.safe_npy import one_line
-from sdsef.errors import DataError
-from sdsef.inputs import open_regular
 
 __all__ = ["MAX_CSV_BYTES", "load_csv"]
 

@@ -2,7 +2,7 @@
 
 A :class:`Demonstrations` holds trajectories in the data's own units (LASA units,
 centimetres, radians, ...), sampled at one uniform time step. Learning happens in
-the normalised space of :class:`sdsef.normalization.Normalizer` (every axis spans
+the normalised space of :class:`sdsef.core.normalization.Normalizer` (every axis spans
 [-0.5, 0.5]; re-exported here, its old home), so every number reported to a user
 is in data units.
 """
@@ -13,9 +13,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sdsef.errors import DataError
-from sdsef.modelspec import MAX_DT, MIN_DT
-from sdsef.normalization import Normalizer, check_groups
+from sdsef.core.errors import DataError
+from sdsef.core.modelspec import MAX_DT, MIN_DT
+from sdsef.core.normalization import Normalizer, check_groups
 
 __all__ = ["GOAL_SPREAD_LIMIT", "Demonstrations", "Normalizer", "blend_onto_goal", "check_common_goal"]
 
@@ -27,7 +27,7 @@ GOAL_SPREAD_LIMIT = 0.05
 def check_dt(dt: object, where: str = "") -> float:
     """``dt`` as a float; DataError (its text after ``where``) unless a number of seconds in MIN_DT..MAX_DT.
 
-    The range a model file may record (:mod:`sdsef.modelspec`): a fit must write
+    The range a model file may record (:mod:`sdsef.core.modelspec`): a fit must write
     a file that loads, and a time step outside it is a unit mistake.
     """
     try:

@@ -4,7 +4,7 @@ This module is the reference for users; each format has its module
 (:mod:`sdsef.data.numpy_files`, :mod:`sdsef.data.csv_files`), and what they
 share is :mod:`sdsef.data.assemble`. Every loader returns a :class:`~sdsef.data.demos.Demonstrations` whose ``name``
 is the file's (or folder's) name, with positions in the file's own units.
-Every problem with the input raises a one-line :class:`~sdsef.errors.DataError`
+Every problem with the input raises a one-line :class:`~sdsef.core.errors.DataError`
 naming the file and, where it applies, the demonstration index.
 
 Formats
@@ -114,13 +114,13 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+from sdsef.core.errors import DataError
 from sdsef.data.assemble import MAX_DEMOS, MAX_SAMPLES, Columns, ReadHook, check_max_samples, select_columns
 from sdsef.data.csv_files import MAX_CSV_BYTES, load_csv
 from sdsef.data.demos import Demonstrations
 from sdsef.data.lasa import load_lasa
 from sdsef.data.numpy_files import load_npy, load_npz
 from sdsef.data.safe_npy import MAX_ARRAY_BYTES
-from sdsef.errors import DataError
 
 __all__ = [
     "MAX_ARRAY_BYTES",

@@ -35,8 +35,8 @@ import numpy as np
 from scipy.io import loadmat
 from scipy.signal import savgol_filter
 
+from sdsef.core.errors import DataError
 from sdsef.data.demos import Demonstrations
-from sdsef.errors import DataError
 
 __all__ = ["LASA_SHAPES", "load_lasa"]
 

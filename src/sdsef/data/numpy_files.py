@@ -12,6 +12,7 @@ import re
 
 import numpy as np
 
+from sdsef.core.errors import DataError
 from sdsef.data.assemble import (
     MAX_SAMPLES,
     Columns,
@@ -24,7 +25,6 @@ from sdsef.data.assemble import (
 )
 from sdsef.data.demos import Demonstrations, check_dt
 from sdsef.data.safe_npy import NpzArchive, read_npy
-from sdsef.errors import DataError
 
 __all__ = ["load_npy", "load_npz"]
 

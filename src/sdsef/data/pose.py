@@ -2,7 +2,7 @@
 
 A pose sample is ``[x, y, z, quaternion]``, seven numbers; the quaternion's order is never
 guessed: ``quat="wxyz"`` (scalar first) or ``"xyzw"`` must be given (``--quat``). Inside
-sdsef every quaternion is w, x, y, z (:mod:`sdsef.rotations`). What happens to the data,
+sdsef every quaternion is w, x, y, z (:mod:`sdsef.core.rotations`). What happens to the data,
 in order (docs/pose.md, "Data"):
 
 1. **Read** like positions (:func:`sdsef.data.files.load_demos`: ``.npy``, ``.npz``, CSV,
@@ -13,18 +13,18 @@ in order (docs/pose.md, "Data"):
    sample as read (``"pouring.npy: demo 3: quaternion at sample 17 has norm 0.9731; ..."``);
    within it, it is normalised.
 3. **Continuity and hemisphere:** each demo's signs are made continuous
-   (:func:`sdsef.rotations.continuous`), before any resampling, so a recording that jumps
+   (:func:`sdsef.core.rotations.continuous`), before any resampling, so a recording that jumps
    from q to −q midway loads like the unflipped one; then each demo is flipped as a whole
    onto the goal's hemisphere (⟨q_end, q*⟩ ≥ 0). Time stamps that are not uniform are
    resampled as positions are, linearly, which for quaternions is nlerp (renormalised).
 4. **One goal:** positions must end at one point as :func:`sdsef.data.demos.check_common_goal`
    states; the goal orientation q* is Markley's mean of the final orientations
-   (:func:`sdsef.rotations.markley_mean`), and a demo whose final orientation lies farther
+   (:func:`sdsef.core.rotations.markley_mean`), and a demo whose final orientation lies farther
    than :data:`ORIENTATION_GOAL_TOLERANCE_DEG` (25°, geodesic) from it is refused in one line.
 
 :class:`PoseDemonstrations` holds the result, as recorded. :func:`chart_demos` turns it into
 the :class:`~sdsef.data.demos.Demonstrations` the field is learnt on, z = (p, r) ∈ R⁶
-(:mod:`sdsef.posechart`: r the stretched Gibbs vector), each demo blended onto the goal: positions by
+(:mod:`sdsef.core.posechart`: r the stretched Gibbs vector), each demo blended onto the goal: positions by
 :func:`~sdsef.data.demos.blend_onto_goal`, orientations in the chart with the same ramp,
 r̃(t_k) = r(t_k) − w(k / (T − 1)) r(t_{T−1}), w(s) = s² (3 − 2s), so every chart demo ends
 exactly at r = 0 and starts where it was recorded. The three orientation components share one
@@ -40,12 +40,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sdsef import posechart, rotations
+from sdsef.core import posechart, rotations
+from sdsef.core.errors import ConfigError, DataError
+from sdsef.core.rotations import QUATERNION_NORM_TOLERANCE
 from sdsef.data.assemble import MAX_SAMPLES, Columns, RawDemo, ReadHook, assemble, check_demo_count, check_max_samples
 from sdsef.data.demos import Demonstrations, blend_onto_goal, check_dt
 from sdsef.data.files import load_demos
-from sdsef.errors import ConfigError, DataError
-from sdsef.rotations import QUATERNION_NORM_TOLERANCE
 
 __all__ = [
     "GIBBS_AXES",
@@ -296,7 +296,7 @@ def _ramp(length: int) -> np.ndarray:
 def chart_demos(demos: PoseDemonstrations) -> Demonstrations:
     """The 6-D demonstrations z = (p, r) a pose skill is fitted on, each blended onto the goal.
 
-    z = :func:`sdsef.posechart.to_chart` (p̃, q, q*) with q* = :attr:`~PoseDemonstrations.goal_quaternion`;
+    z = :func:`sdsef.core.posechart.to_chart` (p̃, q, q*) with q* = :attr:`~PoseDemonstrations.goal_quaternion`;
     p̃ = :func:`~sdsef.data.demos.blend_onto_goal` (p) (refusing positions that end far apart),
     its last sample set to :attr:`~PoseDemonstrations.goal_position` exactly; r blended in the
     chart, r̃(t_k) = r(t_k) − w(k / (T − 1)) r(t_{T−1}), so every demo ends exactly at r = 0

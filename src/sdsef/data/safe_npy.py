@@ -10,12 +10,12 @@ budget per file (:data:`MAX_ARRAY_BYTES` as float64), and so is the shape of an
 array of no bytes, its empty sides counted as 1 (``(10**12, 0, 3)`` declares
 counts a loop would run through); at most eight dimensions. Only then is the
 data read, as raw bytes into a numeric array. Files are opened through
-:func:`sdsef.inputs.open_regular` (regular files only, checked again on the open
+:func:`sdsef.core.inputs.open_regular` (regular files only, checked again on the open
 descriptor). An archive holds at most :data:`MAX_NPZ_MEMBERS` members; they are
 opened one by one, only those asked for, and only stored or deflated ones whose
 declared size agrees with their content (zipfile bounds no other method's output).
 
-Every problem raises a one-line :class:`~sdsef.errors.DataError`.
+Every problem raises a one-line :class:`~sdsef.core.errors.DataError`.
 """
 
 from __future__ import annotations
@@ -29,8 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
-from sdsef.errors import DataError
-from sdsef.inputs import open_regular
+from sdsef.core.errors import DataError
+from sdsef.core.inputs import open_regular
 
 __all__ = ["MAX_ARRAY_BYTES", "MAX_NPZ_MEMBERS", "ArrayBudget", "NpzArchive", "npy_header", "one_line", "read_npy"]
 

@@ -51,13 +51,13 @@ printable ASCII and breaks up comment delimiters; ``name`` must be a C
 identifier of at most 64 characters that is neither a C keyword nor starts
 with ``_``; and every number is a finite ``%.17g`` literal (a model whose
 weights, tables or derived values are not finite is refused with
-:class:`~sdsef.errors.ModelFileError`, a non-finite speed factor or speed
-limit with :class:`~sdsef.errors.ConfigError`). Both files are generated
+:class:`~sdsef.core.errors.ModelFileError`, a non-finite speed factor or speed
+limit with :class:`~sdsef.core.errors.ConfigError`). Both files are generated
 before either is written, and written (each atomically) only once the folder
 accepts them.
 
 Layers whose conditioner has one input and a table in the runtime policy (every
-layer of a 2-D model, half of a 3-D one; see :mod:`sdsef.chebyshev`) embed that
+layer of a 2-D model, half of a 3-D one; see :mod:`sdsef.runtime.chebyshev`) embed that
 table and evaluate it the way the runtime's single-state path does: a cell
 lookup and Horner's rule on one row, s, t and the Jacobian term together.
 Other layers, states outside a table, and the speed α are summed over their
@@ -77,7 +77,8 @@ import os
 import re
 from pathlib import Path
 
-from sdsef.errors import ConfigError, SdsefError
+from sdsef.core.errors import ConfigError, SdsefError
+from sdsef.core.modelfile import atomic_write_files
 from sdsef.export_c.arrays import check_model_finite, source_head
 from sdsef.export_c.functions import field_functions
 from sdsef.export_c.header import header_text
@@ -91,7 +92,6 @@ from sdsef.export_c.kernels import (
 from sdsef.export_c.literals import comment_text, finite
 from sdsef.export_c.obstacles import obstacle_functions, obstacle_prototypes
 from sdsef.export_c.pose import pose_functions, pose_prototypes
-from sdsef.modelfile import atomic_write_files
 from sdsef.runtime import CompiledModel, RuntimePolicy, RuntimePosePolicy
 
 __all__ = ["comment_text", "export_c"]

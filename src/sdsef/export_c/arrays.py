@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from sdsef import __version__
-from sdsef.errors import ModelFileError
+from sdsef.core.errors import ModelFileError
+from sdsef.core.version import __version__
 from sdsef.export_c.kernels import c_table_degree
 from sdsef.export_c.literals import array, number
 from sdsef.runtime import CompiledModel

@@ -1,6 +1,6 @@
 """The exported C functions: velocity, potential and the two steps, with their static helpers.
 
-The potential's part comes from its registry entry (:mod:`sdsef.model.potentials`):
+The potential's part comes from its registry entry (:mod:`sdsef.core.potentials`):
 Φ as an expression of ``sq`` = ‖r‖², and for ∇Φ = r/ρ the divisor ρ. Everything
 else is the runtime's field written out: normalise, the forward calls of the
 layers, ∇Φ, the backward calls, α, the factor and the speed limit.
@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import math
 
+from sdsef.core.potentials import Potential
 from sdsef.export_c.kernels import c_table_degree, layer_kind, layer_tag
 from sdsef.export_c.literals import number
-from sdsef.model.potentials import Potential
 from sdsef.runtime import CompiledModel
 
 __all__ = ["field_functions"]

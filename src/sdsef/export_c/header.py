@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from sdsef import __version__
+from sdsef.core.rotations import QUATERNION_NORM_TOLERANCE
+from sdsef.core.version import __version__
 from sdsef.export_c.literals import comment_text
-from sdsef.rotations import QUATERNION_NORM_TOLERANCE
 from sdsef.runtime import CompiledModel
 
 __all__ = ["ERROR_CODES", "error_defines", "header_text", "stack_bytes"]

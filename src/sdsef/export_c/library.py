@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sdsef.errors import SdsefError, positive_finite
+from sdsef.core.errors import SdsefError, positive_finite
 from sdsef.export_c.header import ERROR_CODES
 from sdsef.export_c.obstacles import c_obstacles, obstacle_struct
 from sdsef.runtime.checks import as_states, check_method, real_array

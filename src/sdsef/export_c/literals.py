@@ -2,7 +2,7 @@
 
 Free text (a file name, a version) passes through :func:`comment_text`; every
 number through :func:`number`, which refuses anything not finite with a
-one-line :class:`~sdsef.errors.ModelFileError` naming what it was.
+one-line :class:`~sdsef.core.errors.ModelFileError` naming what it was.
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from sdsef.errors import ModelFileError
+from sdsef.core.errors import ModelFileError
 
 __all__ = ["COMMENT_LIMIT", "array", "comment_text", "finite", "number"]
 

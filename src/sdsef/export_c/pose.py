@@ -1,4 +1,4 @@
-"""The C functions of a pose skill: the chart of :mod:`sdsef.posechart` around ``<name>_velocity``.
+"""The C functions of a pose skill: the chart of :mod:`sdsef.core.posechart` around ``<name>_velocity``.
 
 A pose model is a 6-D field on z = (p, r), r = asinh(‖g‖) g/‖g‖ the stretched Gibbs vector g of
 q*⁻¹ ⊗ q (docs/pose.md). In C::
@@ -7,13 +7,13 @@ q*⁻¹ ⊗ q (docs/pose.md). In C::
     int <name>_pose_step(double p[3], double q[4], double dt);  /* in place */
 
 ``q`` is (w, x, y, z) of unit norm within 10⁻³, the rule of the numpy runtime
-(:data:`sdsef.rotations.QUATERNION_NORM_TOLERANCE`): a zeroed or corrupted sensor quaternion
+(:data:`sdsef.core.rotations.QUATERNION_NORM_TOLERANCE`): a zeroed or corrupted sensor quaternion
 returns ``<NAME>_ERR_QUATERNION`` rather than a command (g itself would not notice the norm);
 ``w`` is the world-frame angular velocity (q̇ = ½ ω ⊗ q). ``<name>_pose_velocity`` computes
 z = (p, r), ż = f(z) with ``<name>_velocity``, then v = ṗ and ω = R(q*) ω' with
 ω' = 2 sech ρ (a ṙ + b r (r·ṙ)) + 2 a² r × ṙ, ρ = ‖r‖, a = tanh ρ / ρ, b = (1 − a) / ρ²;
 ``<name>_pose_step`` takes p ← p + v dt and q ← exp(½ ω dt) ⊗ q, renormalised. Both follow
-:mod:`sdsef.rotations` operation for operation (the hemisphere, |w| clipped at 10⁻¹², the
+:mod:`sdsef.core.rotations` operation for operation (the hemisphere, |w| clipped at 10⁻¹², the
 Taylor branches below 10⁻⁸ for (½ ‖ω‖ dt)², ‖g‖² and ρ²) and return the codes of
 ``<name>_velocity`` (the step also ``<NAME>_ERR_DT`` for a dt that is not finite and > 0, after
 checking p and q, as :meth:`sdsef.runtime.RuntimePosePolicy.step` does); on an error v and ω are
@@ -24,9 +24,9 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+from sdsef.core.rotations import GIBBS_W_MIN, QUATERNION_NORM_TOLERANCE, SMALL_ANGLE2
 from sdsef.export_c.header import error_defines
 from sdsef.export_c.literals import number
-from sdsef.rotations import GIBBS_W_MIN, QUATERNION_NORM_TOLERANCE, SMALL_ANGLE2
 
 __all__ = ["pose_functions", "pose_prototypes"]
 
@@ -51,12 +51,12 @@ def pose_functions(p: str, P: str, goal_quaternion: Sequence[float]) -> str:
     """The C source of the pose functions for the goal orientation ``goal_quaternion`` (w, x, y, z)."""
     g = ", ".join(number(float(c)) for c in goal_quaternion)
     return f"""
-/* -- pose skill (sdsef.posechart) -- */
+/* -- pose skill (sdsef.core.posechart) -- */
 static const double {P}_GOAL_Q[4] = {{{g}}};
 
 static void {p}_quat_mul(const double *a, const double *b, double *out)
 {{
-    /* term for term as sdsef.rotations.quat_multiply */
+    /* term for term as sdsef.core.rotations.quat_multiply */
     out[0] = a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3];
     out[1] = a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2];
     out[2] = a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1];
@@ -83,7 +83,7 @@ def _velocity(p: str, P: str) -> str:
     int i, rc;
     for (i = 0; i < 3; ++i) v[i] = w[i] = 0.0;
     if ((rc = {p}_pose_check_(p, q)) != 0) return rc;
-    /* q*^-1 (x) q as sdsef.rotations.relative: exactly the identity at q = +-q* */
+    /* q*^-1 (x) q as sdsef.core.rotations.relative: exactly the identity at q = +-q* */
     {p}_cross(goal + 1, q + 1, gu);
     rel[0] = goal[0] * q[0] + (goal[1] * q[1] + goal[2] * q[2] + goal[3] * q[3]);
     for (i = 0; i < 3; ++i) rel[1 + i] = (goal[0] * q[1 + i] - q[0] * goal[1 + i]) - gu[i];
@@ -92,12 +92,12 @@ def _velocity(p: str, P: str) -> str:
         z[i] = p[i];
         z[3 + i] = (rel[0] < 0.0 ? -rel[1 + i] : rel[1 + i]) / rw; /* g, on the hemisphere w >= 0 */
     }}
-    /* r = asinh(|g|) g / |g| (sdsef.posechart.stretch) */
+    /* r = asinh(|g|) g / |g| (sdsef.core.posechart.stretch) */
     n2 = z[3] * z[3] + z[4] * z[4] + z[5] * z[5];
     c = n2 > {number(SMALL_ANGLE2)} ? asinh(sqrt(n2)) / sqrt(n2) : 1.0 - n2 / 6.0 + 3.0 * n2 * n2 / 40.0;
     for (i = 3; i < 6; ++i) z[i] *= c;
     if ((rc = {p}_velocity(z, zd)) != 0) return rc;
-    /* w in goal axes: 2 sech(rho) (a rdot + b r (r . rdot)) + 2 a^2 r x rdot, rho = |r| (sdsef.posechart) */
+    /* w in goal axes: 2 sech(rho) (a rdot + b r (r . rdot)) + 2 a^2 r x rdot, rho = |r| (sdsef.core.posechart) */
     n2 = z[3] * z[3] + z[4] * z[4] + z[5] * z[5];
     if (n2 > {number(SMALL_ANGLE2)}) {{
         a = tanh(sqrt(n2)) / sqrt(n2);

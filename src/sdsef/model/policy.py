@@ -20,12 +20,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sdsef.errors import ConfigError, positive_finite
+from sdsef.core.errors import ConfigError, positive_finite
+from sdsef.core.modelspec import MAX_COMPILED_LAYERS, MAX_FEATURES, compile_limit_problem
+from sdsef.core.normalization import NORMALIZATIONS, Normalizer
+from sdsef.core.potentials import POTENTIALS, potential_gradient, potential_value
 from sdsef.model.flow import Flow
-from sdsef.model.potentials import POTENTIALS, potential_gradient, potential_value
 from sdsef.model.speed import SpeedScaling
-from sdsef.modelspec import MAX_COMPILED_LAYERS, MAX_FEATURES, compile_limit_problem
-from sdsef.normalization import NORMALIZATIONS, Normalizer
 
 __all__ = ["ModelConfig", "Policy"]
 
@@ -56,7 +56,7 @@ class ModelConfig:
     normalization: str = "per-axis"
 
     def __post_init__(self):
-        # The model file's bounds (sdsef.modelspec): a fit must not produce a model nothing can load.
+        # The model file's bounds (sdsef.core.modelspec): a fit must not produce a model nothing can load.
         # ... and what sdsef compiles: a fit must not produce a model its own check refuses.
         if not 1 <= self.n_layers <= MAX_COMPILED_LAYERS:
             raise ConfigError(f"n_layers must be in 1..{MAX_COMPILED_LAYERS}, got {self.n_layers}")
@@ -277,7 +277,7 @@ class Policy:
 
         The paths are the same, traversed ``factor`` times faster; V is still
         a Lyapunov function. The factor is a static field (changing it
-        recompiles); a model file does not record it, so :func:`sdsef.io.save`
+        recompiles); a model file does not record it, so :func:`sdsef.model.io.save`
         refuses a policy whose factor is not 1 (apply it after loading).
         """
         k = self.speed_factor * positive_finite(factor, "speed factor")
@@ -289,7 +289,7 @@ class Policy:
         Velocities above the limit are scaled down by a positive factor, which
         keeps V decreasing along every path: the policy stays globally stable.
         Like the speed factor it is a static field that model files do not
-        record (:func:`sdsef.io.save` refuses a policy with a limit).
+        record (:func:`sdsef.model.io.save` refuses a policy with a limit).
         """
         limit = None if max_speed is None else positive_finite(max_speed, "max_speed")
         return replace(self, max_speed=limit)

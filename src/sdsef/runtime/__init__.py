@@ -16,15 +16,15 @@ feature amplitude √(2/m) folded into the weights, and per layer the matrices
 arranged for the two code paths, one state on Python floats and batches in
 whole-array chunks (:mod:`~sdsef.runtime.layers`, :mod:`~sdsef.runtime.sweeps`,
 :mod:`~sdsef.runtime.field`). Importing this package imports numpy and, of
-sdsef, :mod:`~sdsef.modelfile`, :mod:`~sdsef.modelspec`,
-:mod:`~sdsef.model.potentials`, :mod:`~sdsef.chebyshev`,
-:mod:`~sdsef.integrators`, :mod:`~sdsef.rotations`, :mod:`~sdsef.posechart`
-and :mod:`~sdsef.errors`: nothing of JAX.
+sdsef, :mod:`~sdsef.core.modelfile`, :mod:`~sdsef.core.modelspec`,
+:mod:`~sdsef.core.potentials`, :mod:`~sdsef.runtime.chebyshev`,
+:mod:`~sdsef.core.integrators`, :mod:`~sdsef.core.rotations`, :mod:`~sdsef.core.posechart`
+and :mod:`~sdsef.core.errors`: nothing of JAX.
 
 Where a layer's conditioner u ↦ (s(u), t(u)) has one or two inputs (every
 layer of a 2-D model, every layer of a 3-D one) and for the speed of a 2-D
 model, the m-feature sums are evaluated from piecewise Chebyshev tables built
-at load time (:mod:`sdsef.chebyshev`) over the region a 3× box around the
+at load time (:mod:`sdsef.runtime.chebyshev`) over the region a 3× box around the
 demonstrations visits: a cell lookup and a dot product instead of m sines and
 cosines, within ~1e-14 of the exact values (relative; the Jacobian terms, the
 tables' own derivatives, within ~1e-11). States outside the tabulated region
@@ -55,8 +55,8 @@ policy may be used from several threads at once. Its integration (steps,
 steps that decrease V, rollouts) is :mod:`~sdsef.runtime.stepping`.
 """
 
-from sdsef.integrators import METHODS
-from sdsef.model.potentials import POTENTIALS
+from sdsef.core.integrators import METHODS
+from sdsef.core.potentials import POTENTIALS
 from sdsef.runtime.compiled import CompiledModel
 from sdsef.runtime.layers import TABLE_BOX, TABLE_MARGIN, CompiledLayer, CompiledSpeed
 from sdsef.runtime.numerics import SINCOS_LIMIT, pi_split

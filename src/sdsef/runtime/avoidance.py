@@ -50,8 +50,8 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from sdsef.errors import ConfigError
-from sdsef.integrators import integrator_step
+from sdsef.core.errors import ConfigError
+from sdsef.core.integrators import integrator_step
 from sdsef.runtime.checks import step_overflow
 from sdsef.runtime.obstacles import Ellipsoid, Obstacle, RoundedBox, Sphere
 from sdsef.runtime.stepping import monotone_steps

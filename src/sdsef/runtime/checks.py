@@ -15,8 +15,9 @@ import operator
 
 import numpy as np
 
-from sdsef.errors import ConfigError
-from sdsef.integrators import METHODS
+from sdsef.core.arrays import real_array
+from sdsef.core.errors import ConfigError
+from sdsef.core.integrators import METHODS
 
 __all__ = [
     "MAX_PATH_VALUES",
@@ -33,30 +34,12 @@ __all__ = [
 
 MAX_STEPS = 10**7  # steps of one rollout: ~10 s of a 1 MHz loop, hours at 1 kHz
 MAX_PATH_VALUES = 10**8  # float64s of one rollout's path, (steps + 1) × starts × n: 800 MB
-_REAL_KINDS = frozenset("fiu")  # float, signed and unsigned integer dtypes
 
 
 def check_method(method: str) -> None:
-    """ConfigError unless ``method`` is an integration method of :mod:`sdsef.integrators`."""
+    """ConfigError unless ``method`` is an integration method of :mod:`sdsef.core.integrators`."""
     if method not in METHODS:
         raise ConfigError(f"unknown integration method {method!r}; choose {' or '.join(METHODS)}")
-
-
-def real_array(value, what: str, error: type[Exception] = ValueError) -> np.ndarray:
-    """``value`` as a float64 array; ``error`` naming ``what`` unless it holds real numbers only.
-
-    Complex, bool, string and object values are refused rather than converted: numpy would drop
-    an imaginary part (with a warning), read True as 1 and parse "1e3".
-    """
-    if type(value) is np.ndarray and value.dtype == np.float64:  # the control loop's case: nothing to convert
-        return value
-    try:
-        a = np.asarray(value)
-    except (TypeError, ValueError):  # ragged lists, say
-        raise error(f"{what} must be real numbers, got a {type(value).__name__} numpy cannot read") from None
-    if a.dtype.kind not in _REAL_KINDS:
-        raise error(f"{what} must be real numbers (floats or integers), got {a.dtype.name} values")
-    return a.astype(np.float64, copy=False)
 
 
 def as_point(value, what: str, n: int) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""The compiled model: everything a runtime policy evaluates, built once from a :class:`~sdsef.modelspec.ModelSpec`.
+"""The compiled model: everything a runtime policy evaluates, built once from a :class:`~sdsef.core.modelspec.ModelSpec`.
 
 Everything that does not depend on the state is computed here: per layer the
 matrices of both code paths (:mod:`sdsef.runtime.layers`), the Chebyshev
@@ -15,9 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sdsef.errors import ModelFileError, positive_finite
-from sdsef.model.potentials import Potential, get_potential
-from sdsef.modelspec import ModelSpec
+from sdsef.core.errors import ModelFileError, positive_finite
+from sdsef.core.modelspec import ModelSpec
+from sdsef.core.potentials import Potential, get_potential
 from sdsef.runtime.checks import as_point
 from sdsef.runtime.layers import CompiledLayer, CompiledSpeed, compile_layer, compile_speed, frozen, with_tables
 from sdsef.runtime.sweeps import forward_one, planar_rows
@@ -34,7 +34,7 @@ __all__ = [
 ]
 
 # What the arrays arranged for evaluation may take in all (a file's own arrays are
-# capped by sdsef.modelspec; the single-state path keeps d-fold copies of them).
+# capped by sdsef.core.modelspec; the single-state path keeps d-fold copies of them).
 MAX_RUNTIME_BYTES = 1 << 30
 #: The most conditioner features the runtime tabulates (layers of <= 2 inputs, and a 2-D speed): 32x
 #: a default fit's 2,000 (K = 10, m = 200). Beyond it a model is evaluated exactly (affordable_tables).

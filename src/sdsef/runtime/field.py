@@ -3,7 +3,7 @@
     ẋ = f(x) = −k · α(x_n) · J_ψ(x_n)⁻¹ ∇Φ(ψ(x_n) − ψ(x*_n)) / scale,
     V(x) = Φ(ψ(x_n) − ψ(x*_n)),    x_n = (x − anchor)·scale + x*_n,
 
-with Φ and ∇Φ = r/ρ(‖r‖²) from :mod:`sdsef.model.potentials`. A single state
+with Φ and ∇Φ = r/ρ(‖r‖²) from :mod:`sdsef.core.potentials`. A single state
 ``[n]`` is evaluated on Python floats (see :mod:`sdsef.runtime.sweeps`), a batch
 ``[B, n]`` in chunks of rows with whole-array operations.
 

@@ -8,7 +8,7 @@ times a vector: the layer's arrays are read once, which matters because ten
 layers' arrays do not stay in a core's cache between queries); for a
 batch with sin θ and cos θ together from :func:`~sdsef.runtime.numerics.sincos`;
 and, where the conditioner has one or two inputs, from a piecewise Chebyshev
-table (:mod:`sdsef.chebyshev`) over the region a 3× box around the
+table (:mod:`sdsef.runtime.chebyshev`) over the region a 3× box around the
 demonstrations visits, falling back to the exact sums outside it. The speed
 α(x_n) = exp(w·φ(x_n) + c) is evaluated the same three ways.
 """
@@ -20,9 +20,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from sdsef.chebyshev import FeatureTable, evaluate, evaluate_one, tabulate
-from sdsef.errors import ModelFileError
-from sdsef.modelspec import LayerSpec, SpeedSpec
+from sdsef.core.errors import ModelFileError
+from sdsef.core.modelspec import LayerSpec, SpeedSpec
+from sdsef.runtime.chebyshev import FeatureTable, evaluate, evaluate_one, tabulate
 from sdsef.runtime.numerics import sincos
 
 __all__ = [

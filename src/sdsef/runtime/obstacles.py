@@ -36,7 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sdsef.errors import ConfigError, positive_finite
+from sdsef.core.errors import ConfigError, positive_finite
 from sdsef.runtime.checks import real_array
 from sdsef.runtime.layers import frozen
 

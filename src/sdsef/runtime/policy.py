@@ -7,9 +7,9 @@ import os
 
 import numpy as np
 
-from sdsef.errors import ConfigError, positive_finite
-from sdsef.modelfile import read_model_file
-from sdsef.modelspec import model_spec
+from sdsef.core.errors import ConfigError, positive_finite
+from sdsef.core.modelfile import read_model_file
+from sdsef.core.modelspec import model_spec
 from sdsef.runtime import stepping
 from sdsef.runtime.avoidance import ObstacleSet, avoiding_rollout, avoiding_step
 from sdsef.runtime.checks import as_point, as_states, check_method, overflow, path_steps
@@ -25,7 +25,7 @@ class RuntimePolicy:
     """A saved SDS-EF policy evaluated with numpy in float64.
 
     Build it with :func:`~sdsef.runtime.load` or ``RuntimePolicy(header, arrays)``
-    (the output of :func:`sdsef.modelfile.read_model_file`); ``goal``,
+    (the output of :func:`sdsef.core.modelfile.read_model_file`); ``goal``,
     ``speed_factor`` and ``max_speed`` are those of :meth:`with_goal`,
     :meth:`with_speed` and :meth:`with_max_speed`. All positions and velocities
     are in data units; see :mod:`sdsef.runtime` for the field. Its vocabulary is

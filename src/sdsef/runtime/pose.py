@@ -1,17 +1,17 @@
 """Pose skills in numpy: :class:`RuntimePosePolicy`, a saved pose model evaluated and integrated in float64.
 
-A pose model file (:func:`sdsef.modelspec.pose_record`) holds a 6-D policy on the chart
+A pose model file (:func:`sdsef.core.modelspec.pose_record`) holds a 6-D policy on the chart
 z = (p, r), r = asinh(‖g‖) g/‖g‖ with g = gibbs(q*⁻¹ ⊗ q), and the goal quaternion q*
 (docs/pose.md). At a pose (p, q) — position ``[3]``, unit quaternion ``[4]`` stored w, x, y, z —
 the policy answers
 
-    z = to_chart(p, q, q*),   ż = f(z),   v = ṗ,   ω = R(q*) ω'(r, ṙ)   (:func:`sdsef.posechart.pose_velocity`),
+    z = to_chart(p, q, q*),   ż = f(z),   v = ṗ,   ω = R(q*) ω'(r, ṙ)   (:func:`sdsef.core.posechart.pose_velocity`),
 
 v in data units / s, ω in rad/s in the world frame (q̇ = ½ ω ⊗ q), exactly as
-:class:`sdsef.pose.PosePolicy` does in JAX (:mod:`sdsef.posechart`). One pose is computed
+:class:`sdsef.model.pose.PosePolicy` does in JAX (:mod:`sdsef.core.posechart`). One pose is computed
 on Python floats (:mod:`~sdsef.runtime.posemath`: the rotation algebra costs a few µs, the
 chart field's single-state path dominates), a batch ``[B, 3]`` / ``[B, 4]`` with whole-array
-numpy (:mod:`sdsef.rotations`). At the goal pose the velocity is exactly zero; q and −q give
+numpy (:mod:`sdsef.core.rotations`). At the goal pose the velocity is exactly zero; q and −q give
 the same (v, ω); a quaternion whose norm is not within 1e-3 of 1 (or any non-finite number)
 is refused with a ValueError, as a NaN state is.
 
@@ -32,9 +32,9 @@ import os
 
 import numpy as np
 
-from sdsef import posechart, rotations
-from sdsef.errors import ConfigError, ModelFileError, positive_finite
-from sdsef.modelspec import GOAL_ORIENTATION_TOLERANCE, pose_record
+from sdsef.core import posechart, rotations
+from sdsef.core.errors import ConfigError, ModelFileError, positive_finite
+from sdsef.core.modelspec import GOAL_ORIENTATION_TOLERANCE, pose_record
 from sdsef.runtime.checks import as_point, path_steps, step_overflow
 from sdsef.runtime.policy import RuntimePolicy
 from sdsef.runtime.posemath import (
@@ -58,7 +58,7 @@ class RuntimePosePolicy:
 
     Build it with :func:`load_pose`, or ``RuntimePosePolicy(policy, goal_quaternion)`` from a
     6-D :class:`~sdsef.runtime.RuntimePolicy` on the chart. Its vocabulary is that of the JAX
-    :class:`~sdsef.pose.PosePolicy`: :meth:`pose_velocity`, :meth:`potential`, :meth:`step`,
+    :class:`~sdsef.model.pose.PosePolicy`: :meth:`pose_velocity`, :meth:`potential`, :meth:`step`,
     :meth:`rollout`, :meth:`with_goal`, :meth:`with_speed`, :meth:`with_max_speed`,
     ``goal_position``, ``goal_quaternion``, ``policy`` (the wrapped chart policy) and
     ``quaternion_order``. Immutable, and thread-safe like the RuntimePolicy it wraps.
@@ -77,7 +77,7 @@ class RuntimePosePolicy:
         The quaternion's norm must be within 1e-3 of 1 (it is normalised). The chart policy's
         goal must have orientation part g = 0; one within ``GOAL_ORIENTATION_TOLERANCE``
         (1e-6) of it is moved there exactly (a rigid ``with_goal``), a larger one is refused:
-        the rules of :meth:`sdsef.pose.PosePolicy.from_policy`.
+        the rules of :meth:`sdsef.model.pose.PosePolicy.from_policy`.
         """
         if not isinstance(policy, RuntimePolicy) or policy.n_dim != 6:
             raise ConfigError("a pose policy needs a 6-D chart RuntimePolicy (position and Gibbs vector)")
@@ -179,7 +179,7 @@ class RuntimePosePolicy:
     def with_goal(self, p=None, q=None, preserve: str = "shape") -> RuntimePosePolicy:
         """A pose policy whose goal is position ``p`` and orientation ``q`` (None: keep each).
 
-        As :meth:`sdsef.pose.PosePolicy.with_goal`: the position goal moves as
+        As :meth:`sdsef.model.pose.PosePolicy.with_goal`: the position goal moves as
         :meth:`RuntimePolicy.with_goal <sdsef.runtime.RuntimePolicy.with_goal>` moves it (on the
         chart point (p, 0), ``preserve`` "shape" or "field"); a new q* turns every orientation
         path by Δ = q*_new ⊗ q*⁻¹ in the world frame. Globally stable either way.

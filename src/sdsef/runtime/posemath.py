@@ -1,7 +1,7 @@
 """The pose runtime's arithmetic: its input checks and one pose on Python floats (numpy only).
 
-One pose is evaluated on Python floats, the formulas of :mod:`sdsef.rotations` and
-:mod:`sdsef.posechart` written out term for term (the same products in the same order, so the
+One pose is evaluated on Python floats, the formulas of :mod:`sdsef.core.rotations` and
+:mod:`sdsef.core.posechart` written out term for term (the same products in the same order, so the
 single-state path agrees with the batch path to rounding): a few µs where numpy's per-call
 overhead on arrays of three or four numbers would cost tens.
 """
@@ -12,10 +12,9 @@ import math
 
 import numpy as np
 
-from sdsef import rotations
-from sdsef.errors import ConfigError
-from sdsef.rotations import QUATERNION_NORM_TOLERANCE, SMALL_ANGLE2
-from sdsef.runtime.checks import real_array
+from sdsef.core import rotations
+from sdsef.core.arrays import real_array
+from sdsef.core.rotations import QUATERNION_NORM_TOLERANCE, SMALL_ANGLE2, unit_quaternion
 
 __all__ = [
     "QUATERNION_NORM_TOLERANCE",
@@ -30,32 +29,12 @@ __all__ = [
     "unit_quaternion",
 ]
 
-#: How far from 1 the norm of a quaternion handed to the runtime may be (the data's rule).
-_ROUNDING = 4 * np.finfo(np.float64).eps  # a norm this close to 1 is unit already: the quaternion is kept as given
 
 Quat = tuple[float, float, float, float]
 Limits = tuple[float | None, float | None]
 
 
 # -- checks -------------------------------------------------------------------------
-
-
-def unit_quaternion(q, what: str) -> Quat:
-    """``q`` as four floats of unit norm; ConfigError unless 4 finite numbers of norm within 1e-3 of 1.
-
-    It is normalised unless its norm is 1 to rounding already (then it is kept bit for bit,
-    so that a goal handed in comes back as it was: with the ``l2`` potential an ulp matters).
-    """
-    values = real_array(q, what, ConfigError)
-    if values.shape != (4,):
-        raise ConfigError(f"{what} has shape {values.shape}; a quaternion (w, x, y, z) has (4,)")
-    norm = float(np.linalg.norm(values))
-    if not (np.all(np.isfinite(values)) and abs(norm - 1.0) <= QUATERNION_NORM_TOLERANCE):
-        raise ConfigError(f"{what} must be a unit quaternion (norm within 1e-3 of 1), got {values.tolist()}")
-    if abs(norm - 1.0) > _ROUNDING:
-        values = values / norm
-    w, x, y, z = values.tolist()
-    return w, x, y, z
 
 
 def as_poses(p, q) -> tuple[np.ndarray, np.ndarray, bool]:
@@ -115,12 +94,12 @@ def clamp_batch(v: np.ndarray, omega: np.ndarray, limits: Limits) -> tuple[np.nd
     return c * v, c * omega
 
 
-# -- one pose on Python floats (the formulas of sdsef.rotations, term for term) -----------
+# -- one pose on Python floats (the formulas of sdsef.core.rotations, term for term) -----------
 
 
 def chart_one(p: list[float], q: list[float], goal: Quat) -> list[float]:
-    """z = (p, r) with r = stretch(gibbs(goal⁻¹ ⊗ q)): :func:`sdsef.rotations.relative`, ``gibbs_from_quat``,
-    then :func:`sdsef.posechart.stretch` (r = asinh(‖g‖) g / ‖g‖).
+    """z = (p, r) with r = stretch(gibbs(goal⁻¹ ⊗ q)): :func:`sdsef.core.rotations.relative`, ``gibbs_from_quat``,
+    then :func:`sdsef.core.posechart.stretch` (r = asinh(‖g‖) g / ‖g‖).
 
     The relative rotation is (g_w q_w + g·u, (g_w u − q_w g) − g × u), written so that at
     q = ±goal its vector part is exactly zero (so is the C export's): with the ``l2``
@@ -146,7 +125,7 @@ def chart_one(p: list[float], q: list[float], goal: Quat) -> list[float]:
 
 
 def omega_one(r: list[float], rdot: list[float], goal: Quat) -> list[float]:
-    """ω = R(goal) ω', ω' = 2 sech ρ (a ṙ + b r (r·ṙ)) + 2 a² r × ṙ, world frame (:func:`sdsef.posechart.pose_velocity`)."""
+    """ω = R(goal) ω', ω' = 2 sech ρ (a ṙ + b r (r·ṙ)) + 2 a² r × ṙ, world frame (:func:`sdsef.core.posechart.pose_velocity`)."""
     rx, ry, rz = r
     dx, dy, dz = rdot
     s = rx * rx + ry * ry + rz * rz
@@ -162,7 +141,7 @@ def omega_one(r: list[float], rdot: list[float], goal: Quat) -> list[float]:
     vx = 2.0 * (sech * (a * dx + radial * rx) + a2 * (ry * dz - rz * dy))
     vy = 2.0 * (sech * (a * dy + radial * ry) + a2 * (rz * dx - rx * dz))
     vz = 2.0 * (sech * (a * dz + radial * rz) + a2 * (rx * dy - ry * dx))
-    # R(goal) v = v + w t + u × t with t = 2 u × v (:func:`sdsef.rotations.rotate`)
+    # R(goal) v = v + w t + u × t with t = 2 u × v (:func:`sdsef.core.rotations.rotate`)
     w, ux, uy, uz = goal
     tx, ty, tz = 2.0 * (uy * vz - uz * vy), 2.0 * (uz * vx - ux * vz), 2.0 * (ux * vy - uy * vx)
     return [
@@ -173,7 +152,7 @@ def omega_one(r: list[float], rdot: list[float], goal: Quat) -> list[float]:
 
 
 def exp_step_one(q: list[float], omega: list[float], dt: float) -> list[float]:
-    """exp(½ ω dt) ⊗ q, renormalised (:func:`sdsef.rotations.exp_step`)."""
+    """exp(½ ω dt) ⊗ q, renormalised (:func:`sdsef.core.rotations.exp_step`)."""
     half_dt = 0.5 * dt
     hx, hy, hz = half_dt * omega[0], half_dt * omega[1], half_dt * omega[2]
     s = hx * hx + hy * hy + hz * hz

@@ -1,6 +1,6 @@
 """Integration of the field: explicit steps, steps that decrease V, and rollouts.
 
-A step is one of :mod:`sdsef.integrators` (explicit Euler, ``x + dt·f(x)``, or
+A step is one of :mod:`sdsef.core.integrators` (explicit Euler, ``x + dt·f(x)``, or
 classic RK4). A monotone step is halved, per state, until it decreases V (at
 most ``MAX_HALVINGS`` times; a state no step of which decreases V stays put):
 the flow decreases V, but a finite step need not where the field turns quickly
@@ -21,7 +21,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from sdsef.integrators import integrator_step
+from sdsef.core.integrators import integrator_step
 from sdsef.runtime.checks import step_overflow
 from sdsef.runtime.layers import TAME
 

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sdsef.errors import ConfigError
+from sdsef.core.errors import ConfigError
 
 __all__ = ["Command", "JointLimits", "TaskSpaceController", "damped_pseudoinverse", "limit_factor"]
 

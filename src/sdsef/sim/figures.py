@@ -2,7 +2,7 @@
 and optionally the frames as an animated GIF.
 
 Built on :class:`matplotlib.figure.Figure` (no pyplot state, no window) and written atomically
-with :func:`sdsef.plot.save_png`; the GIF with Pillow (matplotlib's own image library).
+with :func:`sdsef.plot.policy.save_png`; the GIF with Pillow (matplotlib's own image library).
 """
 
 from __future__ import annotations
@@ -128,8 +128,8 @@ def gif_bytes(result: ScenarioResult) -> bytes:
 def save_figures(result: ScenarioResult, demos: Sequence[np.ndarray], stem, gif: bool = False) -> list[str]:
     """Write ``<stem>_filmstrip.png`` (when frames were recorded), ``<stem>_paths.png`` and, with ``gif``,
     ``<stem>.gif``; returns the paths."""
-    from sdsef.modelfile import atomic_write_bytes
-    from sdsef.plot import save_png  # matplotlib's writer for every figure of sdsef (atomic)
+    from sdsef.core.modelfile import atomic_write_bytes
+    from sdsef.plot.policy import save_png  # matplotlib's writer for every figure of sdsef (atomic)
 
     written = []
     if result.traces and result.traces[0].frames:

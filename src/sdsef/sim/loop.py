@@ -30,7 +30,7 @@ from typing import Protocol
 
 import numpy as np
 
-from sdsef.errors import ConfigError, SdsefError, positive_finite
+from sdsef.core.errors import ConfigError, SdsefError, positive_finite
 from sdsef.runtime import stepping
 from sdsef.sim.controller import JointLimits, TaskSpaceController, damped_pseudoinverse
 

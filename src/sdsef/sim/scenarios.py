@@ -16,7 +16,7 @@ base: :mod:`sdsef.sim.world`) and the demonstrations' positions (m), runs the cl
   ``MIN_HEIGHT``, are skipped and named).
 * ``obstacle``: from every demo's start, with a sphere on the demonstrated path: halfway along
   the demos' mean path, its radius ``obstacle_size`` (0.1) × the data's largest axis range
-  (:func:`sdsef.obstacle_placement.obstacles_on_path`), avoided by the modulated field
+  (:func:`sdsef.sim.obstacle_placement.obstacles_on_path`), avoided by the modulated field
   (``policy.with_obstacles``, :mod:`sdsef.runtime.avoidance`). The modulation keeps the end
   effector, the point the policy moves, out of the sphere; the other links are not modulated, and
   how close they came is reported (``arm_clearance``), not judged. A start inside is skipped.
@@ -37,7 +37,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from sdsef.errors import ConfigError, SdsefError
+from sdsef.core.errors import ConfigError, SdsefError
 from sdsef.runtime import stepping
 from sdsef.sim.controller import TaskSpaceController
 from sdsef.sim.loop import (
@@ -344,7 +344,7 @@ def obstacle(policy, demos: Sequence[np.ndarray], config: SimConfig = SimConfig(
     :class:`~sdsef.export_c.library.CompiledPolicy`, which passes the sphere to the C code's
     ``<name>_velocity_obstacles`` at every tick.
     """
-    from sdsef.obstacle_placement import obstacles_on_path
+    from sdsef.sim.obstacle_placement import obstacles_on_path
 
     if not hasattr(policy, "with_obstacles"):
         raise SdsefError(f"the obstacle scenario needs a policy with with_obstacles; {type(policy).__name__} has none")

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sdsef.errors import ConfigError, SdsefError
+from sdsef.core.errors import ConfigError, SdsefError
 from sdsef.sim.controller import JointLimits
 
 

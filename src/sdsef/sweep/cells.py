@@ -2,7 +2,7 @@
 
 For cell ``STEM`` (``<data>_<setting>_seed<k>``) the folder ``cells/`` holds
 
-* ``STEM.sdsef``: the model (:func:`sdsef.io.save`, written atomically);
+* ``STEM.sdsef``: the model (:func:`sdsef.model.io.save`, written atomically);
 * ``STEM.json``: the done-record, written atomically *after* the model:
   the cell's identity (its data's source and SHA-256, the whole
   ``FitConfig``, the stability starts), the SHA-256 of the model file, and
@@ -22,7 +22,7 @@ one line naming the file before it fits anything (:func:`check_cell_files`),
 rather than block on it, read it without end or write through it. Records are
 read as bounded JSON only (at most 4 MiB; a record names exactly the cell's own
 model), and a model file is hashed in pieces, at most
-:data:`~sdsef.modelfile.MAX_FILE_BYTES` of it.
+:data:`~sdsef.core.modelfile.MAX_FILE_BYTES` of it.
 """
 
 from __future__ import annotations
@@ -35,9 +35,9 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from sdsef.errors import SdsefError
-from sdsef.inputs import open_regular, read_regular, regular_size
-from sdsef.modelfile import MAX_FILE_BYTES, atomic_write_bytes
+from sdsef.core.errors import SdsefError
+from sdsef.core.inputs import open_regular, read_regular, regular_size
+from sdsef.core.modelfile import MAX_FILE_BYTES, atomic_write_bytes
 from sdsef.sweep.spec import DataSet, Setting, SweepSpec
 
 __all__ = [
@@ -187,7 +187,7 @@ def write_finished(folder: Path, cell: Cell, ident: dict, result, demos, row: di
     or the record would not be finite JSON of at most 4 MiB; a model written
     by this call is then removed, so the cell is fitted again by the next run.
     """
-    from sdsef.io import load, save
+    from sdsef.model.io import load, save
 
     record_path, model, failed = _files(folder, cell)
     saved = False

@@ -1,9 +1,9 @@
 """Running a sweep: load the data, skip the finished cells, fit the rest anywhere, write the tables.
 
 Cells are fitted by :func:`~sdsef.sweep.worker.fit_cell` on any
-:class:`concurrent.futures.Executor` (a Dask cluster's, :mod:`sdsef.cluster`;
+:class:`concurrent.futures.Executor` (a Dask cluster's, :mod:`sdsef.parallel.cluster`;
 None: in this process, one after the other), through
-:func:`sdsef.executors.iter_outcomes`: a cell whose worker is lost is
+:func:`sdsef.parallel.executors.iter_outcomes`: a cell whose worker is lost is
 submitted again, at most ``retries`` times; a cell that fails (its fit raised,
 or its worker was lost once too often) is recorded as failed with its error
 and the sweep goes on. The model and done-record of each finished cell are
@@ -25,11 +25,11 @@ from concurrent.futures import Executor
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from sdsef.errors import SdsefError
-from sdsef.executors import DEFAULT_RETRIES, MAX_IN_FLIGHT, InlineExecutor, Outcome, error_line, iter_outcomes
-from sdsef.modelfile import atomic_write_files
-from sdsef.outputs import check_output, data_inputs
-from sdsef.progress import Progress
+from sdsef.core.errors import SdsefError
+from sdsef.core.modelfile import atomic_write_files
+from sdsef.core.outputs import check_output, data_inputs
+from sdsef.core.progress import Progress
+from sdsef.parallel.executors import DEFAULT_RETRIES, MAX_IN_FLIGHT, InlineExecutor, Outcome, error_line, iter_outcomes
 from sdsef.sweep import worker
 from sdsef.sweep.cells import (
     Cell,

@@ -22,7 +22,7 @@ names and tables; default: the shape for ``lasa:NAME``, else the file's stem);
 relative paths are relative to the spec file's folder. Anything the file gets
 wrong (an unknown key or field, a value of the wrong type, an empty grid, a
 setting :class:`~sdsef.training.FitConfig` refuses, two data sets of one name)
-is a :class:`~sdsef.errors.ConfigError` naming it, before any fit.
+is a :class:`~sdsef.core.errors.ConfigError` naming it, before any fit.
 
 The file is hostile until checked, and nothing it holds is expanded before it
 is bounded: it is read only if it is a regular file of at most 1 MiB; the
@@ -52,8 +52,8 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from sdsef.errors import ConfigError
-from sdsef.inputs import read_regular
+from sdsef.core.errors import ConfigError
+from sdsef.core.inputs import read_regular
 
 __all__ = [
     "MAX_CELLS",

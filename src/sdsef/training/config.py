@@ -8,7 +8,7 @@ import warnings
 from collections.abc import Sequence
 from dataclasses import InitVar, dataclass, field, replace
 
-from sdsef.errors import ConfigError, positive_finite
+from sdsef.core.errors import ConfigError, positive_finite
 from sdsef.model.policy import ModelConfig
 
 __all__ = [
@@ -54,7 +54,7 @@ CHECKPOINTS = 30
 class FitConfig:
     """How to fit. Defaults were chosen on LASA (see the README, "How the defaults were chosen").
 
-    Every number must be finite and in its range (a :class:`~sdsef.errors.ConfigError`
+    Every number must be finite and in its range (a :class:`~sdsef.core.errors.ConfigError`
     naming the field otherwise), counts whole numbers.
 
     Attributes:

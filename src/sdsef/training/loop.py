@@ -17,14 +17,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sdsef._pytree import combine, partition
+from sdsef.core.errors import DataError, TrainingError
+from sdsef.core.modelspec import MAX_DIM
+from sdsef.core.progress import Progress
 from sdsef.data.demos import Demonstrations, blend_onto_goal
-from sdsef.errors import DataError, TrainingError
 from sdsef.model.policy import Policy
-from sdsef.modelspec import MAX_DIM
-from sdsef.progress import Progress
 from sdsef.training.config import FitConfig, resolve
 from sdsef.training.objective import initial_policy, trainable_mask, training_data
+from sdsef.training.pytree import combine, partition
 from sdsef.training.selection import Best, compiled_judge, reproduction_score
 from sdsef.training.step import TrainState, compiled, init_state, rewind_scale, step_key, with_rewind_scale
 

@@ -25,12 +25,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sdsef._pytree import combine
+from sdsef.core.normalization import Normalizer, normalization_groups
 from sdsef.data.demos import Demonstrations
 from sdsef.model.features import FourierFeatures
 from sdsef.model.policy import Policy
-from sdsef.normalization import Normalizer, normalization_groups
 from sdsef.training.config import FitConfig
+from sdsef.training.pytree import combine
 
 __all__ = [
     "FUNNEL_WEIGHT",

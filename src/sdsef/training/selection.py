@@ -15,14 +15,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sdsef._pytree import combine
+from sdsef.analysis.metrics import trajectory_metrics
+from sdsef.core.integrators import integrator_step
+from sdsef.core.normalization import Normalizer
 from sdsef.data.demos import Demonstrations
-from sdsef.integrators import integrator_step
-from sdsef.metrics import trajectory_metrics
 from sdsef.model.policy import Policy
-from sdsef.normalization import Normalizer
 from sdsef.training.config import FitConfig
 from sdsef.training.objective import TrainingData, loss
+from sdsef.training.pytree import combine
 
 __all__ = ["SCORE_POINTS", "Best", "compiled_judge", "reproduce_normalized", "reproduction_score"]
 
