@@ -70,12 +70,13 @@ def memory(demos: int, samples: int, dim: int) -> None:
 
 
 def _old_module(rev: str):
-    source = subprocess.run(
-        ["git", "-C", str(REPO), "show", f"{rev}:src/sdsef/analysis/metrics.py"],
-        check=True,
-        capture_output=True,
-        text=True,
-    ).stdout
+    for where in ("src/sdsef/analysis/metrics.py", "src/sdsef/metrics.py"):  # the path before and after 0.2
+        shown = subprocess.run(["git", "-C", str(REPO), "show", f"{rev}:{where}"], capture_output=True, text=True)
+        if shown.returncode == 0:
+            break
+    else:
+        raise SystemExit(f"{rev}: no sdsef metrics module in that revision")
+    source = shown.stdout
     folder = tempfile.mkdtemp(prefix="sdsef-old-metrics-")
     path = Path(folder, "old_metrics.py")
     path.write_text(source)

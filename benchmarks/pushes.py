@@ -4,7 +4,7 @@
                                 [--normalization per-axis]
                                 [--push 0.10] [--out runs/pushes]
 
-The table of docs/off-the-demos.md. For each skill (positions cm × 0.01 = metres, dt 0.01 s, read as
+The table of docs/design/off-the-demos.md. For each skill (positions cm × 0.01 = metres, dt 0.01 s, read as
 benchmarks/robottasks.py reads them) a fit with the given settings (the library's defaults
 otherwise). Then, from each demo's start, its Euler reproduction is taken at 20, 40 and 60 % of its
 time to the goal. Each such state is pushed ``--push`` metres across the motion (horizontally, both

@@ -13,7 +13,7 @@
 and the velocities of the numpy runtime at fixed states: 10,000 as one batch and 500 one by
 one (positions in a box 1.5 times the data's; for a pose model, orientations within 150°
 of the goal). ``compare`` exits 1 unless both files hold the same models with every array
-and every velocity equal bit for bit (NaN equal to NaN). docs/benchmarks.md, "Parity gate".
+and every velocity equal bit for bit (NaN equal to NaN). docs/design/benchmarks.md, "Parity gate for refactoring".
 """
 
 from __future__ import annotations

@@ -22,7 +22,7 @@ the data range (:func:`sdsef.analysis.stability.check_convergence`). Writes ``re
 ``--seeds 0 1 2 3`` fits every task once per seed (figures and models in ``--out``/seed<k>/) and
 adds a summary per task: mean, best and worst DTWD over the seeds and how many seeds meet the
 acceptance. One seed is one draw: with the defaults, seeds 0–3 gave pouring 2.22–2.93 % and
-bottle2shelf 1.91–2.55 % (docs/robot-data.md), a spread as large as most changes of setting make, so compare
+bottle2shelf 1.91–2.55 % (docs/design/robot-data.md), a spread as large as most changes of setting make, so compare
 settings over several seeds.
 
 Acceptance (issue 5): each fit ≤ 60 s, average DTWD ≤ 2 % of the largest axis range, 100 % of

@@ -1,4 +1,4 @@
-"""The four RoboTasks skills on the simulated Franka Panda: every scenario, the table of docs/sim.md.
+"""The four RoboTasks skills on the simulated Franka Panda: every scenario, the table of docs/design/sim.md.
 
     python benchmarks/sim_robottasks.py [--models DIR] [--out runs/sim] [--tasks openbox ...]
                                         [--scenarios reproduce ...] [--c-task openbox]
