@@ -15,7 +15,7 @@ and ``fit_many(executor=)`` use), ms per task of
   which is the engine's share (submission, scheduling, moving the demos there
   and the policy back).
 
-``lasa``: :func:`sdsef.parallel.fit_many.fit_many` over the LASA shapes (default all 30,
+``lasa``: :func:`sdsef.parallel.fits.fit_many` over the LASA shapes (default all 30,
 default configuration), once with the current process pool (``workers=2``)
 and once on ``--cluster`` (default ``local:2``), in that order, each starting
 cold (no persistent compilation cache); prints both wall times and their ratio,
@@ -39,7 +39,7 @@ def _noop(x):
 
 
 def _tiny_fit(demos, config):
-    from sdsef.parallel.fit_many import to_host
+    from sdsef.parallel.fits import to_host
     from sdsef.training import train
 
     return to_host(train(demos, config))
@@ -113,7 +113,7 @@ def _fit_seconds(results) -> str:
 def lasa(args) -> None:
     from sdsef.data import LASA_SHAPES, load_lasa
     from sdsef.parallel.cluster import open_cluster
-    from sdsef.parallel.fit_many import fit_many
+    from sdsef.parallel.fits import fit_many
     from sdsef.training import FitConfig
 
     shapes = args.shapes or list(LASA_SHAPES)

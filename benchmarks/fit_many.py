@@ -6,7 +6,7 @@ Modes (each starts cold: the persistent compilation cache is off here):
 
 * ``seq``: :func:`sdsef.training.train` shape after shape in this process (one
   compilation, then the shapes share it): what ``fit_many(workers=1)`` does;
-* ``pool``: :func:`sdsef.parallel.fit_many.fit_many` with ``--workers`` spawned
+* ``pool``: :func:`sdsef.parallel.fits.fit_many` with ``--workers`` spawned
   processes, each compiling once (XLA's default threading in each);
 * ``pool-single-thread``: the same pool with XLA limited to one thread per
   worker, to see whether that helps (it did not, on 2 cores);
@@ -28,7 +28,7 @@ import time
 import numpy as np
 
 from sdsef.data import load_lasa
-from sdsef.parallel.fit_many import fit_many, map_in_workers, to_host
+from sdsef.parallel.fits import fit_many, map_in_workers, to_host
 from sdsef.training import FitConfig, train
 
 # One thread for XLA's CPU operations in each worker (the "pool-single-thread" mode).

@@ -14,7 +14,7 @@ from sdsef import bench
 from sdsef.cli import main
 from sdsef.cli.app import use_compilation_cache
 from sdsef.model.policy import ModelConfig
-from sdsef.parallel.fit_many import fit_many
+from sdsef.parallel.fits import fit_many
 from sdsef.training import FitConfig, train
 
 TINY = ModelConfig(n_layers=2, n_features=16)

@@ -103,7 +103,7 @@ def test_a_sweep_survives_a_killed_worker_and_equals_fits_in_this_process(cluste
 
 
 def test_fit_many_on_the_cluster_equals_fits_in_this_process(cluster):
-    from sdsef.parallel.fit_many import fit_many
+    from sdsef.parallel.fits import fit_many
 
     demos = [synthetic_demos(2, seed=0), synthetic_demos(2, seed=1)]
     config = FitConfig(model=TINY, steps=600, progress=False)

@@ -252,6 +252,38 @@ def test_every_module_is_in_a_package_of_the_floor_table():
     assert root_files == ["__init__.py", "__main__.py"], f"modules loose in src/sdsef: {root_files}"
 
 
+def test_no_package_exports_a_name_that_hides_one_of_its_modules():
+    # ``from sdsef.parallel import fits`` must be the module: a function of the same name exported by
+    # the package would take the attribute, and ``import sdsef.parallel.fits as m`` would bind the function.
+    found = modules(SRC)
+    bad = []
+    for name, path in found.items():
+        if path.name != "__init__.py":
+            continue
+        exported = {
+            alias.asname or alias.name
+            for node in ast.walk(ast.parse(path.read_text(encoding="utf-8")))
+            if isinstance(node, ast.ImportFrom)
+            for alias in node.names
+        }
+        bad += [
+            f"{name}.{module}"
+            for module in sorted(exported)
+            if f"{name}.{module}" in found and not _is_module_import(path, module)
+        ]
+    assert bad == [], "package names that hide a module of the package: " + ", ".join(bad)
+
+
+def _is_module_import(path: Path, name: str) -> bool:
+    """Whether the package's ``__init__`` imports ``name`` as the module itself (``from pkg import module``)."""
+    package = ".".join(path.relative_to(SRC).parent.parts)
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    return any(
+        isinstance(n, ast.ImportFrom) and n.module == package and any(a.name == name for a in n.names)
+        for n in ast.walk(tree)
+    )
+
+
 def test_the_floor_table_only_points_down():
     for package, (floor, allowed) in FLOORS.items():
         for below in allowed:

@@ -336,7 +336,7 @@ def test_an_unreachable_cluster_is_a_one_line_error_within_the_timeout():
 
 def test_the_core_does_not_import_the_cluster_engine():
     code = (
-        "import sys, sdsef, sdsef.parallel.fit_many, sdsef.sweep, sdsef.parallel.cluster, sdsef.cli.app, sdsef.bench\n"
+        "import sys, sdsef, sdsef.parallel.fits, sdsef.sweep, sdsef.parallel.cluster, sdsef.cli.app, sdsef.bench\n"
         "from sdsef.cli.app import build_parser; build_parser()\n"
         "bad = sorted(m for m in sys.modules if m.split('.')[0] in ('dask', 'distributed', 'ray'))\n"
         "assert not bad, bad\n"
@@ -345,7 +345,7 @@ def test_the_core_does_not_import_the_cluster_engine():
 
 
 def test_fit_many_batched_goes_to_train_batched(monkeypatch):
-    from sdsef.parallel.fit_many import fit_many
+    from sdsef.parallel.fits import fit_many
 
     demos = [synthetic_demos(2)]
     with pytest.raises(ConfigError, match="workers=2"):
@@ -688,7 +688,7 @@ def test_an_answer_that_is_not_run_tasks_fails_its_task_and_is_not_retried(answe
 
 
 def test_fit_many_refuses_a_result_that_is_not_a_training_result_in_one_line(monkeypatch):
-    import sdsef.parallel.fit_many as fm
+    import sdsef.parallel.fits as fm
 
     monkeypatch.setattr(fm, "_train_in_worker", lambda demos, config: {"policy": "nope"})
     with pytest.raises(TrainingError, match=r"^skill 0: the worker's result is dict, not a TrainingResult$"):

@@ -34,6 +34,7 @@ from sdsef.core.version import __version__ as __version__
 
 _EXPORTS = {
     "Demonstrations": "sdsef.data",
+    "PoseDemonstrations": "sdsef.data",
     "Normalizer": "sdsef.core.normalization",
     "LASA_SHAPES": "sdsef.data",
     "load_demos": "sdsef.data",
@@ -82,7 +83,7 @@ MOVED = {
     "sdsef.plot_pose": "sdsef.plot.pose",
     "sdsef.executors": "sdsef.parallel.executors",
     "sdsef.cluster": "sdsef.parallel.cluster",
-    "sdsef.fit_many": "sdsef.parallel.fit_many",
+    "sdsef.fit_many": "sdsef.parallel.fits",
     "sdsef.obstacle_placement": "sdsef.sim.obstacle_placement",
 }
 

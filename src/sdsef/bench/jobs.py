@@ -16,7 +16,7 @@ from sdsef.data import load_demos
 from sdsef.data.consistency import disagreement
 from sdsef.model.io import save
 from sdsef.parallel.executors import map_on_executor
-from sdsef.parallel.fit_many import map_in_workers, to_host
+from sdsef.parallel.fits import map_in_workers, to_host
 from sdsef.plot.policy import plot_policy
 from sdsef.training import train
 

@@ -101,7 +101,7 @@ def run_lasa_bench(
 
     Each shape is one job (fit, metrics, stability check, its figure and
     model file), done in this process (``workers=1``) or spread over worker
-    processes (:func:`sdsef.parallel.fit_many.map_in_workers`); the overview figures
+    processes (:func:`sdsef.parallel.fits.map_in_workers`); the overview figures
     and tables are made here once all are done. Files of the same names in
     ``out_dir`` are replaced; other files there are left alone.
 

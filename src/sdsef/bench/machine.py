@@ -51,7 +51,7 @@ def default_workers() -> int:
 
     Measured on the 2-core development CPU: one fit alone keeps ~1.8 cores
     busy, two side by side ~1 each at ~1.5x the time each (see
-    :mod:`sdsef.parallel.fit_many`); the whole benchmark did the same CPU work either
+    :mod:`sdsef.parallel.fits`); the whole benchmark did the same CPU work either
     way (~14.5 min) and 4 shapes took 60 s with one process against 48 s with
     two. On a GPU one process: each would claim the device's memory.
     """

@@ -4,12 +4,12 @@
   worker settings (threads per worker, JAX options);
 - :mod:`~sdsef.parallel.cluster`: ``--cluster local[:N] | tcp://HOST:PORT | FILE.json`` (Dask, the
   ``cluster`` extra);
-- :mod:`~sdsef.parallel.fit_many`: many skills fitted side by side (:func:`fit_many`).
+- :mod:`~sdsef.parallel.fits`: many skills fitted side by side (:func:`fit_many`).
 """
 
 from sdsef.parallel.cluster import Cluster, ClusterSpec, open_cluster, parse_cluster
 from sdsef.parallel.executors import InlineExecutor, map_on_executor, usable_cpus
-from sdsef.parallel.fit_many import fit_many
+from sdsef.parallel.fits import fit_many
 
 __all__ = [
     "Cluster",

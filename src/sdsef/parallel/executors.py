@@ -16,7 +16,7 @@ are told apart:
 Each task's outcome is an :class:`Outcome`; :func:`iter_outcomes` yields them
 in the order they finish, never raising for one task, so that a caller can
 record a failure and go on (``sdsef sweep``) or stop at the first one
-(:func:`~sdsef.parallel.fit_many.fit_many`). A worker's answer that is not what
+(:func:`~sdsef.parallel.fits.fit_many`). A worker's answer that is not what
 :func:`run_task` sends (a worker of another version, a user's executor that
 returns something else) is that task's failure, not a lost worker and never
 an exception here; what the value itself holds is for the caller to check.

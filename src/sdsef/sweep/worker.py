@@ -26,7 +26,7 @@ MAX_ROW_ENTRIES = 1000
 def fit_cell(demos, config, starts: int) -> dict:
     """``{"result": TrainingResult on the host, "row": its metrics}`` for one cell (:func:`~sdsef.bench.score_fit`)."""
     from sdsef.bench.jobs import score_fit
-    from sdsef.parallel.fit_many import to_host
+    from sdsef.parallel.fits import to_host
     from sdsef.training import train
 
     result = train(demos, config)
@@ -45,7 +45,7 @@ def checked(value: Any, demos, starts: int) -> tuple[Any, dict]:
     whose policy has the data's dimension, and ``row``, a metrics row as
     :func:`checked_row` takes it.
     """
-    from sdsef.parallel.fit_many import checked_result
+    from sdsef.parallel.fits import checked_result
 
     if not isinstance(value, dict) or "result" not in value or "row" not in value:
         raise SdsefError(f"the worker sent back {type(value).__name__}, not {{'result': ..., 'row': ...}}")

@@ -42,7 +42,7 @@ of :func:`~sdsef.training.train` bit for bit, which the tests check.
 
 Speed: on the 2-core development CPU the batched step is not expected to be
 faster than fitting the skills one by one (XLA's CPU kernels are already busy
-with one skill's 256 samples; see :mod:`sdsef.parallel.fit_many`); its speed is to be
+with one skill's 256 samples; see :mod:`sdsef.parallel.fits`); its speed is to be
 measured on a GPU (``python benchmarks/fit_many.py --steps 1500 --modes seq batched``).
 """
 
