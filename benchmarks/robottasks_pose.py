@@ -1,9 +1,10 @@
 """The pose half of ``benchmarks/robottasks.py --pose``: the four skills with orientation (issue 15).
 
 For each task and seed (in this process, one after the other, so fit times are what a user sees;
-the first fit pays compilation): :func:`sdsef.data.pose.load_pose_demos` (``quat="wxyz"``, docs/pose.md
-says how the order was determined), :func:`~sdsef.data.pose.chart_demos`, a default fit of the 6-D
-chart field, :class:`~sdsef.model.pose.PosePolicy`, then
+the first fit pays compilation): :func:`sdsef.data.load_demos` (``quat="wxyz"``, docs/design/pose.md
+says how the order was determined) and a default :func:`sdsef.training.train` of the pose demos (the
+6-D chart field on their chart demos, wrapped into a :class:`~sdsef.model.pose.PosePolicy`: the
+recipe of ``sdsef fit --quat``), then
 
 * :func:`sdsef.analysis.pose_evaluation.evaluate_pose`: rollouts on the manifold from every demo's start,
   position RMSE / average DTWD / Fréchet (data units and % of the largest position range) and the
@@ -36,9 +37,7 @@ from sdsef.analysis.pose_evaluation import evaluate_pose
 from sdsef.core.modelfile import atomic_write_bytes
 from sdsef.core.region import DataRegion
 from sdsef.data import load_demos
-from sdsef.data.pose import chart_demos, load_pose_demos
 from sdsef.model.io import save
-from sdsef.model.pose import PosePolicy
 from sdsef.plot.pose import plot_pose_policy
 from sdsef.training import FitConfig, train
 
@@ -50,12 +49,12 @@ MAX_POSITION_RATIO = 1.10
 
 def pose_task(task: str, path: Path, dt: float, config: FitConfig, n_starts: int, out: Path, position: bool) -> dict:
     """Fit, score, certify and draw one pose task; the result row."""
-    poses = load_pose_demos(str(path), quat="wxyz", dt=dt)
-    demos = chart_demos(poses)
+    poses = load_demos(str(path), dt=dt, quat="wxyz")
+    demos = poses.field_demos()  # the chart demos: the certificate's region
     start = time.perf_counter()
-    result = train(demos, config)
+    result = train(poses, config)
     fit_seconds = time.perf_counter() - start
-    pose = PosePolicy.from_policy(result.policy, poses.goal_quaternion, "wxyz")
+    pose = result.policy
     evaluation = evaluate_pose(pose, poses)
     certificate = certify_pose(pose, DataRegion.from_demos(demos), n_starts=n_starts, n_far=0)
     save(

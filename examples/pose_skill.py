@@ -5,7 +5,8 @@
 Makes five synthetic pouring motions (the hand moves on an arc while the cup tilts by ~90° about
 its x axis, each demo a little different, one recorded with its quaternion's sign flipped half way,
 as trackers do), saves them as OUTDIR/pour.npz ([demos, T, 7]: x, y, z, quaternion w, x, y, z),
-fits them with the CLI (`sdsef fit ... --quat wxyz`), prints position and orientation metrics,
+fits them with the CLI (`sdsef fit ... --quat wxyz`; from Python, `sdsef.fit(sdsef.load_demos(path,
+quat="wxyz"))` is the same fit), prints position and orientation metrics,
 draws OUTDIR/pour.png (`sdsef plot`), then runs the numpy runtime in a 100 Hz loop towards a goal
 orientation turned by 30° about the vertical and prints the final errors.
 """
@@ -22,7 +23,6 @@ import sdsef
 import sdsef.runtime
 from sdsef.analysis.pose_evaluation import evaluate_pose
 from sdsef.core import rotations
-from sdsef.data.pose import load_pose_demos
 
 out = Path(sys.argv[1] if len(sys.argv) > 1 else os.environ.get("SDSEF_EXAMPLES_OUT") or tempfile.mkdtemp())
 out.mkdir(parents=True, exist_ok=True)
@@ -74,11 +74,11 @@ subprocess.run(
 subprocess.run([*sdsef_cli, "plot", model, "--out", out / "pour.png"], check=True)
 
 pose = sdsef.load(model)  # a PosePolicy (JAX)
-evaluation = evaluate_pose(pose, load_pose_demos(str(out / "pour.npz"), quat="wxyz", dt=dt))
+evaluation = evaluate_pose(pose, sdsef.load_demos(out / "pour.npz", dt=dt, quat="wxyz"))  # PoseDemonstrations
 print(f"position: avg DTWD {evaluation.position.dtwd:.4f} m; orientation: avg DTWD {evaluation.angle_dtwd:.2f} deg")
 
 # The control loop: numpy only, float64. A new goal orientation turns every motion with it.
-robot = sdsef.runtime.load_pose(model)
+robot = sdsef.runtime.load(model)  # a RuntimePosePolicy: the policy a pose file calls for
 turn = axis_angle([0, 0, 1], np.array([np.radians(30.0)]))[0]
 robot = robot.with_goal(q=rotations.quat_multiply(turn, robot.goal_quaternion)).with_max_speed(1.0, 3.0)
 p, q = demos[0][0, :3], demos[0][0, 3:]

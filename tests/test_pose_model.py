@@ -373,13 +373,12 @@ def test_save_and_load_round_trip(model):
     again = path.parent / "again.sdsef"
     io.save(loaded, again)
     assert again.read_bytes() == path.read_bytes()
-    # a pose file is not a plain one, and a plain one not a pose one, in either loader
-    with pytest.raises(ModelFileError, match="load_pose") as error:
-        rt.load(path)
-    assert "\n" not in str(error.value)
+    # either loader gives a pose file's pose policy and a plain file's plain one; the strict ones refuse a plain one
+    assert isinstance(rt.load(path), rt.RuntimePosePolicy) and rt.load(path).chart is pose.chart
     plain = path.parent / "plain.sdsef"
     io.save(pose.policy, plain)
     assert "pose" not in read_model_file(plain)[0] and not isinstance(io.load(plain), PosePolicy)
+    assert type(rt.load(plain)) is rt.RuntimePolicy
     for loader in (io.load_pose, rt.load_pose):
         with pytest.raises(ModelFileError, match="not a pose model"):
             loader(plain)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 
 from sdsef.cli.common import add_data_options, data_spec, load_data, whole, wrote
+from sdsef.cli.kinds import kind_of
 from sdsef.core.errors import SdsefError
 from sdsef.core.outputs import check_output, data_inputs
 from sdsef.core.region import MAX_STARTS
@@ -41,22 +42,21 @@ def add_parser(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from sdsef.analysis.certificate import certify
     from sdsef.analysis.evaluation import json_report
     from sdsef.core.modelfile import atomic_write_bytes
     from sdsef.core.region import DataRegion
     from sdsef.model.io import load, read_info
-    from sdsef.model.pose import PosePolicy
 
     # The header first, then the model: each read holds the file's arrays, and one after the
     # other they are not held twice at once (a 760 MB model within the caps ran out of 3 GB).
     region = DataRegion.from_header(read_info(args.model), args.model)
     policy = load(args.model)
-    if isinstance(policy, PosePolicy):
-        certificate = _certify_pose(args, policy, region)
+    kind = kind_of(policy)
+    if kind.region_from_data:
+        region = _data_region(args, policy, None if args.data else region)
     else:
-        region = _position_region(args, policy, None if args.data else region)
-        certificate = certify(policy, region, n_starts=args.starts, n_far=args.far, where=str(args.model))
+        region = _recorded_region(args, kind.noun, region)
+    certificate = kind.certify(policy, region, n_starts=args.starts, n_far=args.far, where=str(args.model))
     print(f"{args.model}: {certificate.verdict()}")
     print(*certificate.lines(), sep="\n")
     if args.json:
@@ -66,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
     return 0 if certificate.passed else 1
 
 
-def _position_region(args: argparse.Namespace, policy, region):
+def _data_region(args: argparse.Namespace, policy, region):
     """The data region of a position model: ``region`` (the file's), else that of DATA (checking ``--json`` first)."""
     from sdsef.core.region import DataRegion
 
@@ -83,17 +83,15 @@ def _position_region(args: argparse.Namespace, policy, region):
     return DataRegion.from_demos(demos)
 
 
-def _certify_pose(args: argparse.Namespace, pose, region):
-    """The pose certificate (:func:`sdsef.analysis.pose_certificate.certify_pose`) over ``region``, the one the file records."""
-    from sdsef.analysis.pose_certificate import certify_pose
-
+def _recorded_region(args: argparse.Namespace, noun: str, region):
+    """The data region the file records, for a kind checked over nothing else (a pose model: the chart box)."""
     if args.data is not None:
-        raise SdsefError(f"{args.model}: a pose model is checked over the data region its file records; pass no DATA")
+        raise SdsefError(f"{args.model}: a {noun} is checked over the data region its file records; pass no DATA")
     if region is None:
         raise SdsefError(
-            f"{args.model}: the pose model does not record its data region (saved without its demos); "
+            f"{args.model}: the {noun} does not record its data region (saved without its demos); "
             "`sdsef check` needs it (`sdsef fit --quat` records it)"
         )
     if args.json:
         check_output(args.json, [args.model], what="--json")
-    return certify_pose(pose, region, n_starts=args.starts, n_far=args.far, where=str(args.model))
+    return region

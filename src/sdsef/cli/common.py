@@ -30,7 +30,6 @@ __all__ = [
     "load_data",
     "load_model",
     "load_pose_data",
-    "load_position_model",
     "model_default",
     "number",
     "print_metrics",
@@ -113,24 +112,6 @@ def add_data_options(p: argparse.ArgumentParser) -> None:
     )
 
 
-def load_position_model(path: str, command: str) -> Any:
-    """The :class:`~sdsef.Policy` of ``path`` for a command that does not handle pose skills yet.
-
-    A pose model's field lives on the chart (p, g), not on positions: checking, evaluating or
-    plotting it as a position field would report numbers about the wrong thing.
-    """
-    from sdsef.model.io import load
-    from sdsef.model.pose import PosePolicy
-
-    policy = load(path)
-    if isinstance(policy, PosePolicy):
-        raise SdsefError(
-            f"{path}: a pose model (position and orientation); `sdsef {command}` does not handle pose models "
-            "yet (docs/pose.md): use sdsef.load / sdsef.runtime.load_pose in Python"
-        )
-    return policy
-
-
 def load_model(path: str) -> Policy | PosePolicy:
     """The policy of the model file ``path``: a :class:`~sdsef.model.pose.PosePolicy` for a pose model, else a Policy."""
     from sdsef.model.io import load
@@ -168,12 +149,15 @@ def load_pose_data(
     return demos
 
 
-def load_data(spec: str, dt: float | None, columns: str | None, max_samples: int | None = None) -> Demonstrations:
-    """The demonstrations of ``spec`` (:func:`sdsef.data.load_demos`), the default cap where none is given."""
+def load_data(
+    spec: str, dt: float | None, columns: str | None, max_samples: int | None = None, quat: QuatOrder | None = None
+) -> Demonstrations | PoseDemonstrations:
+    """The demonstrations of ``spec`` (:func:`sdsef.data.load_demos`: poses with ``quat``), the default cap where none is given."""
     from sdsef.data import load_demos
     from sdsef.data.files import MAX_SAMPLES
 
-    return load_demos(spec, dt=dt, columns=columns, max_samples=MAX_SAMPLES if max_samples is None else max_samples)
+    cap = MAX_SAMPLES if max_samples is None else max_samples
+    return load_demos(spec, dt=dt, columns=columns, max_samples=cap, quat=quat)
 
 
 def data_spec(args) -> tuple:

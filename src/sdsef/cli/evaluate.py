@@ -8,16 +8,8 @@ from __future__ import annotations
 
 import argparse
 
-from sdsef.cli.common import (
-    add_data_options,
-    data_spec,
-    load_data,
-    load_model,
-    load_pose_data,
-    print_metrics,
-    print_orientation_metrics,
-    wrote,
-)
+from sdsef.cli.common import add_data_options, data_spec, load_model, wrote
+from sdsef.cli.kinds import kind_of
 from sdsef.core.outputs import check_output, data_inputs
 
 __all__ = ["add_parser", "run"]
@@ -35,24 +27,17 @@ def add_parser(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from sdsef.analysis.evaluation import evaluate, json_report
-    from sdsef.analysis.pose_evaluation import evaluate_pose
+    from sdsef.analysis.evaluation import json_report
     from sdsef.core.modelfile import atomic_write_bytes
-    from sdsef.model.pose import PosePolicy
 
     spec = data_spec(args)
     if args.json:
         check_output(args.json, [args.model, *data_inputs(spec[0])], what="--json")
     policy = load_model(args.model)
-    if isinstance(policy, PosePolicy):
-        demos = load_pose_data(policy, *spec)
-        evaluation = evaluate_pose(policy, demos, where=str(args.model))
-        print_metrics(evaluation.position, demos.name)
-        print_orientation_metrics(evaluation, demos.name)
-    else:
-        demos = load_data(*spec)
-        evaluation = evaluate(policy, demos, where=str(args.model))
-        print_metrics(evaluation, demos.name)
+    kind = kind_of(policy)
+    demos = kind.load_data(policy, *spec)
+    evaluation = kind.evaluate(policy, demos, where=str(args.model))
+    kind.print_metrics(evaluation, demos.name)
     if args.json:
         doc = {"model": str(args.model), "data": demos.name, **evaluation.to_json()}
         atomic_write_bytes(args.json, json_report(doc))

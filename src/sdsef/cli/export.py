@@ -33,10 +33,7 @@ def run(args: argparse.Namespace) -> int:
     if outdir.is_dir():  # else export_c creates it, and nothing in it can be an input
         for suffix in (".h", ".c"):
             check_output(outdir / f"{args.name}_model{suffix}", [args.model], what="--c output")
-    tables = not args.exact
-    policy = runtime.RuntimePolicy.from_file(args.model, tables=tables)
-    if policy.header.get("pose") is not None:  # a pose skill: its C files get the pose functions too
-        policy = runtime.load_pose(args.model, tables=tables)
+    policy = runtime.load(args.model, tables=not args.exact)  # a pose skill's C files get the pose functions too
     for path in export_c(policy, args.c, name=args.name, source=Path(args.model).name):
         wrote(path)
         print(f"wrote {path}")

@@ -21,6 +21,7 @@ from sdsef.cli.common import (
     whole,
     wrote,
 )
+from sdsef.cli.kinds import kind_of
 from sdsef.core.outputs import check_output, data_inputs
 
 if TYPE_CHECKING:  # JAX is imported when a fit starts, not with the command line
@@ -108,47 +109,20 @@ def _fit_config(args: argparse.Namespace):
     )
 
 
-def fit_and_save(demos, config, out: str, source: dict, checkpoint: str | None = None, wrap=None) -> TrainingResult:
-    """Fit ``demos``, save the policy to ``out`` (and the best so far to ``checkpoint`` as it goes).
-
-    ``wrap`` turns the fitted policy into what is saved (a pose skill's chart policy into its
-    :class:`~sdsef.model.pose.PosePolicy`); None saves it as it is.
-    """
+def fit_and_save(demos, config, out: str, source: dict, checkpoint: str | None = None) -> TrainingResult:
+    """Fit ``demos`` of either kind (:func:`sdsef.training.train`), save the policy to ``out`` (and the
+    best so far to ``checkpoint`` as it goes), with the data region of their field demos."""
     from sdsef.model.io import save
     from sdsef.training import train
 
-    def saved(policy):
-        return policy if wrap is None else wrap(policy)
-
     def write_checkpoint(policy):
-        save(saved(policy), checkpoint, config=config, source=source, demos=demos, extra={"checkpoint": True})
+        save(policy, checkpoint, config=config, source=source, demos=demos, extra={"checkpoint": True})
         wrote(checkpoint, " (the best parameters so far)")
 
     result = train(demos, config, checkpoint=write_checkpoint if checkpoint else None)
-    save(
-        saved(result.policy),
-        out,
-        config=config,
-        source=source,
-        demos=demos,
-        extra=result.record(),
-    )
+    save(result.policy, out, config=config, source=source, demos=demos, extra=result.record())
     wrote(out)
     return result
-
-
-def _load(args: argparse.Namespace) -> tuple:
-    """``(demos to fit, wrap)``: the data as it is, or a pose skill's chart demos and the wrapping into a PosePolicy."""
-    if args.quat is None:
-        return load_data(args.data, args.dt, args.columns, args.max_samples), None
-    from sdsef.data.files import MAX_SAMPLES
-    from sdsef.data.pose import chart_demos, load_pose_demos
-    from sdsef.model.pose import PosePolicy
-
-    max_samples = MAX_SAMPLES if args.max_samples is None else args.max_samples
-    poses = load_pose_demos(args.data, args.quat, columns=args.columns, dt=args.dt, max_samples=max_samples)
-    goal = poses.goal_quaternion
-    return chart_demos(poses), lambda policy: PosePolicy.from_policy(policy, goal, args.quat)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -157,25 +131,21 @@ def run(args: argparse.Namespace) -> int:
     if args.checkpoint:
         check_output(args.checkpoint, [*inputs, args.out], what="--checkpoint")
     config = _fit_config(args)
-    demos, wrap = _load(args)
+    demos = load_data(args.data, args.dt, args.columns, args.max_samples, quat=args.quat)
     source = {"spec": spec_for_record(args.data), "dt": args.dt, "columns": args.columns}
-    result = fit_and_save(demos, config, args.out, source, checkpoint=args.checkpoint, wrap=wrap)
+    result = fit_and_save(demos, config, args.out, source, checkpoint=args.checkpoint)
+    field = demos.field_demos()  # what was fitted: a pose skill's 6-D chart demos
     print(
-        f"fitted {demos.name}: {demos.n_demos} demos, n={demos.n_dim}, "
+        f"fitted {field.name}: {field.n_demos} demos, n={field.n_dim}, "
         f"{result.n_steps} steps in {result.seconds:.1f} s ({result.stop_reason}), "
         f"kept step {result.best_step}, loss {result.best_loss:.4g} -> {args.out}"
     )
     if args.no_check:
         return 0
-    from sdsef.analysis.certificate import certify
-    from sdsef.analysis.pose_certificate import certify_pose
     from sdsef.core.region import DataRegion
 
-    region, n_far = DataRegion.from_demos(demos), QUICK_STARTS // 10
-    if wrap is None:
-        certificate = certify(result.policy, region, n_starts=QUICK_STARTS, n_far=n_far, where=str(args.out))
-    else:  # a pose skill: starts all over SO(3), steps on the manifold
-        certificate = certify_pose(wrap(result.policy), region, n_starts=QUICK_STARTS, n_far=n_far, where=str(args.out))
+    region, n_far = DataRegion.from_demos(field), QUICK_STARTS // 10
+    certificate = kind_of(result.policy).certify(result.policy, region, QUICK_STARTS, n_far, str(args.out))
     print(f"check ({QUICK_STARTS} starts): {certificate.verdict()}")
     if not certificate.passed:
         print(*certificate.lines(), sep="\n")

@@ -8,7 +8,8 @@ from __future__ import annotations
 
 import argparse
 
-from sdsef.cli.common import add_data_options, data_spec, load_data, load_model, load_pose_data, wrote
+from sdsef.cli.common import add_data_options, data_spec, load_model, wrote
+from sdsef.cli.kinds import kind_of
 from sdsef.core.outputs import check_output, data_inputs
 
 __all__ = ["add_parser", "run"]
@@ -24,19 +25,11 @@ def add_parser(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from sdsef.model.pose import PosePolicy
-
     spec = data_spec(args)
     check_output(args.out, [args.model, *data_inputs(spec[0])], what="--out")
     policy = load_model(args.model)
-    if isinstance(policy, PosePolicy):
-        from sdsef.plot.pose import plot_pose_policy
-
-        plot_pose_policy(policy, load_pose_data(policy, *spec), args.out)
-    else:
-        from sdsef.plot.policy import plot_policy
-
-        plot_policy(policy, load_data(*spec), args.out)
+    kind = kind_of(policy)
+    kind.plot(policy, kind.load_data(policy, *spec), args.out)
     wrote(args.out)
     print(f"wrote {args.out}")
     return 0

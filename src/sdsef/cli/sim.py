@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 
 from sdsef.cli.common import add_data_options, data_spec, load_data, number, whole, wrote
+from sdsef.cli.kinds import kind_of
 from sdsef.core.errors import SdsefError
 from sdsef.core.outputs import check_output, data_inputs
 
@@ -88,6 +89,9 @@ def _policy(args, out: Path):
     from sdsef import runtime
 
     policy = runtime.load(args.model)
+    kind = kind_of(policy)
+    if not kind.simulated:
+        raise SdsefError(f"{args.model}: a {kind.noun}; `sdsef sim` drives position models only")
     if not args.c:
         return policy, "numpy runtime"
     from sdsef.export_c.library import CompiledPolicy

@@ -15,7 +15,8 @@ header also holds a ``pose`` record (:func:`pose_record`)::
 
     "pose": {"chart": "asinh_gibbs", "goal_quaternion": [w, x, y, z], "quaternion_order": "wxyz"}
 
-the field living on z = (p, g), g the Gibbs vector of q*⁻¹ ⊗ q with q* the goal
+the field living on the chart the record names (:data:`POSE_CHARTS`, from
+:data:`sdsef.core.charts.CHARTS`), z = (p, r), r the stretched Gibbs vector of q*⁻¹ ⊗ q with q* the goal
 quaternion (always stored w, x, y, z: ``quaternion_order`` records the order of
 the data it was fitted on, for reference). A file without the record is a plain
 policy, as every file written before pose skills existed.
@@ -38,8 +39,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sdsef.core.charts import ASINH_GIBBS, CHARTS, IDENTITY, POSE_NAMES, Chart
 from sdsef.core.errors import ModelFileError
-from sdsef.core.posechart import CHART
 from sdsef.core.potentials import POTENTIALS, get_potential
 from sdsef.core.rotations import QUAT_ORDERS
 
@@ -99,8 +100,8 @@ MAX_RECORDED_SAMPLES = 10**6
 #: certificate step a no-op, so each start ran its whole horizon; dt = 1e300 overflows h·f.
 MIN_DT = 1e-6
 MAX_DT = 10.0
-#: The charts a pose model's field may live in (its ``pose.chart``).
-POSE_CHARTS = (CHART,)
+#: The charts a pose model's field may live in (its ``pose.chart``): the pose charts of the registry.
+POSE_CHARTS = POSE_NAMES
 #: The keys of a ``pose`` record, all required; any other is refused.
 POSE_KEYS = ("chart", "goal_quaternion", "quaternion_order")
 #: How far from 1 the norm of a stored goal quaternion may be (sdsef writes it normalised in float64).
@@ -146,6 +147,11 @@ class ModelSpec:
     data: dict | None = None  # the training data's box, step and longest demo (:func:`data_record`)
     source: dict | None = None  # where the training data came from (:func:`source_record`)
     pose: dict | None = None  # a pose model's chart and goal orientation (:func:`pose_record`); None: a plain policy
+
+    @property
+    def chart(self) -> Chart:
+        """The chart the field lives on (:mod:`sdsef.core.charts`): the ``pose`` record's, else the identity."""
+        return IDENTITY if self.pose is None else CHARTS[self.pose["chart"]]
 
     @property
     def n_parameters(self) -> int:
@@ -417,12 +423,15 @@ def pose_record(header: dict, n_dim: int, goal: np.ndarray, where: str) -> dict 
     if chart == "gibbs":  # the development chart before the stretch (docs/pose.md): another field
         raise ModelFileError(
             f"{where}: the pose chart 'gibbs' of an earlier development version of sdsef is no longer read "
-            f"(the field now lives on {CHART}); refit the skill"
+            f"(the field now lives on {ASINH_GIBBS.name}); refit the skill"
         )
     if not isinstance(chart, str) or chart not in POSE_CHARTS:
         raise ModelFileError(f"{where}: unknown pose chart {_show(chart)}; this sdsef knows {', '.join(POSE_CHARTS)}")
-    if n_dim != 6:
-        raise ModelFileError(f"{where}: a pose model has n_dim 6 (position and stretched Gibbs vector), got {n_dim}")
+    if n_dim != CHARTS[chart].field_dim:
+        raise ModelFileError(
+            f"{where}: a pose model has n_dim {CHARTS[chart].field_dim} (position and stretched Gibbs vector), "
+            f"got {n_dim}"
+        )
     q = _vector(_field(pose, "goal_quaternion", "'pose'", where), "pose.goal_quaternion", 4, where)
     norm = math.sqrt(math.fsum(v * v for v in q))
     if not abs(norm - 1.0) <= UNIT_QUATERNION_TOLERANCE:

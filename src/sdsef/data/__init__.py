@@ -2,15 +2,17 @@
 
 ``load_demos(spec)`` is the one entry point: ``"lasa:NAME"`` for a LASA
 handwriting shape, or a ``.npy`` / ``.npz`` / ``.csv`` file or a folder of CSV
-files (formats in :mod:`sdsef.data.files`). Pose demonstrations (position and
-orientation) load with ``load_pose_demos(spec, quat=...)`` and become the 6-D
-demos a pose skill is fitted on with ``chart_demos`` (:mod:`sdsef.data.pose`).
+files (formats in :mod:`sdsef.data.files`). ``load_demos(spec, quat="wxyz")``
+reads pose demonstrations (position and orientation, :mod:`sdsef.data.pose`)
+instead (:mod:`sdsef.data.loading`). Either kind knows its chart (``demos.chart``,
+:mod:`sdsef.core.charts`) and the demos its field is learnt on (``demos.field_demos()``:
+a pose set's 6-D chart demos, :func:`chart_demos`).
 """
 
 from sdsef.core.normalization import Normalizer
 from sdsef.data.demos import Demonstrations
-from sdsef.data.files import load_demos
 from sdsef.data.lasa import LASA_SHAPES, load_lasa
+from sdsef.data.loading import load_demos
 from sdsef.data.pose import (
     ORIENTATION_GOAL_TOLERANCE_DEG,
     PoseDemonstrations,

@@ -5,14 +5,24 @@ centimetres, radians, ...), sampled at one uniform time step. Learning happens i
 the normalised space of :class:`sdsef.core.normalization.Normalizer` (every axis spans
 [-0.5, 0.5]; re-exported here, its old home), so every number reported to a user
 is in data units.
+
+One demonstrations type per chart kind (:mod:`sdsef.core.charts`), each knowing its chart
+(``chart``) and the demonstrations its field is learnt on (:meth:`~Demonstrations.field_demos`):
+a :class:`Demonstrations` is on the identity chart (positions are the field's states, it is its own
+field demos); a :class:`~sdsef.data.pose.PoseDemonstrations` holds poses as recorded and maps them
+onto its pose chart. They stay two types rather than one with optional quaternions: a pose
+recording has invariants of its own (unit quaternions, one hemisphere, Markley's goal), and
+everything that consumes field demos (training, metrics, plots) then never asks which kind it has.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
+from sdsef.core.charts import IDENTITY, Chart
 from sdsef.core.errors import DataError
 from sdsef.core.modelspec import MAX_DT, MIN_DT
 from sdsef.core.normalization import Normalizer, check_groups
@@ -71,6 +81,9 @@ class Demonstrations:
     units: str = "data units"
     axis_groups: tuple[tuple[int, ...], ...] = ()
 
+    #: The chart of plain demonstrations: positions are the field's states.
+    chart: ClassVar[Chart] = IDENTITY
+
     def __post_init__(self) -> None:
         trajs = tuple(np.asarray(t, dtype=np.float64) for t in self.trajectories)
         object.__setattr__(self, "trajectories", trajs)
@@ -105,6 +118,10 @@ class Demonstrations:
     @property
     def n_demos(self) -> int:
         return len(self.trajectories)
+
+    def field_demos(self) -> Demonstrations:
+        """The demonstrations the field is learnt on: these, on the identity chart."""
+        return self
 
     @property
     def n_dim(self) -> int:

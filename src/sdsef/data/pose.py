@@ -40,7 +40,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sdsef.core import posechart, rotations
+from sdsef.core import rotations
+from sdsef.core.charts import ASINH_GIBBS, Chart, pose_formulas
 from sdsef.core.errors import ConfigError, DataError
 from sdsef.core.rotations import QUATERNION_NORM_TOLERANCE
 from sdsef.data.assemble import MAX_SAMPLES, Columns, RawDemo, ReadHook, assemble, check_demo_count, check_max_samples
@@ -70,8 +71,8 @@ _NORM_TOLERANCE_TEXT = f"{QUATERNION_NORM_TOLERANCE:.0e}".replace("e-0", "e-")  
 #: vector asinh(tan(θ/2)) n grows without bound as θ → 180° (3.8 at 175°, 8.3 at π − 10⁻³).
 MAX_ANGLE_FROM_GOAL_DEG = 175.0
 
-#: Columns of a pose sample: x, y, z and a quaternion.
-POSE_COLUMNS = 7
+#: Columns of a pose sample: x, y, z and a quaternion (those the pose chart reads).
+POSE_COLUMNS = ASINH_GIBBS.columns
 
 #: The chart axes of the Gibbs vector, which share one normalisation scale.
 GIBBS_AXES = (3, 4, 5)
@@ -148,6 +149,10 @@ class PoseDemonstrations:
         units: the positions' unit, for reports (``"cm"``).
         orientation_tolerance_deg: how far (degrees) a demo's final orientation may lie from
             :attr:`goal_quaternion`; farther, and the set is refused (:class:`DataError`).
+        quaternion_order: the order of the quaternion columns as recorded (``"wxyz"`` or
+            ``"xyzw"``), which a model fitted on them records; :attr:`quaternions` are w, x, y, z.
+        chart: the chart the skill's field is learnt on (:mod:`sdsef.core.charts`, a pose chart):
+            :meth:`field_demos` maps the poses onto it, and the fitted policy carries it.
     """
 
     positions: tuple[np.ndarray, ...]
@@ -156,9 +161,13 @@ class PoseDemonstrations:
     name: str = ""
     units: str = "data units"
     orientation_tolerance_deg: float = ORIENTATION_GOAL_TOLERANCE_DEG
+    quaternion_order: str = "wxyz"
+    chart: Chart = ASINH_GIBBS
 
     def __post_init__(self) -> None:
         where = f"{self.name}: " if self.name else ""
+        _check_order(self.quaternion_order)
+        pose_formulas(self.chart)  # ConfigError unless a pose chart
         positions = _as_tuple(self.positions, "positions", where)
         quats = _as_tuple(self.quaternions, "quaternions", where)
         tolerance = _check_tolerance(self.orientation_tolerance_deg)
@@ -204,6 +213,10 @@ class PoseDemonstrations:
     def n_demos(self) -> int:
         return len(self.positions)
 
+    def field_demos(self) -> Demonstrations:
+        """The demonstrations the field is learnt on: the chart demos, z = (p, r) (:func:`chart_demos`)."""
+        return chart_demos(self)
+
     @property
     def lengths(self) -> tuple[int, ...]:
         return tuple(p.shape[0] for p in self.positions)
@@ -246,7 +259,7 @@ def pose_demos_from_arrays(
         check_demo_count(len(arrays), f"{name or 'pose arrays'}: the arrays given make")
     raw = [RawDemo(f"{prefix}demo {i}", a) for i, a in enumerate(_as_tuple(arrays, "arrays", prefix))]
     demos = assemble(name or "pose arrays", raw, dt, None, hook=_pose_hook(order))
-    return _from_assembled(demos, name, units, orientation_tolerance_deg)
+    return _from_assembled(demos, name, units, orientation_tolerance_deg, order)
 
 
 def load_pose_demos(
@@ -272,10 +285,12 @@ def load_pose_demos(
     if text.startswith("lasa:"):
         raise DataError(f"{text}: LASA shapes are 2-D positions; a pose skill needs [x, y, z, quaternion] samples")
     demos = load_demos(text, dt=dt, columns=columns, max_samples=check_max_samples(max_samples), hook=_pose_hook(order))
-    return _from_assembled(demos, demos.name, units, orientation_tolerance_deg)
+    return _from_assembled(demos, demos.name, units, orientation_tolerance_deg, order)
 
 
-def _from_assembled(demos: Demonstrations, name: str, units: str, tolerance_deg: float) -> PoseDemonstrations:
+def _from_assembled(
+    demos: Demonstrations, name: str, units: str, tolerance_deg: float, order: str
+) -> PoseDemonstrations:
     """The 7-column demos :func:`assemble` made with the pose hook (quaternions w, x, y, z) as poses."""
     return PoseDemonstrations(
         tuple(t[:, :3] for t in demos.trajectories),
@@ -284,6 +299,7 @@ def _from_assembled(demos: Demonstrations, name: str, units: str, tolerance_deg:
         name=name,
         units=units,
         orientation_tolerance_deg=tolerance_deg,
+        quaternion_order=order,
     )
 
 
@@ -296,7 +312,8 @@ def _ramp(length: int) -> np.ndarray:
 def chart_demos(demos: PoseDemonstrations) -> Demonstrations:
     """The 6-D demonstrations z = (p, r) a pose skill is fitted on, each blended onto the goal.
 
-    z = :func:`sdsef.core.posechart.to_chart` (p̃, q, q*) with q* = :attr:`~PoseDemonstrations.goal_quaternion`;
+    z = ``to_chart`` (p̃, q, q*) of ``demos.chart`` (:func:`sdsef.core.posechart.to_chart` on the ``asinh_gibbs``
+    chart) with q* = :attr:`~PoseDemonstrations.goal_quaternion`;
     p̃ = :func:`~sdsef.data.demos.blend_onto_goal` (p) (refusing positions that end far apart),
     its last sample set to :attr:`~PoseDemonstrations.goal_position` exactly; r blended in the
     chart, r̃(t_k) = r(t_k) − w(k / (T − 1)) r(t_{T−1}), so every demo ends exactly at r = 0
@@ -308,7 +325,7 @@ def chart_demos(demos: PoseDemonstrations) -> Demonstrations:
             :data:`MAX_ANGLE_FROM_GOAL_DEG` from the goal orientation (near 180° the chart
             diverges), naming the demo and sample.
     """
-    goal_q = demos.goal_quaternion
+    goal_q, to_chart = demos.goal_quaternion, pose_formulas(demos.chart).to_chart
     where = f"{demos.name}: " if demos.name else ""
     positions = blend_onto_goal(demos.positions, demos.name)
     # x + (p* − x) may miss p* by a rounding error; demos that already shared their end keep it.
@@ -323,7 +340,7 @@ def chart_demos(demos: PoseDemonstrations) -> Demonstrations:
                 f"{where}demo {i}: sample {k} lies {angles[k]:.1f}° from the goal orientation, more than "
                 f"{MAX_ANGLE_FROM_GOAL_DEG:g}°; the chart diverges at 180°"
             )
-        z = posechart.to_chart(p, q, goal_q)
+        z = to_chart(p, q, goal_q)
         g = z[:, 3:]
         z[:, 3:] = g - _ramp(len(z)) * g[-1]
         z[-1, :3] = goal_p

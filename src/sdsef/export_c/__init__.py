@@ -75,8 +75,10 @@ from __future__ import annotations
 
 import os
 import re
+from collections.abc import Callable
 from pathlib import Path
 
+from sdsef.core.charts import Chart, chart_of
 from sdsef.core.errors import ConfigError, SdsefError
 from sdsef.core.modelfile import atomic_write_files
 from sdsef.export_c.arrays import check_model_finite, source_head
@@ -91,8 +93,8 @@ from sdsef.export_c.kernels import (
 )
 from sdsef.export_c.literals import comment_text, finite
 from sdsef.export_c.obstacles import obstacle_functions, obstacle_prototypes
-from sdsef.export_c.pose import pose_functions, pose_prototypes
-from sdsef.runtime import CompiledModel, RuntimePolicy, RuntimePosePolicy
+from sdsef.export_c.pose import EMITTERS
+from sdsef.runtime import CompiledModel, RuntimePolicy, RuntimePosePolicy, load
 
 __all__ = ["comment_text", "export_c"]
 
@@ -222,11 +224,11 @@ def export_c(
     if not isinstance(source, str):
         raise ConfigError(f"source must be text, got {type(source).__name__}")
     outdir, h_path, c_path = _output_paths(outdir, name)
-    compiled, goal_q, source, where = _compiled(model, source)
+    compiled, pose, source, where = _compiled(model, source)
     try:
         header, source_c = _generate(compiled, name, source)
-        if goal_q is not None:
-            header, source_c = _with_pose(header, source_c, name, goal_q)
+        if pose is not None:
+            header, source_c = _with_pose(header, source_c, name, *pose)
     except SdsefError as e:
         raise type(e)(f"{where}{e}") from None
     try:
@@ -260,36 +262,51 @@ def _output_paths(outdir, name: str) -> tuple[Path, Path, Path]:
     return outdir, h_path, c_path
 
 
-def _compiled(model, source: str) -> tuple[CompiledModel, tuple[float, ...] | None, str, str]:
-    """The compiled model to export, a pose skill's goal quaternion (else None), the source to name
-    (a file's name by default) and the errors' prefix."""
-    if isinstance(model, CompiledModel):
-        return model, None, source, ""
-    if isinstance(model, RuntimePolicy):
-        return model.compiled, None, source, ""
-    if isinstance(model, RuntimePosePolicy):
-        return _pose_parts(model) + (source, "")
+PoseParts = tuple[Chart, tuple[float, ...]]  # a pose skill's chart and goal quaternion (w, x, y, z)
+
+
+def _compiled(model, source: str) -> tuple[CompiledModel, PoseParts | None, str, str]:
+    """The compiled model to export, a pose skill's chart and goal quaternion (else None), the
+    source to name (a file's name by default) and the errors' prefix.
+
+    A file is loaded as the policy its chart calls for (:func:`sdsef.runtime.load`); a policy's
+    parts are looked up by its chart's kind (:data:`_PARTS`).
+    """
+    where = ""
     if isinstance(model, (str, bytes, os.PathLike)):
         model_path = os.fsdecode(model)
         where, source = f"{_shown(model_path)}: ", source or Path(model_path).name
-        policy = RuntimePolicy.from_file(model_path)
-        if policy.header.get("pose") is None:
-            return policy.compiled, None, source, where
-        return _pose_parts(RuntimePosePolicy.from_file(model_path)) + (source, where)
-    raise ConfigError(
-        f"model must be a model file, a RuntimePolicy, a RuntimePosePolicy or a CompiledModel, got {type(model).__name__}"
-    )
+        model = load(model_path)
+    if isinstance(model, CompiledModel):
+        return model, None, source, where
+    if not isinstance(model, (RuntimePolicy, RuntimePosePolicy)):
+        raise ConfigError(
+            "model must be a model file, a RuntimePolicy, a RuntimePosePolicy or a CompiledModel, "
+            f"got {type(model).__name__}"
+        )
+    compiled, pose = _PARTS[chart_of(model).kind](model)
+    return compiled, pose, source, where
 
 
-def _pose_parts(pose: RuntimePosePolicy) -> tuple[CompiledModel, tuple[float, ...]]:
+def _pose_parts(pose: RuntimePosePolicy) -> tuple[CompiledModel, PoseParts]:
     if pose.max_linear_speed is not None or pose.max_angular_speed is not None:
         raise ConfigError("the C export has no pose speed limits (with_max_speed) yet; export the policy without them")
-    return pose.policy.compiled, tuple(float(c) for c in pose.goal_quaternion)
+    return pose.policy.compiled, (pose.chart, tuple(float(c) for c in pose.goal_quaternion))
 
 
-def _with_pose(header: str, source_c: str, name: str, goal_q: tuple[float, ...]) -> tuple[str, str]:
-    """The two texts with a pose skill's declarations and functions added."""
-    return _with_declarations(header, pose_prototypes(name)), source_c + pose_functions(name, name.upper(), goal_q)
+#: By chart kind: the compiled field of a runtime policy and its pose parts (None: a plain policy).
+_PARTS: dict[str, Callable[..., tuple[CompiledModel, PoseParts | None]]] = {
+    "position": lambda policy: (policy.compiled, None),
+    "pose": _pose_parts,
+}
+
+
+def _with_pose(header: str, source_c: str, name: str, chart: Chart, goal_q: tuple[float, ...]) -> tuple[str, str]:
+    """The two texts with a pose skill's declarations and functions added: the emitter its chart names."""
+    if chart.c_emitter not in EMITTERS:
+        raise ConfigError(f"the {chart.name} chart has no C export")
+    prototypes, functions = EMITTERS[chart.c_emitter]
+    return _with_declarations(header, prototypes(name)), source_c + functions(name, name.upper(), goal_q)
 
 
 def _with_declarations(header: str, declarations: str) -> str:

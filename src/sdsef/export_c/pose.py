@@ -1,5 +1,8 @@
 """The C functions of a pose skill: the chart of :mod:`sdsef.core.posechart` around ``<name>_velocity``.
 
+The ``asinh_gibbs`` chart's record (:data:`sdsef.core.charts.ASINH_GIBBS`) names its emitter,
+``"pose_functions"``, a key of :data:`EMITTERS`.
+
 A pose model is a 6-D field on z = (p, r), r = asinh(‖g‖) g/‖g‖ the stretched Gibbs vector g of
 q*⁻¹ ⊗ q (docs/pose.md). In C::
 
@@ -22,13 +25,13 @@ zero and the step leaves p and q unchanged.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 from sdsef.core.rotations import GIBBS_W_MIN, QUATERNION_NORM_TOLERANCE, SMALL_ANGLE2
 from sdsef.export_c.header import error_defines
 from sdsef.export_c.literals import number
 
-__all__ = ["pose_functions", "pose_prototypes"]
+__all__ = ["EMITTERS", "pose_functions", "pose_prototypes"]
 
 
 def pose_prototypes(p: str) -> str:
@@ -171,3 +174,10 @@ def _step(p: str, P: str) -> str:
     return 0;
 }}
 """
+
+
+#: The C emitters a chart record may name (:attr:`sdsef.core.charts.Chart.c_emitter`):
+#: ``(prototypes(name), functions(name, NAME, goal_quaternion))``.
+EMITTERS: dict[str, tuple[Callable[[str], str], Callable[[str, str, Sequence[float]], str]]] = {
+    "pose_functions": (pose_prototypes, pose_functions),
+}

@@ -9,17 +9,22 @@ A :class:`~sdsef.model.pose.PosePolicy` is saved as its 6-D chart policy plus a
 :func:`sdsef.core.modelspec.pose_record`); :func:`load` returns a PosePolicy for
 such a file and a Policy for any other (:func:`load_pose` insists on a pose
 file). A plain policy's file is byte for byte what it was before pose skills.
+
+Which of the two a policy or a file is, is its chart's kind (:mod:`sdsef.core.charts`:
+:func:`~sdsef.core.charts.chart_of` a policy, :attr:`ModelSpec.chart <sdsef.core.modelspec.ModelSpec.chart>`
+of a file), looked up in :data:`_FIELD_PARTS` (saving) and :data:`_WRAPPERS` (loading).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import os
+from collections.abc import Callable
 
 import jax.numpy as jnp
 import numpy as np
 
-from sdsef.core import posechart
+from sdsef.core.charts import chart_of
 from sdsef.core.errors import ConfigError, ModelFileError
 from sdsef.core.modelfile import read_model_file, write_model_file
 from sdsef.core.modelspec import ModelSpec, compile_limit_problem, model_spec
@@ -104,7 +109,7 @@ def pose_header(pose: PosePolicy) -> dict:
             "a pose policy's chart policy must be 6-D with goal (p*, 0); build it with PosePolicy.from_policy"
         )
     return {
-        "chart": posechart.CHART,
+        "chart": pose.chart.name,
         "goal_quaternion": list(pose.goal_quaternion),
         "quaternion_order": pose.quaternion_order,
     }
@@ -122,20 +127,21 @@ def save(
     """Write ``policy`` to ``path`` atomically; one with a speed factor or limit is refused (:func:`policy_arrays`).
 
     A :class:`~sdsef.model.pose.PosePolicy` is written as its chart policy with a ``pose`` record
-    (:func:`pose_header`); ``demos`` are then its chart demonstrations (6-D).
+    (:func:`pose_header`), without further arguments.
 
     Args:
         config: the :class:`~sdsef.training.FitConfig` it was fitted with (recorded).
         source: where the data came from, e.g. ``{"spec": "lasa:Angle", "dt": None}``.
         extra: any further JSON-able metadata (fit time, loss, ...).
-        demos: the training :class:`~sdsef.data.Demonstrations`; their bounding
-            box, time step and longest length are recorded as ``data``, so that
-            ``sdsef check`` needs nothing but the file.
+        demos: the training demonstrations, either kind (:func:`sdsef.data.load_demos`); the
+            bounding box, time step and longest length of their field demos (``demos.field_demos()``:
+            a pose skill's 6-D chart demos) are recorded as ``data``, so that ``sdsef check``
+            needs nothing but the file.
     """
-    pose = pose_header(policy) if isinstance(policy, PosePolicy) else None
-    structure, arrays = policy_arrays(policy.policy if isinstance(policy, PosePolicy) else policy)
+    field, pose = _FIELD_PARTS[chart_of(policy).kind](policy)
+    structure, arrays = policy_arrays(field)
     header = {
-        "data": DataRegion.from_demos(demos).to_json() if demos is not None else None,
+        "data": DataRegion.from_demos(demos.field_demos()).to_json() if demos is not None else None,
         "format": "sdsef-model",
         "sdsef_version": __version__,
         "model": structure,
@@ -146,6 +152,30 @@ def save(
     if pose is not None:  # only then: a plain policy's header is what it always was
         header["pose"] = pose
     write_model_file(path, header, arrays)
+
+
+#: By chart kind: the field policy a file stores and its ``pose`` record (None: none).
+_FIELD_PARTS: dict[str, Callable[..., tuple[Policy, dict | None]]] = {
+    "position": lambda policy: (policy, None),
+    "pose": lambda pose: (pose.policy, pose_header(pose)),
+}
+
+
+def _pose_policy(policy: Policy, spec: ModelSpec) -> PosePolicy:
+    assert spec.pose is not None, "a pose chart's file has a pose record"
+    return PosePolicy(
+        policy=policy,
+        goal_quaternion=tuple(spec.pose["goal_quaternion"]),
+        quaternion_order=spec.pose["quaternion_order"],
+        chart=spec.chart,
+    )
+
+
+#: By chart kind: the policy of a file's field policy and its spec.
+_WRAPPERS: dict[str, Callable[[Policy, ModelSpec], Policy | PosePolicy]] = {
+    "position": lambda policy, spec: policy,
+    "pose": _pose_policy,
+}
 
 
 def _policy_from_spec(spec: ModelSpec, where) -> Policy:
@@ -208,19 +238,12 @@ def load(path: str | os.PathLike) -> Policy | PosePolicy:
     problem = compile_limit_problem(len(spec.layers), sum(a.size for a in arrays.values()))
     if problem is not None:  # XLA would spend minutes and gigabytes on it, then fail
         raise ModelFileError(f"{path}: {problem} (sdsef.runtime.load evaluates it, in numpy)")
-    policy = _policy_from_spec(spec, path)
-    if spec.pose is None:
-        return policy
-    return PosePolicy(
-        policy=policy,
-        goal_quaternion=tuple(spec.pose["goal_quaternion"]),
-        quaternion_order=spec.pose["quaternion_order"],
-    )
+    return _WRAPPERS[spec.chart.kind](_policy_from_spec(spec, path), spec)
 
 
 def load_pose(path: str | os.PathLike) -> PosePolicy:
     """:func:`load` for a pose model; a file without a ``pose`` record is refused (ModelFileError)."""
     policy = load(path)
-    if not isinstance(policy, PosePolicy):
+    if not isinstance(policy, PosePolicy):  # the strict variant: the one question of a type
         raise ModelFileError(f"{path}: not a pose model (no 'pose' record); load it with sdsef.load")
     return policy

@@ -29,6 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from sdsef.core import posechart, rotations
+from sdsef.core.charts import ASINH_GIBBS, Chart, pose_formulas
 from sdsef.core.errors import ConfigError, positive_finite
 from sdsef.core.modelspec import GOAL_ORIENTATION_TOLERANCE, UNIT_QUATERNION_TOLERANCE
 from sdsef.core.rotations import unit_quaternion
@@ -61,6 +62,8 @@ class PosePolicy:
             method here takes w, x, y, z.
         max_linear_speed, max_angular_speed: the bounds of :meth:`with_max_speed`, or None
             (static; a model file does not record them, so :func:`sdsef.model.io.save` refuses them).
+        chart: the pose chart z lives on (:mod:`sdsef.core.charts`; static): its formulas are the
+            ones evaluated here, and its name the one the model file records.
     """
 
     policy: Policy
@@ -68,6 +71,7 @@ class PosePolicy:
     quaternion_order: str = field(metadata=dict(static=True), default="wxyz")
     max_linear_speed: float | None = field(metadata=dict(static=True), default=None)
     max_angular_speed: float | None = field(metadata=dict(static=True), default=None)
+    chart: Chart = field(metadata=dict(static=True), default=ASINH_GIBBS)
 
     def __post_init__(self):
         # Static fields only (the leaves may be tracers inside JAX transformations).
@@ -83,9 +87,12 @@ class PosePolicy:
             raise ConfigError(
                 f"quaternion_order must be one of {', '.join(rotations.QUAT_ORDERS)}, got {self.quaternion_order!r}"
             )
+        pose_formulas(self.chart)  # ConfigError unless a pose chart
 
     @classmethod
-    def from_policy(cls, policy: Policy, goal_quaternion, quaternion_order: str = "wxyz") -> PosePolicy:
+    def from_policy(
+        cls, policy: Policy, goal_quaternion, quaternion_order: str = "wxyz", *, chart: Chart = ASINH_GIBBS
+    ) -> PosePolicy:
         """The pose policy of a 6-D chart ``policy`` and the goal orientation ``goal_quaternion`` (w, x, y, z).
 
         ``goal_quaternion`` is normalised; its norm must be within 1e-3 of 1 (as the data's
@@ -94,9 +101,11 @@ class PosePolicy:
         exactly (a rigid :meth:`~sdsef.model.policy.Policy.with_goal`, so that the field at
         (p*, q*) is exactly zero); a larger one is refused. Needs concrete values (not under jit).
         """
-        if policy.n_dim != 6:
+        pose_formulas(chart)  # ConfigError unless a pose chart
+        if policy.n_dim != chart.field_dim:
             raise ConfigError(
-                f"a pose policy needs a 6-D chart policy (position and Gibbs vector), got {policy.n_dim}-D"
+                f"a pose policy needs a {chart.field_dim}-D chart policy (position and Gibbs vector), "
+                f"got {policy.n_dim}-D"
             )
         goal = np.asarray(policy.goal, np.float64)
         offset = float(np.linalg.norm(goal[3:]))
@@ -108,7 +117,7 @@ class PosePolicy:
         if offset > 0.0:
             policy = policy.with_goal(policy.goal.at[3:].set(0.0))
         q = unit_quaternion(goal_quaternion, "goal_quaternion")
-        return cls(policy=policy, goal_quaternion=q, quaternion_order=quaternion_order)
+        return cls(policy=policy, goal_quaternion=q, quaternion_order=quaternion_order, chart=chart)
 
     # -- properties --------------------------------------------------------
     @property
@@ -139,7 +148,7 @@ class PosePolicy:
         """
         p, q = self._inputs(p, q)
         goal_q = self.goal_quaternion_array()
-        z = posechart.to_chart(p, q, goal_q, xp=jnp)
+        z = pose_formulas(self.chart).to_chart(p, q, goal_q, xp=jnp)
         at_goal = jnp.all(q == goal_q, axis=-1, keepdims=True) | jnp.all(q == -goal_q, axis=-1, keepdims=True)
         g = jnp.where(at_goal, 0.0, z[..., posechart.ORIENTATION])
         return jnp.concatenate([z[..., posechart.POSITION], g], axis=-1)
@@ -154,7 +163,7 @@ class PosePolicy:
         z = self.to_chart(p, q)
         at_goal = jnp.all(z == self.policy.goal, axis=-1, keepdims=True)
         zdot = jnp.where(at_goal, 0.0, self.policy.velocity(z))
-        v, omega = posechart.pose_velocity(z, zdot, self.goal_quaternion_array(), xp=jnp)
+        v, omega = pose_formulas(self.chart).pose_velocity(z, zdot, self.goal_quaternion_array(), xp=jnp)
         if self.max_linear_speed is None and self.max_angular_speed is None:
             return v, omega
         c = jnp.ones_like(v[..., :1])

@@ -18,8 +18,8 @@ whole-array chunks (:mod:`~sdsef.runtime.layers`, :mod:`~sdsef.runtime.sweeps`,
 :mod:`~sdsef.runtime.field`). Importing this package imports numpy and, of
 sdsef, :mod:`~sdsef.core.modelfile`, :mod:`~sdsef.core.modelspec`,
 :mod:`~sdsef.core.potentials`, :mod:`~sdsef.runtime.chebyshev`,
-:mod:`~sdsef.core.integrators`, :mod:`~sdsef.core.rotations`, :mod:`~sdsef.core.posechart`
-and :mod:`~sdsef.core.errors`: nothing of JAX.
+:mod:`~sdsef.core.integrators`, :mod:`~sdsef.core.rotations`, :mod:`~sdsef.core.posechart`,
+:mod:`~sdsef.core.charts` and :mod:`~sdsef.core.errors`: nothing of JAX.
 
 Where a layer's conditioner u ↦ (s(u), t(u)) has one or two inputs (every
 layer of a 2-D model, every layer of a 3-D one) and for the speed of a 2-D
@@ -37,16 +37,18 @@ At a goal position exactly, the velocity is exactly zero (and V = Φ(0))
 whatever the potential: positions are normalised *relative to the current
 goal*, x_n = (x − g)·scale + x*_n, so x = g maps onto x*_n bit for bit.
 
-Pose skills (position and orientation, docs/pose.md) load with :func:`load_pose`
-as a :class:`RuntimePosePolicy` (:mod:`~sdsef.runtime.pose`):
+:func:`load` loads any model file as the policy its chart calls for
+(:mod:`sdsef.core.charts`): a pose skill's file (position and orientation, docs/pose.md)
+as a :class:`RuntimePosePolicy` (:mod:`~sdsef.runtime.pose`), any other as a
+:class:`RuntimePolicy`:
 
-    >>> pose = sdsef.runtime.load_pose("pour.sdsef")
+    >>> pose = sdsef.runtime.load("pour.sdsef")
     >>> v, omega = pose.pose_velocity(p, q)          # q = (w, x, y, z); ω world frame, rad/s
     >>> ps, qs = pose.rollout(p, q, dt=0.01, until_goal=1e-3, until_angle=1e-3)
 
-:func:`load` loads plain policies and refuses a pose model's file (naming
-:func:`load_pose`), so that code written for position fields never runs a pose
-model's chart field as one.
+The two answer different calls (``velocity(x)``, ``pose_velocity(p, q)``), so code written
+for position fields never runs a pose model's chart field as one; :func:`load_pose` is the
+strict variant that refuses a plain file.
 
 A :class:`RuntimePolicy` is immutable: :meth:`~RuntimePolicy.with_goal`,
 :meth:`~RuntimePolicy.with_speed` and :meth:`~RuntimePolicy.with_max_speed`

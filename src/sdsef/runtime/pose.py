@@ -20,32 +20,40 @@ learned field may be fast: (v, ω) stay finite but can be large. :meth:`RuntimeP
 one positive factor (the field stays globally stable), and ``monotone=True`` steps are halved
 until they decrease V.
 
-:func:`load_pose` loads a pose model; :func:`load` (``sdsef.runtime.load``) loads a plain one
-and refuses a pose file, so that code written for plain policies (the C export among it)
-never takes a pose model's chart field for a position field unawares.
+:func:`load` (``sdsef.runtime.load``) loads any model file as the policy its chart calls for
+(:data:`_KINDS`, by :attr:`sdsef.core.charts.Chart.kind`): a :class:`RuntimePolicy` for a plain file,
+a :class:`RuntimePosePolicy` for a pose file. :func:`load_pose` is the strict variant, which
+refuses a file without a ``pose`` record. (The two classes answer different calls, ``velocity(x)``
+and ``pose_velocity(p, q)``, so a pose file is never used as a position field unawares.)
+
+The chart's formulas come from its record (:mod:`sdsef.core.charts`): the batch path uses its
+xp formulas, the one-state path the functions of :mod:`~sdsef.runtime.posemath` that the record names.
 """
 
 from __future__ import annotations
 
 import math
 import os
+from collections.abc import Callable
 
 import numpy as np
 
-from sdsef.core import posechart, rotations
+from sdsef.core import rotations
+from sdsef.core.charts import ASINH_GIBBS, CHARTS, IDENTITY, Chart, pose_formulas
 from sdsef.core.errors import ConfigError, ModelFileError, positive_finite
 from sdsef.core.modelspec import GOAL_ORIENTATION_TOLERANCE, pose_record
 from sdsef.runtime.checks import as_point, path_steps, step_overflow
 from sdsef.runtime.policy import RuntimePolicy
 from sdsef.runtime.posemath import (
+    ChartOne,
     Limits,
+    OmegaOne,
     Quat,
     as_poses,
-    chart_one,
     clamp_batch,
     clamp_one,
     exp_step_one,
-    omega_one,
+    one_state,
     unit_quaternion,
 )
 from sdsef.runtime.stepping import monotone_steps
@@ -60,26 +68,32 @@ class RuntimePosePolicy:
     6-D :class:`~sdsef.runtime.RuntimePolicy` on the chart. Its vocabulary is that of the JAX
     :class:`~sdsef.model.pose.PosePolicy`: :meth:`pose_velocity`, :meth:`potential`, :meth:`step`,
     :meth:`rollout`, :meth:`with_goal`, :meth:`with_speed`, :meth:`with_max_speed`,
-    ``goal_position``, ``goal_quaternion``, ``policy`` (the wrapped chart policy) and
-    ``quaternion_order``. Immutable, and thread-safe like the RuntimePolicy it wraps.
+    ``goal_position``, ``goal_quaternion``, ``policy`` (the wrapped chart policy),
+    ``quaternion_order`` and ``chart``. Immutable, and thread-safe like the RuntimePolicy it wraps.
     """
 
-    __slots__ = ("_goal_q", "_goal_q_array", "_limits", "_order", "_policy")
+    __slots__ = ("_chart", "_goal_q", "_goal_q_array", "_limits", "_one", "_order", "_policy")
     _policy: RuntimePolicy
     _goal_q: Quat
     _goal_q_array: np.ndarray
     _order: str
     _limits: Limits
+    _chart: Chart
+    _one: tuple[ChartOne, OmegaOne]
 
-    def __init__(self, policy: RuntimePolicy, goal_quaternion, quaternion_order: str = "wxyz"):
+    def __init__(
+        self, policy: RuntimePolicy, goal_quaternion, quaternion_order: str = "wxyz", *, chart: Chart = ASINH_GIBBS
+    ):
         """The pose policy of a 6-D chart ``policy`` and goal orientation ``goal_quaternion`` (w, x, y, z).
 
         The quaternion's norm must be within 1e-3 of 1 (it is normalised). The chart policy's
         goal must have orientation part g = 0; one within ``GOAL_ORIENTATION_TOLERANCE``
         (1e-6) of it is moved there exactly (a rigid ``with_goal``), a larger one is refused:
-        the rules of :meth:`sdsef.model.pose.PosePolicy.from_policy`.
+        the rules of :meth:`sdsef.model.pose.PosePolicy.from_policy`. ``chart`` is the pose chart
+        (:mod:`sdsef.core.charts`) the field lives on.
         """
-        if not isinstance(policy, RuntimePolicy) or policy.n_dim != 6:
+        one_state(chart)  # ConfigError unless a pose chart
+        if not isinstance(policy, RuntimePolicy) or policy.n_dim != chart.field_dim:
             raise ConfigError("a pose policy needs a 6-D chart RuntimePolicy (position and Gibbs vector)")
         if quaternion_order not in rotations.QUAT_ORDERS:
             raise ConfigError(
@@ -94,13 +108,21 @@ class RuntimePosePolicy:
             )
         if offset > 0.0:
             policy = policy.with_goal(np.concatenate([goal[:3], np.zeros(3)]))
-        self._init(policy, unit_quaternion(goal_quaternion, "goal_quaternion"), quaternion_order, (None, None))
+        self._init(policy, unit_quaternion(goal_quaternion, "goal_quaternion"), quaternion_order, (None, None), chart)
 
-    def _init(self, policy: RuntimePolicy, goal_q: Quat, order: str, limits: Limits) -> None:
+    def _init(self, policy: RuntimePolicy, goal_q: Quat, order: str, limits: Limits, chart: Chart) -> None:
         # The one place the attributes are set (__setattr__ refuses everyone else).
         array = np.array(goal_q)
         array.flags.writeable = False
-        attributes = {"_policy": policy, "_goal_q": goal_q, "_goal_q_array": array, "_order": order, "_limits": limits}
+        attributes = {
+            "_policy": policy,
+            "_goal_q": goal_q,
+            "_goal_q_array": array,
+            "_order": order,
+            "_limits": limits,
+            "_chart": chart,
+            "_one": one_state(chart),
+        }
         for name, value in attributes.items():
             object.__setattr__(self, name, value)
 
@@ -113,6 +135,7 @@ class RuntimePosePolicy:
             self._goal_q if goal_q is None else goal_q,
             self._order,
             self._limits if limits is None else limits,
+            self._chart,
         )
         return new
 
@@ -123,9 +146,14 @@ class RuntimePosePolicy:
         record = pose_record(policy.header, policy.n_dim, policy.goal, str(path))
         if record is None:
             raise ModelFileError(f"{path}: not a pose model (no 'pose' record); load it with sdsef.runtime.load")
+        return cls._of_record(policy, record)
+
+    @classmethod
+    def _of_record(cls, policy: RuntimePolicy, record: dict) -> RuntimePosePolicy:
+        """The pose policy of a file's chart ``policy`` and its checked ``pose`` record (:func:`pose_record`)."""
         w, x, y, z = record["goal_quaternion"]  # as stored, as the JAX loader takes it
         new = object.__new__(cls)
-        new._init(policy, (w, x, y, z), record["quaternion_order"], (None, None))
+        new._init(policy, (w, x, y, z), record["quaternion_order"], (None, None), CHARTS[record["chart"]])
         return new
 
     def __setattr__(self, name, value):
@@ -153,6 +181,11 @@ class RuntimePosePolicy:
     def goal_quaternion(self) -> np.ndarray:
         """q* (w, x, y, z), unit norm."""
         return self._goal_q_array.copy()
+
+    @property
+    def chart(self) -> Chart:
+        """The pose chart the field lives on (:mod:`sdsef.core.charts`)."""
+        return self._chart
 
     @property
     def quaternion_order(self) -> str:
@@ -213,8 +246,8 @@ class RuntimePosePolicy:
         """z = (p, r) of a pose (``[6]``) or a batch (``[B, 6]``), r the stretched Gibbs vector of q*⁻¹ ⊗ q."""
         p, q, single = as_poses(p, q)
         if single:
-            return np.array(chart_one(p.tolist(), q.tolist(), self._goal_q))
-        return posechart.to_chart(p, q, self._goal_q_array, xp=np)
+            return np.array(self._one[0](p.tolist(), q.tolist(), self._goal_q))
+        return pose_formulas(self._chart).to_chart(p, q, self._goal_q_array, xp=np)
 
     def pose_velocity(self, p, q) -> tuple[np.ndarray, np.ndarray]:
         """``(v, ω)`` at a pose ``[3]``, ``[4]`` or a batch ``[B, 3]``, ``[B, 4]``: data units / s, rad/s (world frame)."""
@@ -231,14 +264,16 @@ class RuntimePosePolicy:
         return self._policy.potential(self.to_chart(p, q))
 
     def _velocity_one(self, p: list[float], q: list[float]) -> tuple[list[float], list[float]]:
+        chart_one, omega_one = self._one
         z = chart_one(p, q, self._goal_q)
         zdot = self._policy.velocity(np.array(z)).tolist()
         v, omega = zdot[:3], omega_one(z[3:], zdot[3:], self._goal_q)
         return (v, omega) if self._limits == (None, None) else clamp_one(v, omega, self._limits)
 
     def _velocity_batch(self, p: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        z = posechart.to_chart(p, q, self._goal_q_array, xp=np)
-        v, omega = posechart.pose_velocity(z, self._policy.velocity(z), self._goal_q_array, xp=np)
+        formulas = pose_formulas(self._chart)
+        z = formulas.to_chart(p, q, self._goal_q_array, xp=np)
+        v, omega = formulas.pose_velocity(z, self._policy.velocity(z), self._goal_q_array, xp=np)
         return (v, omega) if self._limits == (None, None) else clamp_batch(v, omega, self._limits)
 
     # -- integration ----------------------------------------------------------
@@ -377,17 +412,30 @@ def load_pose(path: str | os.PathLike, *, tables: bool = True) -> RuntimePosePol
     return RuntimePosePolicy.from_file(path, tables=tables)
 
 
-def load(path: str | os.PathLike, *, tables: bool = True) -> RuntimePolicy:
-    """Load a ``.sdsef`` model file for numpy inference (no JAX needed); a pose model is refused.
+def _pose_of_record(policy: RuntimePolicy, record: dict | None) -> RuntimePosePolicy:
+    assert record is not None, "a pose chart's file has a pose record"
+    return RuntimePosePolicy._of_record(policy, record)
 
-    ``tables=False`` evaluates every feature sum exactly instead of from the
-    Chebyshev tables (slower; the two agree to ~1e-11 relative). A pose model's file
-    raises ModelFileError naming :func:`load_pose`: its field lives on the chart
-    z = (p, g), not on positions, and code that takes a RuntimePolicy (the C export
-    among it) would use it as a position field. (``RuntimePolicy.from_file`` still
-    gives the chart policy of any file, and :attr:`RuntimePosePolicy.policy` of a pose one.)
+
+#: By chart kind (:attr:`sdsef.core.charts.Chart.kind`): the runtime policy of a file's chart
+#: policy and its ``pose`` record (None for a plain file).
+_KINDS: dict[str, Callable[[RuntimePolicy, dict | None], RuntimePolicy | RuntimePosePolicy]] = {
+    "position": lambda policy, record: policy,
+    "pose": _pose_of_record,
+}
+
+
+def load(path: str | os.PathLike, *, tables: bool = True) -> RuntimePolicy | RuntimePosePolicy:
+    """Load any ``.sdsef`` model file for numpy inference (no JAX needed), as the policy its chart calls for.
+
+    A plain file gives a :class:`RuntimePolicy` (``velocity(x)``), a pose file (one with a
+    ``pose`` record) a :class:`RuntimePosePolicy` (``pose_velocity(p, q)``): the two classes of
+    :func:`sdsef.load`'s ``Policy`` and ``PosePolicy``. Code that needs one kind says so:
+    :func:`load_pose` refuses a plain file, and ``RuntimePolicy.from_file`` gives the field policy
+    of any file (a pose file's 6-D chart field). ``tables=False`` evaluates every feature sum
+    exactly instead of from the Chebyshev tables (slower; the two agree to ~1e-11 relative).
     """
     policy = RuntimePolicy.from_file(path, tables=tables)
-    if policy.header.get("pose") is not None:
-        raise ModelFileError(f"{path}: a pose model (position and orientation); load it with sdsef.runtime.load_pose")
-    return policy
+    record = pose_record(policy.header, policy.n_dim, policy.goal, str(path))
+    chart = IDENTITY if record is None else CHARTS[record["chart"]]
+    return _KINDS[chart.kind](policy, record)

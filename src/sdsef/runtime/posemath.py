@@ -4,21 +4,31 @@ One pose is evaluated on Python floats, the formulas of :mod:`sdsef.core.rotatio
 :mod:`sdsef.core.posechart` written out term for term (the same products in the same order, so the
 single-state path agrees with the batch path to rounding): a few µs where numpy's per-call
 overhead on arrays of three or four numbers would cost tens.
+
+A chart record names its one-state functions (:attr:`sdsef.core.charts.Chart.one_state`; the core
+does not import the runtime); :func:`one_state` resolves the names against
+:data:`ONE_STATE_FUNCTIONS`, the one place they are looked up.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 
 from sdsef.core import rotations
 from sdsef.core.arrays import real_array
+from sdsef.core.charts import Chart
+from sdsef.core.errors import ConfigError
 from sdsef.core.rotations import QUATERNION_NORM_TOLERANCE, SMALL_ANGLE2, unit_quaternion
 
 __all__ = [
+    "ONE_STATE_FUNCTIONS",
     "QUATERNION_NORM_TOLERANCE",
+    "ChartOne",
     "Limits",
+    "OmegaOne",
     "Quat",
     "as_poses",
     "chart_one",
@@ -26,12 +36,15 @@ __all__ = [
     "clamp_one",
     "exp_step_one",
     "omega_one",
+    "one_state",
     "unit_quaternion",
 ]
 
 
 Quat = tuple[float, float, float, float]
 Limits = tuple[float | None, float | None]
+ChartOne = Callable[[list[float], list[float], Quat], list[float]]  # (p, q, q*) -> z
+OmegaOne = Callable[[list[float], list[float], Quat], list[float]]  # (r, ṙ, q*) -> ω, world frame
 
 
 # -- checks -------------------------------------------------------------------------
@@ -169,3 +182,15 @@ def exp_step_one(q: list[float], omega: list[float], dt: float) -> list[float]:
     z = aw * bz + ax * by - ay * bx + az * bw
     n = math.sqrt(w * w + x * x + y * y + z * z)
     return [w / n, x / n, y / n, z / n]
+
+
+#: The one-state functions a chart record may name, by name.
+ONE_STATE_FUNCTIONS: dict[str, ChartOne | OmegaOne] = {"chart_one": chart_one, "omega_one": omega_one}
+
+
+def one_state(chart: Chart) -> tuple[ChartOne, OmegaOne]:
+    """``(to_chart, omega)`` on Python floats of the pose chart ``chart``: the functions its record names."""
+    names = chart.one_state if isinstance(chart, Chart) else None
+    if names is None or chart.kind != "pose":
+        raise ConfigError(f"expected a pose chart with a one-state form (sdsef.core.charts), got {chart!r}")
+    return ONE_STATE_FUNCTIONS[names.to_chart], ONE_STATE_FUNCTIONS[names.pose_velocity]

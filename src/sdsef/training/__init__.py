@@ -4,7 +4,8 @@
 - :mod:`~sdsef.training.objective`: the training data, the trained leaves and the loss;
 - :mod:`~sdsef.training.step`: one pure, jitted optimiser step built from optax pieces;
 - :mod:`~sdsef.training.selection`: judging checkpoints by how well they reproduce the demos;
-- :mod:`~sdsef.training.loop`: :func:`train` and :func:`fit`.
+- :mod:`~sdsef.training.loop`: :func:`train` and :func:`fit`, of plain or pose demonstrations alike
+  (the field is fitted to ``demos.field_demos()`` and wrapped by the demos' chart kind).
 """
 
 from sdsef.training.config import CHECKPOINTS, MAX_AUTO_STEPS, MIN_PASSES, MIN_STEPS, FitConfig, resolve

@@ -3,6 +3,13 @@
 Python only dispatches :func:`~sdsef.training.step.make_step`'s step and, every
 ``chunk`` steps, reports progress, judges a checkpoint and decides on early
 stopping or a rewind; the optimisation itself is pure and jitted.
+
+:func:`train` (and :func:`fit`) take demonstrations of either kind (:func:`sdsef.data.load_demos`)
+and are the one recipe the library and ``sdsef fit`` share: the field is fitted to the
+demonstrations' field demos (``demos.field_demos()``: plain demos themselves, a pose set's 6-D
+chart demos), and the field policy is then wrapped by the chart's kind (:data:`WRAPPERS`): a plain
+:class:`~sdsef.model.policy.Policy`, or a :class:`~sdsef.model.pose.PosePolicy` with the set's goal
+quaternion, quaternion order and chart. The optimisation never sees the kind.
 """
 
 from __future__ import annotations
@@ -11,17 +18,20 @@ import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import Any, Generic, TypeVar, overload
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from sdsef.core.charts import chart_of
 from sdsef.core.errors import DataError, TrainingError
 from sdsef.core.modelspec import MAX_DIM
 from sdsef.core.progress import Progress
 from sdsef.data.demos import Demonstrations, blend_onto_goal
+from sdsef.data.pose import PoseDemonstrations
 from sdsef.model.policy import Policy
+from sdsef.model.pose import PosePolicy
 from sdsef.training.config import FitConfig, resolve
 from sdsef.training.objective import initial_policy, trainable_mask, training_data
 from sdsef.training.pytree import combine, partition
@@ -32,6 +42,7 @@ __all__ = [
     "DIVERGENCE_FACTOR",
     "MAX_REWINDS",
     "PLATEAU_GAIN",
+    "WRAPPERS",
     "Run",
     "TrainingResult",
     "chunk_loss",
@@ -51,13 +62,17 @@ DIVERGENCE_FACTOR = 10.0
 MAX_REWINDS = 3
 
 
+P = TypeVar("P", Policy, PosePolicy)
+
+
 @dataclass(frozen=True)
-class TrainingResult:
+class TrainingResult(Generic[P]):
     """What :func:`train` returns.
 
     Attributes:
         policy: the checkpoint that ``FitConfig.select`` chose: by default the one
-            whose rollouts reproduce the demonstrations best, else the lowest loss.
+            whose rollouts reproduce the demonstrations best, else the lowest loss; a
+            :class:`~sdsef.model.pose.PosePolicy` for pose demonstrations.
         history: the training loss (mean over each ``chunk`` steps' batches).
         best_loss: the loss of ``policy`` on all samples (weight penalty included).
         best_score: its selection score (``FitConfig.select``): the
@@ -71,7 +86,7 @@ class TrainingResult:
         seed: the seed of the returned run.
     """
 
-    policy: Policy
+    policy: P
     history: tuple[float, ...]
     best_loss: float
     best_score: float
@@ -94,15 +109,44 @@ class TrainingResult:
         }
 
 
+def _pose_policy(policy: Policy, demos: PoseDemonstrations) -> PosePolicy:
+    return PosePolicy.from_policy(policy, demos.goal_quaternion, demos.quaternion_order, chart=demos.chart)
+
+
+#: By chart kind (:attr:`sdsef.core.charts.Chart.kind`): the policy of a fitted field policy and
+#: the demonstrations it was fitted to.
+WRAPPERS: dict[str, Callable[[Policy, Any], Policy | PosePolicy]] = {
+    "position": lambda policy, demos: policy,
+    "pose": _pose_policy,
+}
+
+
+@overload
 def train(
     demos: Demonstrations,
     config: FitConfig | None = None,
     checkpoint: Callable[[Policy], None] | None = None,
     checkpoint_seconds: float = 30.0,
+) -> TrainingResult[Policy]: ...
+@overload
+def train(
+    demos: PoseDemonstrations,
+    config: FitConfig | None = None,
+    checkpoint: Callable[[PosePolicy], None] | None = None,
+    checkpoint_seconds: float = 30.0,
+) -> TrainingResult[PosePolicy]: ...
+def train(
+    demos: Demonstrations | PoseDemonstrations,
+    config: FitConfig | None = None,
+    checkpoint: Callable[[Any], None] | None = None,
+    checkpoint_seconds: float = 30.0,
 ) -> TrainingResult:
     """Fit a policy to ``demos``; returns the best policy with its training record.
 
-    Demonstrations whose final points differ are fitted blended onto their
+    ``demos`` of either kind (:func:`sdsef.data.load_demos`): the field is fitted to their
+    field demos (a pose set's chart demos, :func:`sdsef.data.pose.chart_demos`) and the result's
+    ``policy`` is wrapped by their chart's kind (:data:`WRAPPERS`: a ``PosePolicy`` for poses).
+    Field demos whose final points differ are fitted blended onto their
     mean (:func:`~sdsef.data.demos.blend_onto_goal`), the policy's goal.
 
     With ``config.restarts`` > 1 the fit is repeated with seeds ``seed``,
@@ -110,8 +154,8 @@ def train(
     with the best selection score is returned; ``seconds`` counts them all.
 
     Args:
-        checkpoint: called with the best policy so far (of the current run)
-            whenever it improved and ``checkpoint_seconds`` have passed since
+        checkpoint: called with the best policy so far (of the current run, wrapped as the
+            result's is) whenever it improved and ``checkpoint_seconds`` have passed since
             the last call, and once more when training is interrupted
             (KeyboardInterrupt, which is then re-raised), so that a long fit
             stopped by Ctrl-C keeps what it had learnt.
@@ -129,17 +173,23 @@ def train(
     """
     config = config or FitConfig()
     start = time.perf_counter()
-    demos = prepared(demos)
+    wrap = WRAPPERS[chart_of(demos).kind]
+    field = prepared(demos.field_demos())
+    saver = None if checkpoint is None else (lambda policy: checkpoint(wrap(policy, demos)))
     runs = [
-        _train_once(demos, replace(config, seed=config.seed + k), checkpoint, checkpoint_seconds)
+        _train_once(field, replace(config, seed=config.seed + k), saver, checkpoint_seconds)
         for k in range(config.restarts)
     ]
     best = min(runs, key=lambda run: run.best_score)
-    return replace(best, seconds=time.perf_counter() - start)
+    return replace(best, policy=wrap(best.policy, demos), seconds=time.perf_counter() - start)
 
 
-def fit(demos: Demonstrations, config: FitConfig | None = None) -> Policy:
-    """The policy :func:`train` fits to ``demos`` (its record left out)."""
+@overload
+def fit(demos: Demonstrations, config: FitConfig | None = None) -> Policy: ...
+@overload
+def fit(demos: PoseDemonstrations, config: FitConfig | None = None) -> PosePolicy: ...
+def fit(demos: Demonstrations | PoseDemonstrations, config: FitConfig | None = None) -> Policy | PosePolicy:
+    """The policy :func:`train` fits to ``demos`` of either kind (its record left out)."""
     return train(demos, config).policy
 
 
