@@ -116,7 +116,7 @@ def test_a_weight_that_breaks_float32_fails_the_precision_check(fitted, tmp_path
     model, _, _ = fitted
     header, arrays = read_model_file(model)
     rng = np.random.default_rng(0)
-    for k in range(3):  # weights of scale 3: far past the float32 limit (README)
+    for k in range(3):  # weights of scale 3: far past the float32 limit (docs/guide/certificate.md)
         for kind in ("scale", "shift"):
             name = f"layer{k}.{kind}_weights"
             arrays[name] = 3.0 * rng.standard_normal(arrays[name].shape)

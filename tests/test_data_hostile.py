@@ -146,7 +146,7 @@ def test_old_ragged_layout_gets_the_conversion_hint(tmp_path: Path):
     message = _refused(tmp_path / "demos.npz", "pickled object array")
     assert message == (
         "demos.npz: 'positions' is a pickled object array; sdsef never unpickles (it can run code). "
-        "Save ragged demos as positions_0, positions_1, ... (and time_0, ...): see README 'Security'"
+        "Save ragged demos as positions_0, positions_1, ... (and time_0, ...): see docs/guide/robot-data.md, 'File formats'"
     )
 
 

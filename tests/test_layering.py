@@ -11,7 +11,7 @@ sizes issue 14 set, so that each piece can be read whole.
 
 Every module belongs to a package, and the packages stand in floors (:data:`FLOORS`):
 a package imports only the packages its row names, each on a lower floor, so that
-following any call through the code never climbs back up (docs/design.md).
+following any call through the code never climbs back up (docs/design/architecture.md).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Pose demonstrations (issue 15, docs/pose.md "Data"): loading, checks, the goal orientation, the chart demos; grouped normalisation."""
+"""Pose demonstrations (issue 15, docs/design/pose.md "Data"): loading, checks, the goal orientation, the chart demos; grouped normalisation."""
 
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 """Pose models: the JAX :class:`~sdsef.model.pose.PosePolicy`, the numpy :class:`~sdsef.runtime.RuntimePosePolicy`, their file.
 
 A pose skill is a 6-D policy on the chart z = (p, r), r the stretched Gibbs vector of q*⁻¹ ⊗ q, plus the goal
-quaternion q* (docs/pose.md). For random weights (every potential, non-trivial
+quaternion q* (docs/design/pose.md). For random weights (every potential, non-trivial
 normalisation): V decreases along the pose field, the goal pose is an exact zero, ω is the
 angular velocity of the motion the chart field describes (finite differences of quaternions
 to their order), q and −q are one pose, rotations near π stay finite, rollouts from random

@@ -180,3 +180,25 @@ def test_sim_refuses_a_pose_model_in_one_line(fitted, tmp_path, capsys):
     code = main(["sim", str(path), str(data), "--dt", str(DT), "--scenario", "reproduce", "--out", str(tmp_path)])
     err = capsys.readouterr().err.strip()
     assert code == 2 and "\n" not in err and "pose model" in err and str(path) in err
+
+
+def test_sdsef_evaluate_and_certify_take_either_kind(fitted, demos2d):
+    from sdsef.analysis import skills
+    from sdsef.analysis.pose_certificate import certify_pose
+    from sdsef.analysis.pose_evaluation import PoseEvaluation, evaluate_pose
+    from sdsef.core.region import DataRegion
+
+    _, demos, policy, _ = fitted
+    scores = sdsef.evaluate(policy, demos)
+    assert isinstance(scores, PoseEvaluation) and scores.position.rmse >= 0.0
+    direct = evaluate_pose(policy, demos, where="policy")
+    assert scores.per_demo == direct.per_demo  # the dispatch adds nothing of its own
+    with pytest.raises(ConfigError, match="a pose skill cannot be evaluated on position demonstrations"):
+        sdsef.evaluate(policy, demos2d)
+    region = DataRegion.from_demos(demos.field_demos())
+    certificate = skills.certify(policy, region, n_starts=20, n_far=5, n_jacobian=5)
+    direct_certificate = certify_pose(policy, region, n_starts=20, n_far=5, n_jacobian=5)
+    assert [(c.name, c.passed, c.summary) for c in certificate.checks] == [
+        (c.name, c.passed, c.summary) for c in direct_certificate.checks
+    ]
+    assert set(skills.EVALUATORS) == set(skills.CERTIFIERS) == set(KINDS)

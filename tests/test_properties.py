@@ -2,7 +2,7 @@
 
 Weight scales up to 0.3 (the realistic range and somewhat beyond: trained LASA
 weights give |s| well below 1 per layer) must give exact-to-float32 results;
-beyond ~1 float32 breaks down (README, "Numerical limits"), which
+beyond ~1 float32 breaks down (docs/guide/certificate.md, "Numerical limits (float32)"), which
 :func:`sdsef.analysis.certificate.float32_error` must detect.
 """
 
@@ -79,7 +79,7 @@ def test_lyapunov_function_decreases_away_from_the_goal(policy, seed):
 @settings(max_examples=3, deadline=None)
 @given(n_dim=st.integers(2, 7), seed=st.integers(0, 2**16))
 def test_float32_breakdown_is_detected(n_dim, seed):
-    # Measured (README): weights of scale 0.1 keep the float32 velocity within
+    # Measured (docs/guide/certificate.md, "Numerical limits (float32)"): weights of scale 0.1 keep the float32 velocity within
     # ~3e-5 of float64; scale 3 makes it meaningless (relative errors > 1e10).
     x = np.random.default_rng(seed).uniform(-0.5, 0.5, (64, n_dim))
     good = random_policy(n_dim, weight_scale=0.1, n_layers=10, n_features=200, seed=seed)

@@ -124,7 +124,7 @@ def test_a_model_out_of_reach_is_refused_with_the_position_named(tmp_path):
 @pytest.mark.slow
 def test_robottasks_openbox_default_fit_meets_the_acceptance(tmp_path):
     """The issue's own bar on a real skill: default fit, cm -> m (skipped without the data). Three of the nine starts,
-    to keep CI short; benchmarks/sim_robottasks.py runs every start of every skill (docs/sim.md)."""
+    to keep CI short; benchmarks/sim_robottasks.py runs every start of every skill (docs/design/sim.md)."""
     positions = 0.01 * np.load(robottasks_file("openbox"))[:, :, :3]
     np.savez(tmp_path / "openbox_m.npz", positions=positions)
     res = sdsef("fit", tmp_path / "openbox_m.npz", "--dt", "0.01", "--out", tmp_path / "m.sdsef", "-q", "--no-check")

@@ -9,7 +9,7 @@
 This module is the façade: the names below are imported on first use, so that
 ``import sdsef.runtime`` (numpy-only inference) never pulls in JAX. The code
 lives in packages stacked in floors, each importing only the floors below it
-(``tests/test_layering.py`` holds the table, docs/design.md explains it):
+(``tests/test_layering.py`` holds the table, docs/design/architecture.md explains it):
 
 0. :mod:`sdsef.core`: model-file format, specs, registries, rotations, errors (numpy);
 1. :mod:`sdsef.data`, :mod:`sdsef.model` (JAX), :mod:`sdsef.runtime` (numpy);
@@ -47,7 +47,7 @@ _EXPORTS = {
     "train": "sdsef.training",
     "rollout": "sdsef.model.rollouts",
     "Evaluation": "sdsef.analysis.evaluation",
-    "evaluate": "sdsef.analysis.evaluation",
+    "evaluate": "sdsef.analysis.skills",
     "check_convergence": "sdsef.analysis.stability",
     "PosePolicy": "sdsef.model.pose",
     "save": "sdsef.model.io",

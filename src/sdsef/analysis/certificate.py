@@ -28,7 +28,7 @@ one model and the box of its training data (stored in the model file):
     failed on.
 ``far_field`` (advisory)
     ``convergence`` for ``n_far`` starts in the box grown 10×. Trained models
-    are stiff that far out (local speeds ~1e3 data units/s, see docs/far-field.md):
+    are stiff that far out (local speeds ~1e3 data units/s, see docs/design/far-field.md):
     explicit Euler at a practical step cannot always follow them, and a start
     may circle without arriving. That is reported as a warning; V̇ < 0 along
     its path is still required (part of ``lyapunov``).
@@ -49,7 +49,7 @@ one model and the box of its training data (stored in the model file):
 ``precision``
     float32 velocities (how sdsef computes) against float64 at 256 points of
     the data box and 256 of the 3× box: largest relative error ≤ 1e-3. Large
-    weights break float32 (see the README, "Numerical limits").
+    weights break float32 (docs/guide/certificate.md, "Numerical limits (float32)").
 """
 
 from __future__ import annotations

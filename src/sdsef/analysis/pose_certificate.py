@@ -4,7 +4,7 @@ A pose policy (:class:`sdsef.model.pose.PosePolicy`) is a 6-D field ż = f(z) on
 z = (p, r), r = asinh(tan(θ/2)) n the stretched Gibbs vector of q*⁻¹ ⊗ q (:mod:`sdsef.core.posechart`),
 with V = Φ(ψ(z) − ψ(z*)) its
 Lyapunov function; every pose whose orientation is not a rotation by exactly π from q*
-converges (docs/pose.md). :func:`certify_pose` checks, on one model and the chart box of its
+converges (docs/design/pose.md). :func:`certify_pose` checks, on one model and the chart box of its
 training data (the file's data region, whose first three axes are the position box):
 
 ``equilibrium``

@@ -7,7 +7,7 @@ line ``sdsef: error: ...`` (a bad data or model file, a wrong option or an optio
 value out of its range, an output that would overwrite an input, and also an
 unexpected internal error, so that a crash never reads as a failed check);
 130 / 143 interrupted by SIGINT / SIGTERM, with a line that names the files
-that were written (README, "Security", has the table). Every output path is
+that were written (docs/guide/cli.md, "Exit codes", has the table). Every output path is
 checked before the work starts, and files are written atomically. Python
 warnings are held and printed as one line each after a run that ends with 0
 or 1 (:func:`sdsef.cli.app.main`).

@@ -36,7 +36,7 @@ Learn globally stable motion policies from a few demonstrations
 DATA is lasa:NAME or a file: .npy [demos, T, n] (needs --dt), .npz with
 `positions` [demos, T, n] or positions_0, positions_1, ... (and optional `time`
 or time_0, ...), a .csv file or a folder of .csv files. Files are never
-unpickled; sizes are capped (README, "Security").
+unpickled; sizes are capped (docs/guide/security.md).
 """
 
 # The subcommands, in the order `sdsef --help` lists them.

@@ -43,7 +43,7 @@ def add_parser(sub) -> None:
         "--cluster",
         metavar="ADDRESS",
         help="run the shapes on a Dask cluster: local[:N] (N worker processes here), tcp://HOST:PORT or a "
-        "scheduler FILE.json; --out must be a folder the workers share (needs sdsef[cluster], docs/cluster.md)",
+        "scheduler FILE.json; --out must be a folder the workers share (needs sdsef[cluster], docs/guide/sweeps.md)",
     )
     p.add_argument(
         "--starts",

@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 
 from sdsef.cli.common import add_data_options, data_spec, load_data, whole, wrote
-from sdsef.cli.kinds import kind_of
+from sdsef.cli.kinds import certify, kind_of
 from sdsef.core.errors import SdsefError
 from sdsef.core.outputs import check_output, data_inputs
 from sdsef.core.region import MAX_STARTS
@@ -56,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
         region = _data_region(args, policy, None if args.data else region)
     else:
         region = _recorded_region(args, kind.noun, region)
-    certificate = kind.certify(policy, region, n_starts=args.starts, n_far=args.far, where=str(args.model))
+    certificate = certify(policy, region, n_starts=args.starts, n_far=args.far, where=str(args.model))
     print(f"{args.model}: {certificate.verdict()}")
     print(*certificate.lines(), sep="\n")
     if args.json:

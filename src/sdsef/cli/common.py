@@ -125,7 +125,7 @@ def load_pose_data(
     """The pose demonstrations of ``spec``, read in the quaternion order ``policy`` was fitted on.
 
     A quaternion order is never guessed, and reading x, y, z, w as w, x, y, z keeps every norm
-    and every angle between samples (docs/pose.md, "Data"), so no check of the data alone can
+    and every angle between samples (docs/guide/pose.md, "Data"), so no check of the data alone can
     tell; what does tell is the goal: data whose goal orientation lies farther from the model's
     than the data loader lets a demo's end lie from the goal (25°) is refused in one line.
     """
@@ -228,7 +228,7 @@ def add_model_options(parser) -> None:
 
 
 def add_off_data_options(parser) -> None:
-    """``--normalization`` and ``--funnel``: how the field behaves off the demonstrations (docs/off-the-demos.md)."""
+    """``--normalization`` and ``--funnel``: how the field behaves off the demonstrations (docs/design/off-the-demos.md)."""
     from sdsef.core.normalization import NORMALIZATIONS
     from sdsef.training.config import MAX_FUNNEL_WIDTH
 

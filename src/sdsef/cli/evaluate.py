@@ -1,6 +1,6 @@
 """``sdsef evaluate MODEL [DATA]``: RMSE, average DTW and Fréchet distance of the model's reproductions.
 
-For a pose model (docs/pose.md) the same three of the positions, in data units, and of the
+For a pose model (docs/guide/pose.md) the same three of the positions, in data units, and of the
 orientations, as the geodesic angle in degrees (:mod:`sdsef.analysis.pose_evaluation`).
 """
 
@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 
 from sdsef.cli.common import add_data_options, data_spec, load_model, wrote
-from sdsef.cli.kinds import kind_of
+from sdsef.cli.kinds import evaluate, kind_of
 from sdsef.core.outputs import check_output, data_inputs
 
 __all__ = ["add_parser", "run"]
@@ -36,7 +36,7 @@ def run(args: argparse.Namespace) -> int:
     policy = load_model(args.model)
     kind = kind_of(policy)
     demos = kind.load_data(policy, *spec)
-    evaluation = kind.evaluate(policy, demos, where=str(args.model))
+    evaluation = evaluate(policy, demos, where=str(args.model))
     kind.print_metrics(evaluation, demos.name)
     if args.json:
         doc = {"model": str(args.model), "data": demos.name, **evaluation.to_json()}

@@ -21,7 +21,7 @@ from sdsef.cli.common import (
     whole,
     wrote,
 )
-from sdsef.cli.kinds import kind_of
+from sdsef.cli.kinds import certify
 from sdsef.core.outputs import check_output, data_inputs
 
 if TYPE_CHECKING:  # JAX is imported when a fit starts, not with the command line
@@ -45,7 +45,7 @@ def add_parser(sub) -> None:
         "--quat",
         choices=("wxyz", "xyzw"),
         help="fit a pose skill: DATA's 7 columns (after --columns) are x, y, z and a unit quaternion in "
-        "this order (never guessed; docs/pose.md)",
+        "this order (never guessed; docs/guide/pose.md)",
     )
     g = p.add_argument_group("training (defaults are the library's)")
     add_steps_option(g, "optimiser steps")
@@ -145,7 +145,7 @@ def run(args: argparse.Namespace) -> int:
     from sdsef.core.region import DataRegion
 
     region, n_far = DataRegion.from_demos(field), QUICK_STARTS // 10
-    certificate = kind_of(result.policy).certify(result.policy, region, QUICK_STARTS, n_far, str(args.out))
+    certificate = certify(result.policy, region, QUICK_STARTS, n_far, str(args.out))
     print(f"check ({QUICK_STARTS} starts): {certificate.verdict()}")
     if not certificate.passed:
         print(*certificate.lines(), sep="\n")

@@ -19,7 +19,7 @@ from typing import Any
 from sdsef.cli.common import load_data, load_pose_data, print_metrics, print_orientation_metrics
 from sdsef.core.charts import chart_of
 
-__all__ = ["KINDS", "ModelKind", "kind_of"]
+__all__ = ["KINDS", "ModelKind", "certify", "evaluate", "kind_of"]
 
 
 @dataclass(frozen=True)
@@ -30,9 +30,7 @@ class ModelKind:
         noun: what messages call such a model (``"model"``, ``"pose model"``).
         load_data: ``(policy, spec, dt, columns, max_samples) ↦ demos`` to compare the policy
             with (a pose model's data read in its recorded quaternion order, :func:`load_pose_data`).
-        evaluate: ``(policy, demos, where) ↦ evaluation`` (``.to_json()`` for ``--json``).
         print_metrics: ``(evaluation, name) ↦ None``: the tables ``sdsef evaluate`` prints.
-        certify: ``(policy, region, n_starts, n_far, where) ↦ Certificate``.
         plot: ``(policy, demos, out) ↦ None``: the figure of ``sdsef plot``.
         region_from_data: whether DATA may give ``sdsef check`` the data region (a pose model is
             checked over the chart region its file records only).
@@ -41,24 +39,17 @@ class ModelKind:
 
     noun: str
     load_data: Callable[..., Any]
-    evaluate: Callable[..., Any]
     print_metrics: Callable[[Any, str], None]
-    certify: Callable[..., Any]
     plot: Callable[..., Any]
     region_from_data: bool
     simulated: bool
 
 
-def _evaluate(policy, demos, where: str):
-    from sdsef.analysis.evaluation import evaluate
+def evaluate(policy, demos, where: str) -> Any:
+    """The evaluation of a skill of either kind (``.to_json()`` for ``--json``): :func:`sdsef.analysis.skills.evaluate`."""
+    from sdsef.analysis import skills
 
-    return evaluate(policy, demos, where=where)
-
-
-def _evaluate_pose(policy, demos, where: str):
-    from sdsef.analysis.pose_evaluation import evaluate_pose
-
-    return evaluate_pose(policy, demos, where=where)
+    return skills.evaluate(policy, demos, where=where)
 
 
 def _print_pose_metrics(evaluation, name: str) -> None:
@@ -66,17 +57,11 @@ def _print_pose_metrics(evaluation, name: str) -> None:
     print_orientation_metrics(evaluation, name)
 
 
-def _certify(policy, region, n_starts: int, n_far: int, where: str):
-    from sdsef.analysis.certificate import certify
+def certify(policy, region, n_starts: int, n_far: int, where: str) -> Any:
+    """Starts in the data's box (a pose skill's: all over SO(3), steps on the manifold): :mod:`sdsef.analysis.skills`."""
+    from sdsef.analysis import skills
 
-    return certify(policy, region, n_starts=n_starts, n_far=n_far, where=where)
-
-
-def _certify_pose(policy, region, n_starts: int, n_far: int, where: str):
-    """Starts all over SO(3), steps on the manifold (:func:`sdsef.analysis.pose_certificate.certify_pose`)."""
-    from sdsef.analysis.pose_certificate import certify_pose
-
-    return certify_pose(policy, region, n_starts=n_starts, n_far=n_far, where=where)
+    return skills.certify(policy, region, n_starts=n_starts, n_far=n_far, where=where)
 
 
 def _plot(policy, demos, out) -> None:
@@ -96,9 +81,7 @@ KINDS: dict[str, ModelKind] = {
     "position": ModelKind(
         noun="model",
         load_data=lambda policy, *spec: load_data(*spec),
-        evaluate=_evaluate,
         print_metrics=print_metrics,
-        certify=_certify,
         plot=_plot,
         region_from_data=True,
         simulated=True,
@@ -106,9 +89,7 @@ KINDS: dict[str, ModelKind] = {
     "pose": ModelKind(
         noun="pose model",
         load_data=load_pose_data,
-        evaluate=_evaluate_pose,
         print_metrics=_print_pose_metrics,
-        certify=_certify_pose,
         plot=_plot_pose,
         region_from_data=False,
         simulated=False,

@@ -1,6 +1,6 @@
 """``sdsef plot MODEL [DATA] --out FIG.png``: streamlines over the potential, the demos, the rollouts.
 
-For a pose model (docs/pose.md): the positions in 3-D with orientation triads, and the rotation
+For a pose model (docs/guide/pose.md): the positions in 3-D with orientation triads, and the rotation
 from the goal against time (:func:`sdsef.plot.pose.plot_pose_policy`).
 """
 

@@ -17,7 +17,7 @@ def add_parser(sub) -> None:
     p = sub.add_parser(
         "sweep",
         help="fit data sets x seeds x settings from a TOML spec; resumable; here or on a cluster",
-        description="Fit every cell of a sweep spec (docs/cluster.md has the format); cells finished by an "
+        description="Fit every cell of a sweep spec (docs/guide/sweeps.md has the format); cells finished by an "
         "earlier run of the same spec are skipped.",
     )
     p.add_argument("spec", metavar="SPEC.toml", help="the sweep: data, seeds, [fit] and [model] grids")

@@ -10,7 +10,7 @@ normalisation's scale positive. :func:`sdsef.model.io.load` (JAX), the numpy run
 of them refuses is refused by all, with the same one-line
 :class:`~sdsef.core.errors.ModelFileError`.
 
-A **pose model** (position and orientation, docs/pose.md) is a 6-D model whose
+A **pose model** (position and orientation, docs/design/pose.md) is a 6-D model whose
 header also holds a ``pose`` record (:func:`pose_record`)::
 
     "pose": {"chart": "asinh_gibbs", "goal_quaternion": [w, x, y, z], "quaternion_order": "wxyz"}
@@ -420,7 +420,7 @@ def pose_record(header: dict, n_dim: int, goal: np.ndarray, where: str) -> dict 
             f"{where}: 'pose' holds unknown key {_show(unknown[0])}; a pose record has {', '.join(POSE_KEYS)}"
         )
     chart = _field(pose, "chart", "'pose'", where)
-    if chart == "gibbs":  # the development chart before the stretch (docs/pose.md): another field
+    if chart == "gibbs":  # the development chart before the stretch (docs/design/pose.md): another field
         raise ModelFileError(
             f"{where}: the pose chart 'gibbs' of an earlier development version of sdsef is no longer read "
             f"(the field now lives on {ASINH_GIBBS.name}); refit the skill"

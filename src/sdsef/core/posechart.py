@@ -10,7 +10,7 @@ diffeomorphism from SO(3) minus the rotations by π from q* onto R³, and so is 
 asinh ‖g‖ is smooth, odd and strictly increasing from R onto R, so g ↦ r is a diffeomorphism of
 R³). The map is a diffeomorphism from R³ × (SO(3) minus the rotations by π from q*) onto R⁶
 with the goal at r = 0, so an SDS-EF field ż = f(z), globally asymptotically stable on R⁶,
-makes every pose with θ < π converge to (p*, q*) (docs/pose.md).
+makes every pose with θ < π converge to (p*, q*) (docs/design/pose.md).
 
 Why the stretch: near θ = π, ‖g‖ = tan(θ/2) ≈ 2/(π − θ) puts a rotation by π − 10⁻³ at
 ‖g‖ ≈ 2000, far outside the data, where the learnt flow's Jacobian grows with the distance and

@@ -18,7 +18,7 @@ against −v).
 
 Measured (radius 0.03): the 30 LASA shapes have a median of 0.049 (from 0.022,
 DoubleBendedLine, to 0.205, Saeghe); the four RoboTasks skills 0.114–0.326
-(scoop). It is one reason those fit worse with the same model; see docs/robot-data.md.
+(scoop). It is one reason those fit worse with the same model; see docs/design/robot-data.md.
 """
 
 from __future__ import annotations

@@ -29,7 +29,9 @@ from sdsef.data.safe_npy import NpzArchive, read_npy
 __all__ = ["load_npy", "load_npz"]
 
 _RAGGED_KEY = re.compile(r"(positions|time)_([0-9]+)")
-_RAGGED_HINT = "Save ragged demos as positions_0, positions_1, ... (and time_0, ...): see README 'Security'"
+_RAGGED_HINT = (
+    "Save ragged demos as positions_0, positions_1, ... (and time_0, ...): see docs/guide/robot-data.md, 'File formats'"
+)
 
 
 def _as_float(arr: np.ndarray) -> np.ndarray:
@@ -50,7 +52,7 @@ def load_npy(
     arr = read_npy(
         path,
         pickle_hint="Save demos as a numeric array [demos, T, n], or ragged ones in a .npz "
-        "as positions_0, positions_1, ...: see README 'Security'",
+        "as positions_0, positions_1, ...: see docs/guide/robot-data.md, 'File formats'",
     )
     if arr.ndim != 3:
         raise DataError(

@@ -3,7 +3,7 @@
 A pose sample is ``[x, y, z, quaternion]``, seven numbers; the quaternion's order is never
 guessed: ``quat="wxyz"`` (scalar first) or ``"xyzw"`` must be given (``--quat``). Inside
 sdsef every quaternion is w, x, y, z (:mod:`sdsef.core.rotations`). What happens to the data,
-in order (docs/pose.md, "Data"):
+in order (docs/design/pose.md, "Data"):
 
 1. **Read** like positions (:func:`sdsef.data.files.load_demos`: ``.npy``, ``.npz``, CSV,
    ``columns``, ``dt``, time stamps, ``max_samples``), the seven columns picked by

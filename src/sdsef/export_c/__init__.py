@@ -19,14 +19,14 @@ The C API (``<name>`` is the ``name`` argument, ``<NAME>`` its upper case)::
     int    <name>_step(double *x, double dt);               /* Euler, in place */
     int    <name>_step_rk4(double *x, double dt);           /* RK4, in place */
 
-and, for a pose skill (a model file with a ``pose`` record, docs/pose.md), also::
+and, for a pose skill (a model file with a ``pose`` record, docs/design/pose.md), also::
 
     int <name>_pose_velocity(const double *p, const double *q, double *v, double *w);
     int <name>_pose_step(double *p, double *q, double dt);   /* in place */
 
 (:mod:`sdsef.export_c.pose`: q is (w, x, y, z), w the world-frame angular velocity).
 Every export also has the field modulated around obstacles passed at run time
-(:mod:`sdsef.export_c.obstacles`, docs/obstacles.md)::
+(:mod:`sdsef.export_c.obstacles`, docs/design/obstacles.md)::
 
     int <name>_velocity_obstacles(const double *x, const <name>_obstacle *obs, int n_obs, double *xdot);
     int <name>_step_obstacles(double *x, const <name>_obstacle *obs, int n_obs, double dt);  /* + _step_rk4_obstacles */

@@ -4,7 +4,7 @@ The ``asinh_gibbs`` chart's record (:data:`sdsef.core.charts.ASINH_GIBBS`) names
 ``"pose_functions"``, a key of :data:`EMITTERS`.
 
 A pose model is a 6-D field on z = (p, r), r = asinh(‖g‖) g/‖g‖ the stretched Gibbs vector g of
-q*⁻¹ ⊗ q (docs/pose.md). In C::
+q*⁻¹ ⊗ q (docs/design/pose.md). In C::
 
     int <name>_pose_velocity(const double p[3], const double q[4], double v[3], double w[3]);
     int <name>_pose_step(double p[3], double q[4], double dt);  /* in place */

@@ -44,7 +44,7 @@ class ModelConfig:
         normalization: how the data box becomes [−0.5, 0.5]: ``"per-axis"`` (the paper's: each
             axis stretched to span 1 on its own) or ``"shared"`` (one scale for every axis outside
             the data's own axis groups, from the widest span: the box keeps its shape). Shared
-            fits RoboTasks better without the funnel and LASA worse (docs/off-the-demos.md).
+            fits RoboTasks better without the funnel and LASA worse (docs/design/off-the-demos.md).
     """
 
     n_layers: int = 10

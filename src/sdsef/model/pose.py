@@ -1,4 +1,4 @@
-"""Pose skills in JAX: a 6-D policy on the chart z = (p, r) and the goal orientation q* (docs/pose.md).
+"""Pose skills in JAX: a 6-D policy on the chart z = (p, r) and the goal orientation q* (docs/design/pose.md).
 
 A :class:`PosePolicy` is an ordinary 6-D :class:`~sdsef.model.policy.Policy` learnt on chart
 points z = (p, r), r the stretched Gibbs vector of q*⁻¹ ⊗ q (:mod:`sdsef.core.posechart`), together with the goal
@@ -158,7 +158,7 @@ class PosePolicy:
 
         Exactly zero at the goal pose, in a batch too: the chart velocity is set to zero
         where z is the chart policy's goal (the JAX Policy alone is exact there only for a
-        single state, docs/runtime-and-tables.md), as the runtime and the C export are.
+        single state, docs/design/runtime-and-tables.md), as the runtime and the C export are.
         """
         z = self.to_chart(p, q)
         at_goal = jnp.all(z == self.policy.goal, axis=-1, keepdims=True)

@@ -18,7 +18,7 @@
 rest of sdsef (:mod:`sdsef.parallel.executors`) knows no engine. Every key is unique
 (``pure=False``): a task submitted again after its worker was lost is a new
 task, not the failed one. Dask is imported here only, and only when a cluster
-is asked for (docs/cluster.md has the measurements behind the choice).
+is asked for (docs/design/cluster.md has the measurements behind the choice).
 
 **A cluster is trusted like code.** Dask sends tasks and their results as
 pickles: whoever runs the scheduler or a worker can run any code in this
@@ -127,7 +127,7 @@ def trust_warning(spec: ClusterSpec) -> str | None:
     """
     trust = (
         "is trusted like code: Dask moves tasks and results as pickles, so whoever runs the scheduler or a worker "
-        "can run code in this process and the reverse (docs/cluster.md)"
+        "can run code in this process and the reverse (docs/guide/sweeps.md, 'Trust: a cluster is code')"
     )
     if spec.scheduler_file is not None:
         return f"--cluster {spec.text}: a scheduler file names a cluster that {trust}"

@@ -13,7 +13,7 @@ the same platform); only where the fits run changes:
   persistent compilation cache settings are passed on, so that with the CLI's
   cache a worker need not compile at all.
 * ``executor=``: any :class:`concurrent.futures.Executor`, e.g. a Dask
-  cluster's (:mod:`sdsef.parallel.cluster`, ``pip install 'sdsef[cluster]'``, docs/cluster.md)
+  cluster's (:mod:`sdsef.parallel.cluster`, ``pip install 'sdsef[cluster]'``, docs/guide/sweeps.md)
   or one a user brings; a fit whose worker is lost is tried again on another
   (:mod:`sdsef.parallel.executors`, at most ``retries`` times).
 * ``batched=True``: all skills as one vmapped step in this process

@@ -38,7 +38,7 @@ whatever the potential: positions are normalised *relative to the current
 goal*, x_n = (x − g)·scale + x*_n, so x = g maps onto x*_n bit for bit.
 
 :func:`load` loads any model file as the policy its chart calls for
-(:mod:`sdsef.core.charts`): a pose skill's file (position and orientation, docs/pose.md)
+(:mod:`sdsef.core.charts`): a pose skill's file (position and orientation, docs/design/pose.md)
 as a :class:`RuntimePosePolicy` (:mod:`~sdsef.runtime.pose`), any other as a
 :class:`RuntimePolicy`:
 

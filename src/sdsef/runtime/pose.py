@@ -2,7 +2,7 @@
 
 A pose model file (:func:`sdsef.core.modelspec.pose_record`) holds a 6-D policy on the chart
 z = (p, r), r = asinh(‖g‖) g/‖g‖ with g = gibbs(q*⁻¹ ⊗ q), and the goal quaternion q*
-(docs/pose.md). At a pose (p, q) — position ``[3]``, unit quaternion ``[4]`` stored w, x, y, z —
+(docs/design/pose.md). At a pose (p, q) — position ``[3]``, unit quaternion ``[4]`` stored w, x, y, z —
 the policy answers
 
     z = to_chart(p, q, q*),   ż = f(z),   v = ṗ,   ω = R(q*) ω'(r, ṙ)   (:func:`sdsef.core.posechart.pose_velocity`),

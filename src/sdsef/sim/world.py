@@ -133,7 +133,7 @@ class PandaWorld:
         pybullet.setGravity(0.0, 0.0, -9.81, physicsClientId=c)
         # PyBullet's default solver (50 iterations, residual 1e-7) leaves the velocity motors ~1e-3 rad/s
         # short under gravity: ~1 cm of drift from the commanded path within a second near full reach.
-        # Converged constraints track to ~6e-6 rad/s (docs/sim.md) at a few µs more per step.
+        # Converged constraints track to ~6e-6 rad/s (docs/design/sim.md) at a few µs more per step.
         pybullet.setPhysicsEngineParameter(
             numSolverIterations=SOLVER_ITERATIONS, solverResidualThreshold=SOLVER_RESIDUAL, physicsClientId=c
         )

@@ -52,7 +52,7 @@ CHECKPOINTS = 30
 
 @dataclass(frozen=True)
 class FitConfig:
-    """How to fit. Defaults were chosen on LASA (see the README, "How the defaults were chosen").
+    """How to fit. Defaults were chosen on LASA (docs/design/defaults.md).
 
     Every number must be finite and in its range (a :class:`~sdsef.core.errors.ConfigError`
     naming the field otherwise), counts whole numbers.
@@ -67,7 +67,7 @@ class FitConfig:
         schedule: ``"cosine"`` (decay to 1% of the peak over ``steps``) or ``"constant"``.
         l2_penalty: λ of the penalty λ·‖θ‖² on the trained weights θ, added to
             the loss (an L2 penalty, not optax's decoupled weight decay; it
-            bounds the flow's scales, which the far field needs, see the README).
+            bounds the flow's scales, which the far field needs, docs/design/far-field.md).
             ``weight_decay=`` is its former name, still accepted with a
             :class:`DeprecationWarning`.
         funnel_width: σ of the funnel around the demos, as a fraction of the data box's widest
@@ -75,12 +75,12 @@ class FitConfig:
             points p = x + δ beside every second sample, each with the target velocity of its
             nearest demo sample j plus the pull (x_j − p)/τ (:mod:`sdsef.training.objective`).
             None: the demos alone (the paper). 0.05 is where LASA's accuracy holds and 10 cm
-            pushes of the RoboTasks skills stay near the demos (docs/off-the-demos.md). At most
+            pushes of the RoboTasks skills stay near the demos (docs/design/off-the-demos.md). At most
             :data:`MAX_FUNNEL_WIDTH`.
         funnel_time: τ as a fraction of the demos' mean duration (0.3: a 10 s demo pulls a
             pushed state back with a 3 s time constant). 0.1 pulled harder and fitted RoboTasks a
             little better, but bent a known 7-D field's off-demo flow three times as much
-            (docs/off-the-demos.md).
+            (docs/design/off-the-demos.md).
         loss: ``"mse"`` (mean ‖ẋ − f(x)‖², the paper's) or ``"smooth-l1"`` (the
             authors' code), of the residuals divided by the demos' RMS speed, so
             that ``l2_penalty`` weighs the same against the fit on fast and
@@ -188,7 +188,7 @@ def resolve(config: FitConfig, n_samples: int) -> FitConfig:
     steps of 256 samples are ~230 passes over a shape's 1645 samples; robot
     recordings at 100 Hz have 9000 (RoboTasks), and 1500 steps were only 43
     passes: with ~3000 the four tasks' average DTWD over two seeds fell from
-    3.55 % to 2.50 % of the range (docs/defaults.md). ``chunk=None`` judges
+    3.55 % to 2.50 % of the range (docs/design/defaults.md). ``chunk=None`` judges
     ``CHECKPOINTS`` checkpoints per run whatever its length, so that the cost
     of judging (one rollout of every demonstration) does not grow with the steps.
     """

@@ -12,7 +12,7 @@ normalisation), whose target velocity is ẋ_j + (x_j − p)/τ for the demo sam
 (the demos' velocity there and a pull back onto them, τ = ``funnel_time`` × the demos' mean
 duration), at weight 1/2. The paper fits the demos only, and nothing then says what the
 field does a push away from them: on RoboTasks, rollouts from states 10 cm off the demos went
-up to 1.3 m from the data before turning back (docs/off-the-demos.md). The funnel changes the
+up to 1.3 m from the data before turning back (docs/design/off-the-demos.md). The funnel changes the
 fit, never the guarantee: f is −α J⁻¹∇Φ for any weights.
 """
 
