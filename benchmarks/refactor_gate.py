@@ -106,7 +106,7 @@ def compare(a: Path, b: Path) -> int:
         differ = [
             k for k in sorted(keys_a) if not np.array_equal(fa[k], fb[k], equal_nan=True) or fa[k].dtype != fb[k].dtype
         ]
-    models = {k.split("/", 1)[0] for k in keys_a}
+    models = {k.rsplit("/", 2)[0] for k in keys_a}  # "<model path>/array/<name>", "<model path>/velocity/<name>"
     print(f"{len(models)} models, {len(keys_a)} arrays compared: {len(differ)} differ")
     for k in differ[:20]:
         print("  differs:", k)

@@ -133,6 +133,7 @@ def test_with_speed_multiplies_the_field_and_composes(model):
             policy.with_goal(policy.goal, preserve="speed")
 
 
+@pytest.mark.slow  # ~8 s a model: gradients through every speed setting compile anew
 def test_speed_settings_keep_jit_and_gradients_working(model):
     path, X, _ = model
     policy = io.load(path).with_speed(1.5).with_max_speed(0.5)

@@ -295,7 +295,10 @@ def _fit_and_interrupt(tmp_path, *extra, signum=None):
         [
             sys.executable,
             "-c",
-            "import sys; from sdsef.cli import main; sys.exit(main(sys.argv[1:]))",
+            # As from a terminal: a test run started in the background (`pytest &`) hands its children
+            # SIGINT ignored, and Python then installs no KeyboardInterrupt handler.
+            "import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
+            "from sdsef.cli import main; sys.exit(main(sys.argv[1:]))",
             "fit",
             data,
             "--dt",

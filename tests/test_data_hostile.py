@@ -108,7 +108,7 @@ def test_pickled_positions_are_refused_without_running_code(tmp_path: Path):
     np.savez(tmp_path / "demos.npz", positions=_payload(marker), allow_pickle=True)
     message = _refused(tmp_path / "demos.npz", r"^demos\.npz: 'positions' is a pickled object array")
     assert "sdsef never unpickles" in message
-    assert "positions_0, positions_1" in message and "time_0" in message and "Security" in message
+    assert "positions_0, positions_1" in message and "time_0" in message and "docs/guide/robot-data.md" in message
     assert not marker.exists()
     # The file is live: numpy's own unpickling loader runs the payload.
     with np.load(tmp_path / "demos.npz", allow_pickle=True) as z:

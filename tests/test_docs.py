@@ -55,6 +55,24 @@ def test_readme_is_short_and_has_both_set_up_commands():
     assert "pytest -m slow" in text, "README.md does not say how the slow suites run"
 
 
+DOC_PATH = re.compile(r"(?<![\w/])docs/[\w/.-]+\.md")
+
+
+def test_every_docs_page_the_code_names_exists():
+    # Docstrings, help texts and error messages send users to docs/...: a moved page must take them along.
+    missing = []
+    for base in ("src", "tests", "benchmarks", "examples"):
+        for path in sorted((ROOT / base).rglob("*.py")):
+            text = path.read_text(encoding="utf-8")
+            for line, row in enumerate(text.splitlines(), 1):
+                missing += [
+                    f"{path.relative_to(ROOT)}:{line}: {name}"
+                    for name in DOC_PATH.findall(row)
+                    if not (ROOT / name).is_file()
+                ]
+    assert missing == [], "pages named in the code that do not exist:\n" + "\n".join(missing)
+
+
 def test_every_relative_link_points_at_a_file():
     broken = []
     for page in markdown_files():

@@ -475,7 +475,7 @@ def test_bad_model_argument(tmp_path):
 
 def _replace_layer(model, i, **changes):
     layers = list(model.layers)
-    layers[i] = layers[i]._replace(**changes)
+    layers[i] = dataclasses.replace(layers[i], **changes)
     return dataclasses.replace(model, layers=tuple(layers))
 
 

@@ -204,14 +204,17 @@ def test_restarts_return_the_best_of_the_runs(demos2d):
 def test_package_level_names_are_the_functions_even_after_their_modules_are_imported():
     import sdsef
     import sdsef.analysis.evaluation
+    import sdsef.analysis.skills
     import sdsef.model.rollouts
     import sdsef.training
 
     assert sdsef.fit is sdsef.training.fit and sdsef.train is sdsef.training.train
-    assert sdsef.evaluate is sdsef.analysis.evaluation.evaluate and sdsef.rollout is sdsef.model.rollouts.rollout
+    assert sdsef.evaluate is sdsef.analysis.skills.evaluate and sdsef.rollout is sdsef.model.rollouts.rollout
     demos = synthetic_demos()
     policy = sdsef.fit(demos, FitConfig(model=ModelConfig(n_layers=2, n_features=8), steps=20, progress=False))
     assert isinstance(policy, sdsef.Policy)
+    # For a position skill the one evaluate is the position evaluation, bit for bit.
+    assert sdsef.evaluate(policy, demos).per_demo == sdsef.analysis.evaluation.evaluate(policy, demos).per_demo
 
 
 def test_the_old_weight_decay_keyword_still_works_with_a_deprecation_warning():

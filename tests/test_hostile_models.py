@@ -443,12 +443,12 @@ def test_an_unexpected_error_is_one_line_and_exit_2(cli_files, monkeypatch, caps
 
 def test_ctrl_c_during_the_post_fit_check_says_the_model_was_written(cli_files, tmp_path, monkeypatch, capsys):
     _, data = cli_files
-    import sdsef.analysis.certificate
+    from sdsef.analysis import skills
 
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(sdsef.analysis.certificate, "certify", interrupted)
+    monkeypatch.setitem(skills.CERTIFIERS, "position", interrupted)
     out = tmp_path / "new.sdsef"
     code = main(
         ["fit", str(data), "--dt", "0.02", "--out", str(out), "--steps", "10", "--layers", "2", "--features", "8", "-q"]

@@ -211,7 +211,7 @@ def test_the_goal_stays_an_exact_zero(model):
     assert np.array_equal(avoiding.velocity(batch)[[0, 2]], np.zeros((2, policy.n_dim)))
 
 
-@pytest.mark.parametrize("method", ["euler", "rk4"])
+@pytest.mark.parametrize("method", ["euler", pytest.param("rk4", marks=pytest.mark.slow)])  # rk4: 30 s in 2-D
 def test_no_rollout_state_enters_an_obstacle(model, method):
     policy, demos = model
     rng = np.random.default_rng(5)

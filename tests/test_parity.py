@@ -1,8 +1,11 @@
 """One field, every implementation: JAX, the numpy runtime (exact and tabulated) and the C export agree.
 
-Each model (2-D, 3-D and 7-D; every potential; with and without a learned
-speed; random weights of realistic size, saved to a file) is evaluated by
-every path on the same points, and each path is compared with its reference:
+The models iterate the registries: every potential of :data:`sdsef.core.potentials.REGISTRY`
+on every chart, the identity (plain position fields) in 2-D, 3-D and 6-D (one and two inputs
+per conditioner, tabulated, and three, exact) and each pose chart of
+:data:`sdsef.core.modelspec.POSE_CHARTS` on its 6-D field; a learned speed on every other
+position model; random weights of realistic size, saved to a file. Each position model is
+evaluated by every path on the same points, and each path is compared with its reference:
 
 =============  ============================================  =============
 path           what it is                                    compared with
@@ -39,6 +42,10 @@ batch row's ψ(x*) comes from other kernels than ``latent_goal``'s and may be an
 ulp off, which with l2 is a unit latent speed.) One Euler and one RK4 step agree
 between the runtime and C.
 
+Each pose model's runtime (:class:`~sdsef.runtime.RuntimePosePolicy`, batch and one pose at a
+time) computes the JAX pose policy's (v, ω) and V in float64 to 1e-9 relative, at poses
+whose orientations lie within 150° of the goal's.
+
 Each model is saved, loaded, exported and evaluated once (the module-scoped
 fixture ``evaluated``); its two C libraries are compiled with
 ``cc -O2 -std=c99 -shared -fPIC`` and called through ctypes.
@@ -58,11 +65,32 @@ import pytest
 
 import sdsef.runtime as rt
 from helpers import CC, NO_CC, data_box, rel_err, saved
+from sdsef.analysis.synthetic import random_policy
+from sdsef.core import posechart
+from sdsef.core.modelfile import read_model_file, write_model_file
+from sdsef.core.modelspec import POSE_CHARTS
+from sdsef.core.normalization import Normalizer
+from sdsef.core.potentials import REGISTRY
 from sdsef.export_c import export_c
 from sdsef.model import io
+from sdsef.model.policy import ModelConfig
+from sdsef.model.pose import PosePolicy
 
-POTENTIALS = ("l2", "soft-l2", "quadratic")
-MODELS = [(n, potential, speed) for n in (2, 3, 7) for potential in POTENTIALS for speed in (True, False)]
+IDENTITY = "identity"  # the chart of a plain position field: z = x
+DIMS = (2, 3, 6)
+POSE_DIM = posechart.ORIENTATION.stop  # a pose chart's field: position and orientation, 6-D
+# (chart, n, potential): every potential on every chart, each chart in each of DIMS it has a field of.
+CASES = [
+    (chart, n, potential.name)
+    for chart in (IDENTITY, *POSE_CHARTS)
+    for n in DIMS
+    for potential in REGISTRY
+    if chart == IDENTITY or n == POSE_DIM
+]
+POTENTIALS = tuple(potential.name for potential in REGISTRY)
+# (n, potential, learned speed): the position models, a learned speed on every other one.
+MODELS = [(n, potential, i % 2 == 0) for i, (_, n, potential) in enumerate(c for c in CASES if c[0] == IDENTITY)]
+POSE_MODELS = [(chart, potential) for chart, _, potential in CASES if chart != IDENTITY]
 N_LAYERS, N_FEATURES = 4, 32  # weights N(0, 0.3²), see helpers.make_policy; deeper fields are stiffer far out
 N_POINTS = 400  # per point set
 N_SINGLE = 60  # of them, also evaluated one state at a time (and stepped)
@@ -286,3 +314,72 @@ def test_one_step_agrees_between_runtime_and_c(evaluated, path, method):
         want, got = policy.step(X, dt, method) - X, lib.step(X, dt, method) - X
         err, tol = step_error(got, want, evaluated.span).max(), STEP_TOLERANCE[k]
         assert err <= tol, f"{method} step, {k}: relative error {err:.3g} > {tol:g}"
+
+
+# -- pose charts: the runtime's pose policy against JAX's, in float64 ---------------------------
+
+N_POSES = 48  # per pose model, in one batch; the first N_SINGLE_POSES also one at a time
+N_SINGLE_POSES = 8
+POSE_TOLERANCE = 1e-9  # relative, per pose, on v, ω and V
+
+
+def pose_id(model) -> str:
+    return "-".join(model)
+
+
+def saved_pose(folder: Path, chart: str, potential: str, seed: int) -> Path:
+    """A random pose model on ``chart``: a 6-D field with a non-trivial normalisation, goal (p*, 0) and q*."""
+    rng = np.random.default_rng(seed)
+    goal = np.concatenate([rng.uniform(-1.0, 1.0, 3), np.zeros(3)])
+    scale = np.concatenate([1.0 / rng.uniform(0.5, 2.0, 3), np.full(3, 1.0 / rng.uniform(0.5, 2.0))])
+    normalizer = Normalizer(scale=scale, offset=rng.uniform(-0.2, 0.2, 6) - goal * scale)
+    config = ModelConfig(n_layers=N_LAYERS, n_features=N_FEATURES, potential=potential)
+    policy = random_policy(POSE_DIM, config, normalizer=normalizer, goal=goal, seed=seed)
+    q = rng.normal(size=4)
+    path = folder / "pose.sdsef"
+    io.save(PosePolicy.from_policy(policy, q / np.linalg.norm(q)), path)
+    header, arrays = read_model_file(path)  # the file names the chart; both sides read it from there
+    write_model_file(path, {**header, "pose": {**header["pose"], "chart": chart}}, arrays)
+    return path
+
+
+def poses_near(goal_q: np.ndarray, goal_p: np.ndarray, count: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Positions within ±1.5 of the goal's, orientations (w, x, y, z) within 150° of the goal's."""
+    rng = np.random.default_rng(seed)
+    axis = rng.normal(size=(count, 3))
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    half = np.radians(rng.uniform(5.0, 150.0, count)) / 2
+    d = np.concatenate([np.cos(half)[:, None], np.sin(half)[:, None] * axis], axis=1)
+    w0, v0, w1, v1 = goal_q[0], goal_q[1:], d[:, 0], d[:, 1:]
+    q = np.concatenate([(w1 * w0 - v1 @ v0)[:, None], w1[:, None] * v0 + w0 * v1 + np.cross(v1, v0)], axis=1)
+    return goal_p + rng.uniform(-1.5, 1.5, (count, 3)), q
+
+
+@pytest.mark.parametrize("model", POSE_MODELS, ids=pose_id)
+def test_the_runtime_computes_the_jax_pose_field_in_float64(model, tmp_path):
+    chart, potential = model
+    path = saved_pose(tmp_path, chart, potential, seed=POTENTIALS.index(potential))
+    runtime = rt.load_pose(path)
+    p, q = poses_near(np.asarray(runtime.goal_quaternion), np.asarray(runtime.goal_position), N_POSES, seed=3)
+    single = [runtime.pose_velocity(p[k], q[k]) for k in range(N_SINGLE_POSES)]
+    got = {
+        "batch": (*runtime.pose_velocity(p, q), runtime.potential(p, q)),
+        "single": (
+            np.array([v for v, _ in single]),
+            np.array([w for _, w in single]),
+            np.array([runtime.potential(p[k], q[k]) for k in range(N_SINGLE_POSES)]),
+        ),
+    }
+    with jax.enable_x64(True):
+        pose = jax.tree.map(lambda a: jnp.asarray(a, jnp.float64), io.load_pose(path))
+        assert pose.policy.n_dim == POSE_DIM
+        want = [np.asarray(a, float) for a in (*pose.pose_velocity(p, q), pose.potential(p, q))]
+    for how, (v, w, V) in got.items():
+        n = len(v)
+        err = {
+            "v": rel_err(v, want[0][:n]).max(),
+            "omega": rel_err(w, want[1][:n]).max(),
+            "V": (np.abs(V - want[2][:n]) / np.abs(want[2][:n])).max(),
+        }
+        for what, e in err.items():
+            assert e <= POSE_TOLERANCE, f"{chart}, {potential}, {how}: {what} relative error {e:.3g}"

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import subprocess
 import sys
@@ -47,6 +48,55 @@ def test_which_conditioners_and_speeds_are_tabulated(tmp_path, n_dim):
     assert sum(L.table is not None for L in fast.compiled.layers) == (6 if n_dim <= 3 else 0)  # 1 or 2 inputs only
     assert (fast.compiled.speed.table is not None) == (n_dim == 2)
     assert all(L.table is None for L in exact.compiled.layers) and exact.compiled.speed.table is None
+
+
+# -- one coupling layer: its forward, its J⁻¹ and its table ---------------------------
+
+
+@pytest.mark.parametrize("n_dim", [2, 3, 6])
+def test_each_layer_solves_with_the_jacobian_of_its_forward_on_both_paths(tmp_path, n_dim):
+    # J by central differences of the layer's own forward (h = 1e-6: errors ~1e-10 relative), so that
+    # solve_batch(J v) = v checks the kept terms against the map itself, not against their formula.
+    path, _ = saved(tmp_path, n_dim, seed=30 + n_dim)
+    rng = np.random.default_rng(0)
+    Z, h = rng.uniform(-0.5, 0.5, (12, n_dim)), 1e-6
+    for i, L in enumerate(rt.load(path).compiled.layers):
+        Y, kept = L.forward_batch(Z)
+        steps = [(L.forward_batch(Z + h * e)[0] - L.forward_batch(Z - h * e)[0]) / (2 * h) for e in np.eye(n_dim)]
+        J = np.stack(steps, axis=2)  # [B, out, in]
+        V = rng.normal(size=Z.shape)
+        JV = np.einsum("bij,bj->bi", J, V)
+        U = L.solve_batch(JV, kept)
+        assert np.abs(U - V).max() <= 1e-7 * np.abs(V).max(), i
+        for k in range(3):  # one state on Python floats: the same map and solve, rounded its own way
+            z, v = Z[k].tolist(), JV[k].tolist()
+            kept_one = L.forward_one(z)
+            L.solve_one(v, kept_one)
+            assert rel_err(np.array(z), Y[k]) <= 1e-12 and rel_err(np.array(v), U[k]) <= 1e-12, (i, k)
+        Z = Y
+
+
+def test_a_table_stands_for_the_sums_inside_its_box_and_nowhere_else(tmp_path):
+    path, _ = saved(tmp_path, 3, seed=33)  # 3-D: conditioners of one and two inputs, all tabulated
+    rng = np.random.default_rng(1)
+    for i, L in enumerate(rt.load(path).compiled.layers):
+        t, exact = L.table, dataclasses.replace(L, table=None)
+        assert t is not None and exact.horner is None
+        lo = np.asarray(t.lo)
+        hi = lo + np.asarray(t.cells) / t.inv_width
+        inside = rng.uniform(lo, hi, (40, L.n_cond))
+        outside = hi + rng.uniform(0.01, 1.0, (8, L.n_cond))
+        # per output [s, t, M]: the a priori bound is 1e-14 of its Σ|weights| (sdsef.runtime.chebyshev)
+        scale = np.maximum(1.0, np.abs(np.concatenate([L.weights, L.contracted])).sum(axis=1))
+        err = np.abs(L.conditioner_batch(inside) - exact.exact_batch(inside)) / scale
+        assert err.max() <= 1e-13, (i, err.max())
+        assert np.array_equal(L.conditioner_batch(outside), exact.conditioner_batch(outside)), i
+        for u in (inside[0], outside[0]):
+            (st, M), (st_x, M_x) = L.conditioner_one(u.tolist()), exact.exact_one(u.tolist())
+            got, want = np.concatenate([st, np.ravel(M)]), np.concatenate([st_x, M_x])
+            assert np.all(np.abs(got - want) <= 1e-12 * scale), i
+        (st, M), (st_x, M_x) = L.conditioner_one(outside[0].tolist()), exact.exact_one(outside[0].tolist())
+        assert st == st_x.tolist() and np.array_equal(np.ravel(M), M_x), i  # outside: the sums themselves
 
 
 def test_data_box_is_the_demonstrations_bounding_box(model2):

@@ -11,7 +11,7 @@ __all__ = ["ERROR_CODES", "error_defines", "header_text", "stack_bytes"]
 
 #: Every return code of the exported functions (``<NAME>_ERR_<key>``: value, meaning), in one table
 #: so that no two share a value (QUATERNION was 3 like OBSTACLE until issue 24). The plain functions
-#: return the first two and DT, the obstacle functions (docs/obstacles.md) also OBSTACLE and INSIDE,
+#: return the first two and DT, the obstacle functions (docs/design/obstacles.md) also OBSTACLE and INSIDE,
 #: the pose functions QUATERNION. 0 is success.
 ERROR_CODES = {
     "NONFINITE": (1, "x (or p, q) holds a NaN or an infinity"),

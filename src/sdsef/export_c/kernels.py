@@ -10,7 +10,8 @@ from __future__ import annotations
 import math
 
 from sdsef.export_c.literals import number
-from sdsef.runtime import SINCOS_LIMIT, CompiledLayer, pi_split
+from sdsef.runtime import SINCOS_LIMIT, pi_split
+from sdsef.runtime.coupling import RuntimeCoupling
 from sdsef.runtime.numerics import RINT_MAGIC
 
 __all__ = [
@@ -176,12 +177,12 @@ static void {p}_backward_{a0}_{da}_{b0}_{db}(const double *restrict zb, const do
 """
 
 
-def layer_kind(L: CompiledLayer) -> LayerKind:
+def layer_kind(L: RuntimeCoupling) -> LayerKind:
     """What the layer's kernels are specialised to."""
     return (L.a0, L.n_cond, L.b0, L.n_upd, L.n_features)
 
 
-def c_table_degree(L: CompiledLayer) -> int | None:
+def c_table_degree(L: RuntimeCoupling) -> int | None:
     """The degree of the layer's table if the C code uses it (1-D tables only), else None."""
     if L.table is None or L.table.monomials is None:
         return None

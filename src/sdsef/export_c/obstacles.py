@@ -86,7 +86,7 @@ def obstacle_prototypes(p: str) -> str:
     """The declarations ``<name>_model.h`` gets: constants, the struct, the functions."""
     P = p.upper()
     return f"""
-/* Obstacles passed at run time (docs/obstacles.md): xdot = sum_k w_k [M_k(x)(f(x) - v_k) + v_k],
+/* Obstacles passed at run time (docs/design/obstacles.md): xdot = sum_k w_k [M_k(x)(f(x) - v_k) + v_k],
    M_k = E D E^-1 with D = diag(1 - 1/Gamma_k, 1 + 1/Gamma_k, ...) along the reference direction
    x - c_k and the tangent plane; on each boundary the normal velocity is the obstacle's own. */
 #define {P}_SPHERE 1

@@ -14,7 +14,7 @@ evaluated in float64 with everything that does not depend on x computed once at
 load time (:mod:`~sdsef.runtime.compiled`): the latent goal ψ(x*_n), the
 feature amplitude √(2/m) folded into the weights, and per layer the matrices
 arranged for the two code paths, one state on Python floats and batches in
-whole-array chunks (:mod:`~sdsef.runtime.layers`, :mod:`~sdsef.runtime.sweeps`,
+whole-array chunks (:mod:`~sdsef.runtime.coupling`, :mod:`~sdsef.runtime.speed`, :mod:`~sdsef.runtime.sweeps`,
 :mod:`~sdsef.runtime.field`). Importing this package imports numpy and, of
 sdsef, :mod:`~sdsef.core.modelfile`, :mod:`~sdsef.core.modelspec`,
 :mod:`~sdsef.core.potentials`, :mod:`~sdsef.runtime.chebyshev`,
@@ -29,9 +29,12 @@ demonstrations visits: a cell lookup and a dot product instead of m sines and
 cosines, within ~1e-14 of the exact values (relative; the Jacobian terms, the
 tables' own derivatives, within ~1e-11). States outside the tabulated region
 are computed exactly, and ``tables=False`` computes everything exactly. The
-stability argument is untouched: the tables *are* a coupling flow ψ̃ whose
-Jacobian the field inverts exactly, so the field is the natural gradient of
-Φ∘ψ̃, and the goal, computed through the same ψ̃, is still an exact zero.
+stability argument survives the tables: the tabulated s̃, t̃ define a coupling
+flow ψ̃ (each layer still triangular with a positive diagonal, so invertible),
+and the field inverts a Jacobian J̃ whose entries are tabulated on their own,
+within ~1e-11 of ∂ψ̃. Then V̇ = −∇Φᵀ (J_ψ̃ J̃⁻¹) ∇Φ with J_ψ̃ J̃⁻¹ = I + E,
+‖E‖ ~ 1e-11, so V = Φ∘ψ̃ still decreases wherever ∇Φ ≠ 0; the goal, computed
+through the same ψ̃, is still an exact zero.
 
 At a goal position exactly, the velocity is exactly zero (and V = Φ(0))
 whatever the potential: positions are normalised *relative to the current
@@ -59,13 +62,14 @@ steps that decrease V, rollouts) is :mod:`~sdsef.runtime.stepping`.
 
 from sdsef.core.integrators import METHODS
 from sdsef.core.potentials import POTENTIALS
-from sdsef.runtime.compiled import CompiledModel
-from sdsef.runtime.layers import TABLE_BOX, TABLE_MARGIN, CompiledLayer, CompiledSpeed
+from sdsef.runtime.compiled import TABLE_BOX, TABLE_MARGIN, CompiledModel
+from sdsef.runtime.coupling import RuntimeCoupling
 from sdsef.runtime.numerics import SINCOS_LIMIT, pi_split
 from sdsef.runtime.obstacles import Ellipsoid, Obstacle, RoundedBox, Sphere
 from sdsef.runtime.policy import RuntimePolicy
 from sdsef.runtime.pose import RuntimePosePolicy, load, load_pose
 from sdsef.runtime.posemath import QUATERNION_NORM_TOLERANCE
+from sdsef.runtime.speed import RuntimeSpeed
 from sdsef.runtime.stepping import MAX_HALVINGS
 
 __all__ = [
@@ -82,10 +86,16 @@ __all__ = [
     "Ellipsoid",
     "Obstacle",
     "RoundedBox",
+    "RuntimeCoupling",
     "RuntimePolicy",
     "RuntimePosePolicy",
+    "RuntimeSpeed",
     "Sphere",
     "load",
     "load_pose",
     "pi_split",
 ]
+
+#: The names version 0.1 exported for a compiled layer and speed: the same classes.
+CompiledLayer = RuntimeCoupling
+CompiledSpeed = RuntimeSpeed

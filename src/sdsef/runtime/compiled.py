@@ -1,10 +1,11 @@
 """The compiled model: everything a runtime policy evaluates, built once from a :class:`~sdsef.core.modelspec.ModelSpec`.
 
-Everything that does not depend on the state is computed here: per layer the
-matrices of both code paths (:mod:`sdsef.runtime.layers`), the Chebyshev
-tables, and the latent goal ψ(x*_n). The result, a :class:`CompiledModel`, is
-immutable and public: the runtime evaluates it, and :mod:`sdsef.export_c`
-writes it out as C.
+Everything that does not depend on the state is computed here: the layers
+(:class:`~sdsef.runtime.coupling.RuntimeCoupling`, each with the matrices of both code
+paths) and the speed (:class:`~sdsef.runtime.speed.RuntimeSpeed`), their Chebyshev
+tables (over the region a sample of the normalised 3× box visits), and the latent goal
+ψ(x*_n). The result, a :class:`CompiledModel`, is immutable and public: the runtime
+evaluates it, and :mod:`sdsef.export_c` writes it out as C.
 """
 
 from __future__ import annotations
@@ -19,14 +20,18 @@ from sdsef.core.errors import ModelFileError, positive_finite
 from sdsef.core.modelspec import ModelSpec
 from sdsef.core.potentials import Potential, get_potential
 from sdsef.runtime.checks import as_point
-from sdsef.runtime.layers import CompiledLayer, CompiledSpeed, compile_layer, compile_speed, frozen, with_tables
-from sdsef.runtime.sweeps import forward_one, planar_rows
+from sdsef.runtime.coupling import RuntimeCoupling
+from sdsef.runtime.numerics import frozen
+from sdsef.runtime.speed import RuntimeSpeed
+from sdsef.runtime.sweeps import forward_one
 
 _log = logging.getLogger(__name__)
 
 __all__ = [
     "MAX_RUNTIME_BYTES",
     "MAX_TABLE_FEATURES",
+    "TABLE_BOX",
+    "TABLE_MARGIN",
     "CompiledModel",
     "affordable_tables",
     "check_runtime_size",
@@ -39,6 +44,12 @@ MAX_RUNTIME_BYTES = 1 << 30
 #: The most conditioner features the runtime tabulates (layers of <= 2 inputs, and a 2-D speed): 32x
 #: a default fit's 2,000 (K = 10, m = 200). Beyond it a model is evaluated exactly (affordable_tables).
 MAX_TABLE_FEATURES = 1 << 16
+# Tables cover what the normalised box [−TABLE_BOX, TABLE_BOX]^n (the data span
+# [−0.5, 0.5]^n three times over) maps to, widened by TABLE_MARGIN of each range.
+TABLE_BOX = 1.5
+TABLE_MARGIN = 0.25
+_TABLE_SAMPLES = 2048
+_TABLE_CHUNK = 256
 
 
 @dataclass(frozen=True, slots=True)
@@ -52,8 +63,8 @@ class CompiledModel:
     n_dim: int
     potential: Potential
     eps2: float  # ε² of the soft-l2 potential
-    layers: tuple[CompiledLayer, ...]
-    speed: CompiledSpeed | None
+    layers: tuple[RuntimeCoupling, ...]
+    speed: RuntimeSpeed | None
     scale: np.ndarray
     anchor: np.ndarray  # the goal the normalisation is written relative to
     goal_normalized: np.ndarray
@@ -120,15 +131,15 @@ def compile_model(
     """
     n = spec.n_dim
     check_runtime_size(spec, where)
-    layers = [compile_layer(n, L) for L in spec.layers]
-    speed = None if spec.speed is None else compile_speed(spec.speed)
+    layers = [RuntimeCoupling.compile(n, L) for L in spec.layers]
+    speed = None if spec.speed is None else RuntimeSpeed.compile(spec.speed)
     if tables:
-        layers, speed = with_tables(layers, speed, n, where)
+        layers, speed = _with_tables(layers, speed, n, where)
     goal = spec.goal if goal is None else as_point(goal, "goal", n)
     k = positive_finite(speed_factor, "speed factor")
     limit = None if max_speed is None else positive_finite(max_speed, "max_speed")
     try:
-        latent = forward_one(layers, planar_rows(n, layers), spec.goal_normalized.tolist())[0]
+        latent = forward_one(layers, spec.goal_normalized.tolist())[0]
     except OverflowError:  # math.exp of a huge scale term
         latent = [math.inf]
     if not all(map(math.isfinite, latent)):
@@ -148,3 +159,40 @@ def compile_model(
         speed_factor=k,
         max_speed=limit,
     )
+
+
+def _widened(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    pad = TABLE_MARGIN * (hi - lo) + 1e-9
+    return lo - pad, hi + pad
+
+
+def _with_tables(
+    layers: list[RuntimeCoupling], speed: RuntimeSpeed | None, n: int, where: str
+) -> tuple[list[RuntimeCoupling], RuntimeSpeed | None]:
+    """The layers with a table for every conditioner of ≤ 2 inputs (and a 2-D speed), over the region a sample visits.
+
+    The sample, uniform in the normalised 3× box, is pushed through the layers
+    one by one (through the tables just built, which is cheap), so that each
+    table spans the inputs its layer actually receives, widened by TABLE_MARGIN.
+    A model whose flow overflows on that sample is refused: no table (or field)
+    could be finite there.
+    """
+    rng = np.random.default_rng(0)
+    Z = rng.uniform(-TABLE_BOX, TABLE_BOX, (_TABLE_SAMPLES, n))
+    if speed is not None and n == 2:
+        speed = speed.with_table(*_widened(Z.min(axis=0), Z.max(axis=0)))
+    out = []
+    for L in layers:
+        if L.n_cond <= 2:
+            Za = Z[:, L.a0 : L.a1]
+            L = L.with_table(*_widened(Za.min(axis=0), Za.max(axis=0)))
+        out.append(L)
+        # In chunks, so that a wide layer's Jacobian terms stay a few MB whatever n is.
+        with np.errstate(over="ignore", invalid="ignore"):
+            Z = np.concatenate([L.forward_batch(Z[i : i + _TABLE_CHUNK])[0] for i in range(0, len(Z), _TABLE_CHUNK)])
+        if not np.all(np.isfinite(Z)):
+            raise ModelFileError(
+                f"{where}: the model's flow overflows within 3x its data box (layer {len(out) - 1}; "
+                "its weights are too large)"
+            )
+    return out, speed

@@ -3,9 +3,10 @@
     ẋ = f(x) = −k · α(x_n) · J_ψ(x_n)⁻¹ ∇Φ(ψ(x_n) − ψ(x*_n)) / scale,
     V(x) = Φ(ψ(x_n) − ψ(x*_n)),    x_n = (x − anchor)·scale + x*_n,
 
-with Φ and ∇Φ = r/ρ(‖r‖²) from :mod:`sdsef.core.potentials`. A single state
-``[n]`` is evaluated on Python floats (see :mod:`sdsef.runtime.sweeps`), a batch
-``[B, n]`` in chunks of rows with whole-array operations.
+with Φ and ∇Φ = r/ρ(‖r‖²) from :mod:`sdsef.core.potentials`, ψ and J_ψ⁻¹ the sweeps over
+the model's layers (:mod:`sdsef.runtime.sweeps`, :mod:`sdsef.runtime.coupling`) and α its
+speed (:mod:`sdsef.runtime.speed`; 1 without one). A single state ``[n]`` is evaluated on
+Python floats, a batch ``[B, n]`` in chunks of rows with whole-array operations.
 
 At the target exactly, the velocity is exactly zero and V = Φ(0), whatever the
 potential: positions are normalised relative to the anchor, so x = anchor maps
@@ -22,8 +23,7 @@ import numpy as np
 
 from sdsef.runtime.checks import overflow
 from sdsef.runtime.compiled import CompiledModel
-from sdsef.runtime.layers import alpha_batch, alpha_one
-from sdsef.runtime.sweeps import Planar, backward_batch, backward_one, forward_batch, forward_one, planar_rows
+from sdsef.runtime.sweeps import backward_batch, backward_one, forward_batch, forward_one
 
 __all__ = ["CHUNK", "Field"]
 
@@ -36,7 +36,6 @@ class Field:
     """f and V of ``model``; the lists are the model's vectors as Python floats, for the single-state path."""
 
     model: CompiledModel
-    planar: Planar | None
     anchor: list[float]
     goal_normalized: list[float]
     scale: list[float]
@@ -45,14 +44,14 @@ class Field:
 
     @classmethod
     def of(cls, model: CompiledModel) -> Field:
-        """The field of ``model``, with the single-state path's lists and planar rows derived from it."""
-        return cls(model, planar_rows(model.n_dim, model.layers), *(getattr(model, name).tolist() for name in _LISTS))
+        """The field of ``model``, with the single-state path's lists derived from it."""
+        return cls(model, *(getattr(model, name).tolist() for name in _LISTS))
 
     def replaced(self, **changes) -> Field:
-        """The field of the model with ``changes`` to its vectors or factors (the layers, and their arrangement, shared)."""
+        """The field of the model with ``changes`` to its vectors or factors (the layers and speed shared)."""
         model = replace(self.model, **changes)
         lists = {name: getattr(model, name).tolist() if name in changes else getattr(self, name) for name in _LISTS}
-        return Field(model, self.planar, **lists)
+        return Field(model, **lists)
 
     # -- one state ------------------------------------------------------------
     def normalize_one(self, x: np.ndarray) -> list:
@@ -63,7 +62,7 @@ class Field:
 
     def latent_one(self, xn: list) -> list:
         """ψ(x_n) of one normalised state."""
-        return forward_one(self.model.layers, self.planar, xn)[0]
+        return forward_one(self.model.layers, xn)[0]
 
     def velocity_one(self, x: np.ndarray) -> np.ndarray:
         """f(x) at one finite state ``[n]``; ValueError where it is not finite, OverflowError from math.exp."""
@@ -71,7 +70,7 @@ class Field:
         if x.tolist() == self.target:
             return np.zeros(m.n_dim)
         xn = self.normalize_one(x)
-        y, tape = forward_one(m.layers, self.planar, xn)
+        y, tape = forward_one(m.layers, xn)
         r = [yi - gi for yi, gi in zip(y, self.latent_goal)]
         pot = m.potential
         if pot.divisor is None:
@@ -81,8 +80,8 @@ class Field:
             if norm == 0.0:
                 return np.zeros(m.n_dim)
             g = [ri / norm for ri in r]
-        u = backward_one(m.layers, self.planar, g, tape)
-        coef = -m.speed_factor * alpha_one(m.speed, xn)
+        u = backward_one(m.layers, g, tape)
+        coef = -m.speed_factor * (1.0 if m.speed is None else m.speed.alpha_one(xn))
         v = [coef * ui / si for ui, si in zip(u, self.scale)]
         if not all(map(math.isfinite, v)):
             raise overflow(x.tolist())
@@ -134,7 +133,7 @@ class Field:
             norm = pot.divisor(np.einsum("bi,bi->b", R, R), m.eps2, np)[:, None]
             G = np.divide(R, norm, out=np.zeros_like(R), where=norm > 0.0)
         U = backward_batch(m.layers, G, tape)
-        coef = (-m.speed_factor) * alpha_batch(m.speed, Z)
+        coef = (-m.speed_factor) * (np.ones(Z.shape[0]) if m.speed is None else m.speed.alpha_batch(Z))
         V = coef[:, None] * U / m.scale
         V[~np.any(X != m.target, axis=1)] = 0.0
         bad = ~np.isfinite(V)

@@ -1,4 +1,4 @@
-"""sin and cos together for whole arrays, and π split for exact range reduction (numpy only).
+"""sin and cos together for whole arrays, π split for exact range reduction, and the runtime's array guards (numpy only).
 
 θ = q·π + r with q = rint(θ/π) and |r| ≤ π/2; then sin θ = (−1)^q sin r and
 cos θ = (−1)^q cos r, with sin r, cos r from their Taylor series to degree 23
@@ -7,6 +7,10 @@ significant bits so that q·PI_HI is exact for |q| < 2^20, and PI_LO, the
 double nearest π − PI_HI: r is then exact to rounding for |θ| ≤ SINCOS_LIMIT.
 Outside that range (or for non-finite θ) np.sin and np.cos are used instead.
 The C export (:mod:`sdsef.export_c`) uses the same scheme with a π/2 reduction.
+
+Beside them, what every part of the evaluation shares: :func:`frozen`, the read-only
+float64 arrays a compiled model is made of, and :data:`TAME`, the bound below which a
+single-state numpy call cannot overflow (so needs no ``np.errstate``).
 """
 
 from __future__ import annotations
@@ -16,7 +20,19 @@ from decimal import Decimal, localcontext
 
 import numpy as np
 
-__all__ = ["COS_COEFFS", "INV_PI", "PI_HI", "PI_LO", "RINT_MAGIC", "SINCOS_LIMIT", "SIN_COEFFS", "pi_split", "sincos"]
+__all__ = [
+    "COS_COEFFS",
+    "INV_PI",
+    "PI_HI",
+    "PI_LO",
+    "RINT_MAGIC",
+    "SINCOS_LIMIT",
+    "SIN_COEFFS",
+    "TAME",
+    "frozen",
+    "pi_split",
+    "sincos",
+]
 
 _PI_DIGITS = "3.14159265358979323846264338327950288419716939937510582097494459230781640628620899"
 
@@ -39,6 +55,18 @@ SINCOS_LIMIT = 1e5
 SIN_COEFFS = tuple((-1.0) ** k / math.factorial(2 * k + 1) for k in range(11, -1, -1))
 COS_COEFFS = tuple((-1.0) ** k / math.factorial(2 * k) for k in range(11, -1, -1))
 RINT_MAGIC = 6755399441055744.0  # 1.5·2^52: (x + M) − M rounds x to an integer, ties to even
+# Σ|z| of a numpy call's inputs below this keeps A·z, the feature sums and M·v finite (the
+# model's values are at most MAX_MAGNITUDE = 1e12), so numpy cannot warn; above it (or for
+# inf and NaN, which an overflowing flow hands on) the single-state path silences numpy, whose
+# result the caller checks. The test costs a few hundred ns, an np.errstate a few µs.
+TAME = 1e250
+
+
+def frozen(a) -> np.ndarray:
+    """``a`` as a C-contiguous float64 array that cannot be written to."""
+    a = np.ascontiguousarray(a, dtype=np.float64)
+    a.setflags(write=False)
+    return a
 
 
 def sincos(

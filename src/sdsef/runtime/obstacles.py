@@ -38,7 +38,7 @@ import numpy as np
 
 from sdsef.core.errors import ConfigError, positive_finite
 from sdsef.runtime.checks import real_array
-from sdsef.runtime.layers import frozen
+from sdsef.runtime.numerics import frozen
 
 __all__ = ["ROTATION_TOLERANCE", "Ellipsoid", "Obstacle", "RoundedBox", "Sphere"]
 

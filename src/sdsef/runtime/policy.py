@@ -15,10 +15,10 @@ from sdsef.runtime.avoidance import ObstacleSet, avoiding_rollout, avoiding_step
 from sdsef.runtime.checks import as_point, as_states, check_method, overflow, path_steps
 from sdsef.runtime.compiled import CompiledModel, affordable_tables, compile_model
 from sdsef.runtime.field import Field
-from sdsef.runtime.layers import frozen
+from sdsef.runtime.numerics import frozen
 from sdsef.runtime.obstacles import Obstacle
 
-__all__ = ["RuntimePolicy", "load"]
+__all__ = ["RuntimePolicy"]
 
 
 class RuntimePolicy:
@@ -342,12 +342,3 @@ class RuntimePolicy:
 def _no_monotone(monotone: bool) -> None:
     if monotone:
         raise ConfigError("monotone steps are not available with obstacles: the modulated field need not decrease V")
-
-
-def load(path: str | os.PathLike, *, tables: bool = True) -> RuntimePolicy:
-    """Load a ``.sdsef`` model file for numpy inference (no JAX needed).
-
-    ``tables=False`` evaluates every feature sum exactly instead of from the
-    Chebyshev tables (slower; the two agree to ~1e-11 relative).
-    """
-    return RuntimePolicy.from_file(path, tables=tables)

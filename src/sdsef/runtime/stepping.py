@@ -23,7 +23,7 @@ import numpy as np
 
 from sdsef.core.integrators import integrator_step
 from sdsef.runtime.checks import step_overflow
-from sdsef.runtime.layers import TAME
+from sdsef.runtime.numerics import TAME
 
 __all__ = ["MAX_HALVINGS", "explicit_step", "monotone_step", "monotone_steps", "rollout"]
 
