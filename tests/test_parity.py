@@ -1,10 +1,10 @@
 """One field, every implementation: JAX, the numpy runtime (exact and tabulated) and the C export agree.
 
 The models iterate the registries: every potential of :data:`sdsef.core.potentials.REGISTRY`
-on every chart, the identity (plain position fields) in 2-D, 3-D and 6-D (one and two inputs
-per conditioner, tabulated, and three, exact) and each pose chart of
-:data:`sdsef.core.modelspec.POSE_CHARTS` on its 6-D field; a learned speed on every other
-position model; random weights of realistic size, saved to a file. Each position model is
+on every chart, the identity (plain position fields) in 2-D, 3-D and 7-D (one and two inputs
+per conditioner, tabulated, and three or four, exact, the halves unequal) and each pose chart of
+:data:`sdsef.core.modelspec.POSE_CHARTS` on its 6-D field; every position model with and without
+a learned speed; random weights of realistic size, saved to a file. Each position model is
 evaluated by every path on the same points, and each path is compared with its reference:
 
 =============  ============================================  =============
@@ -77,19 +77,16 @@ from sdsef.model.policy import ModelConfig
 from sdsef.model.pose import PosePolicy
 
 IDENTITY = "identity"  # the chart of a plain position field: z = x
-DIMS = (2, 3, 6)
+# Position fields: one and two conditioner inputs (tabulated), and 7-D: three or four (exact), halves unequal.
+POSITION_DIMS = (2, 3, 7)
 POSE_DIM = posechart.ORIENTATION.stop  # a pose chart's field: position and orientation, 6-D
-# (chart, n, potential): every potential on every chart, each chart in each of DIMS it has a field of.
-CASES = [
-    (chart, n, potential.name)
-    for chart in (IDENTITY, *POSE_CHARTS)
-    for n in DIMS
-    for potential in REGISTRY
-    if chart == IDENTITY or n == POSE_DIM
+# (chart, n, potential): every potential on every chart, the identity in each of POSITION_DIMS.
+CASES = [(IDENTITY, n, potential.name) for n in POSITION_DIMS for potential in REGISTRY] + [
+    (chart, POSE_DIM, potential.name) for chart in POSE_CHARTS for potential in REGISTRY
 ]
 POTENTIALS = tuple(potential.name for potential in REGISTRY)
-# (n, potential, learned speed): the position models, a learned speed on every other one.
-MODELS = [(n, potential, i % 2 == 0) for i, (_, n, potential) in enumerate(c for c in CASES if c[0] == IDENTITY)]
+# (n, potential, learned speed): the position models, each with and without a learned speed.
+MODELS = [(n, potential, speed) for chart, n, potential in CASES if chart == IDENTITY for speed in (True, False)]
 POSE_MODELS = [(chart, potential) for chart, _, potential in CASES if chart != IDENTITY]
 N_LAYERS, N_FEATURES = 4, 32  # weights N(0, 0.3²), see helpers.make_policy; deeper fields are stiffer far out
 N_POINTS = 400  # per point set
