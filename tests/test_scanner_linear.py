@@ -12,6 +12,7 @@ running for hours at the last.
 
 from __future__ import annotations
 
+import gc
 import hashlib
 import struct
 import time
@@ -35,9 +36,16 @@ def _best(run: Callable[[], object], repeats: int = 3, enough: float = 0.5) -> f
     (a long run's CPU time varies little)."""
     best = spent = 0.0
     for k in range(repeats):
-        start = time.thread_time()  # CPU time: a run preempted by other processes is not slower
-        run()
-        took = time.thread_time() - start
+        # As timeit does, without the garbage collector: a full collection of a test worker's heap
+        # (every model the earlier tests built) took 0.5 s inside one timed run once.
+        gc.collect()
+        gc.disable()
+        try:
+            start = time.thread_time()  # CPU time: a run preempted by other processes is not slower
+            run()
+            took = time.thread_time() - start
+        finally:
+            gc.enable()
         best, spent = took if k == 0 else min(best, took), spent + took
         if spent > enough:
             break
