@@ -32,8 +32,8 @@ FLOOR = 1e-3  # seconds: below this a timing is clock noise and fixed cost, not 
 
 
 def _best(run: Callable[[], object], repeats: int = 3, enough: float = 0.5) -> float:
-    """The least CPU time of ``repeats`` runs, or of fewer once they took ``enough`` seconds
-    (a long run's CPU time varies little)."""
+    """The least CPU time of ``repeats`` runs, or of two once they took ``enough`` seconds
+    (a long run's CPU time varies little, but the first run at a new size grows the heap)."""
     best = spent = 0.0
     for k in range(repeats):
         # As timeit does, without the garbage collector: a full collection of a test worker's heap
@@ -47,7 +47,7 @@ def _best(run: Callable[[], object], repeats: int = 3, enough: float = 0.5) -> f
         finally:
             gc.enable()
         best, spent = took if k == 0 else min(best, took), spent + took
-        if spent > enough:
+        if k >= 1 and spent > enough:  # never one run alone: the first at a size pays the heap's page faults
             break
     return best
 
