@@ -260,28 +260,10 @@ def test_no_package_exports_a_name_that_hides_one_of_its_modules():
     for name, path in found.items():
         if path.name != "__init__.py":
             continue
-        exported = {
-            alias.asname or alias.name
-            for node in ast.walk(ast.parse(path.read_text(encoding="utf-8")))
-            if isinstance(node, ast.ImportFrom)
-            for alias in node.names
-        }
-        bad += [
-            f"{name}.{module}"
-            for module in sorted(exported)
-            if f"{name}.{module}" in found and not _is_module_import(path, module)
-        ]
-    assert bad == [], "package names that hide a module of the package: " + ", ".join(bad)
-
-
-def _is_module_import(path: Path, name: str) -> bool:
-    """Whether the package's ``__init__`` imports ``name`` as the module itself (``from pkg import module``)."""
-    package = ".".join(path.relative_to(SRC).parent.parts)
-    tree = ast.parse(path.read_text(encoding="utf-8"))
-    return any(
-        isinstance(n, ast.ImportFrom) and n.module == package and any(a.name == name for a in n.names)
-        for n in ast.walk(tree)
-    )
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.ImportFrom) and node.module != name:  # ``from pkg import module`` binds the module
+                bad += [f"{name}.{a.asname or a.name}" for a in node.names if f"{name}.{a.asname or a.name}" in found]
+    assert bad == [], "package names that hide a module of the package: " + ", ".join(sorted(bad))
 
 
 def test_the_floor_table_only_points_down():

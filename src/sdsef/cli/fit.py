@@ -115,12 +115,14 @@ def fit_and_save(demos, config, out: str, source: dict, checkpoint: str | None =
     from sdsef.model.io import save
     from sdsef.training import train
 
+    recorded = demos.field_demos()  # their region goes into every file; a pose set's chart demos, mapped once
+
     def write_checkpoint(policy):
-        save(policy, checkpoint, config=config, source=source, demos=demos, extra={"checkpoint": True})
+        save(policy, checkpoint, config=config, source=source, demos=recorded, extra={"checkpoint": True})
         wrote(checkpoint, " (the best parameters so far)")
 
     result = train(demos, config, checkpoint=write_checkpoint if checkpoint else None)
-    save(result.policy, out, config=config, source=source, demos=demos, extra=result.record())
+    save(result.policy, out, config=config, source=source, demos=recorded, extra=result.record())
     wrote(out)
     return result
 
